@@ -42,6 +42,8 @@ from . import (
     fisher,
     kalman,
     measurement,
+    pcrb,
+    planning_set,
     policies,
     problem,
     qp_osqp,
@@ -80,9 +82,10 @@ from .errors import (
 )
 from .experiments import CampaignResult, run_campaign, summarize
 from .filter import FilterOptions, ParticleFilter, UpdateInfo
-from .fisher import FisherInformation, PCRBTracker, fisher_hessian, fisher_information
+from .fisher import FisherInformation, fisher_hessian, fisher_information
 from .kalman import kalman_filter
 from .measurement import Altimeter
+from .pcrb import PCRBTracker, monte_carlo_pcrb
 from .problem import FisherCost, ParticleOCP, register_fisher_cost
 from .resampling import effective_sample_size, register_resampler
 from .scenario import Scenario, load_scenario
@@ -101,7 +104,7 @@ __all__ = [
     # estimation
     "ParticleFilter", "FilterOptions", "UpdateInfo", "effective_sample_size",
     "register_resampler", "fisher_information", "fisher_hessian", "FisherInformation",
-    "PCRBTracker",
+    "PCRBTracker", "monte_carlo_pcrb",
     "kalman_filter",
     # control
     "ParticleOCP", "FisherCost", "register_fisher_cost", "solve_scp", "SCPOptions",
@@ -115,6 +118,7 @@ __all__ = [
     "SqpTanWarning", "MeasurementWarning", "FilterWarning", "SolverWarning",
     # modules
     "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
-    "kalman", "measurement", "policies", "problem", "qp_osqp", "resampling", "run_record",
+    "kalman", "measurement", "pcrb", "planning_set", "policies", "problem", "qp_osqp",
+    "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region",
 ]

@@ -4,9 +4,12 @@ One *run* flies a simulated drone from a true initial state drawn from
 ``N(m0, P0)`` to the target. The particle filter updates on ``Z_0`` before the
 first control (the paper's ``I_0 = Z_0``); then at every step ``l = 0..T-1``:
 
-1. take the filter's ``Ns`` most likely particles (weights renormalised), draw
-   fresh fixed noise samples ``noise (n, Ns, 6) ~ N(0, Q)`` with the controller's
-   own generator, and set ``P_l = pf.cov()``;
+1. take the planner's ``Ns`` particles from the filter (the scenario's
+   ``planning_set`` rule, default the paper's most likely particles with ties
+   broken at random by the controller's generator, see
+   :mod:`sqp_tan.planning_set`), draw fresh fixed noise samples
+   ``noise (n, Ns, 6) ~ N(0, Q)`` with the controller's own generator, and set
+   ``P_l`` to the covariance of the current estimate;
 2. solve the deterministic problem ``P_CF^l`` (a *planner*, one per policy),
    warm-started from the previous plan shifted by one step (first step: straight
    guidance); seeded starts (detours to either side) are asked for at ``l = 0``
@@ -14,9 +17,13 @@ first control (the paper's ``I_0 = Z_0``); then at every step ``l = 0..T-1``:
    vanishes and a straight-line start would stay straight;
 3. apply the first control to the true drone (true process noise), propagate
    all ``N`` particles, take the measurement (true measurement noise), update the
-   filter and estimate the state by the weighted mean;
-4. advance the posterior Cramér-Rao bound (:class:`~sqp_tan.fisher.PCRBTracker`)
-   on the filter's particles.
+   filter and estimate the state by the weighted mean and covariance of the
+   updated cloud *before* it is resampled and jittered (the paper's
+   ``sum_i w_i x_i``; :attr:`~sqp_tan.filter.UpdateInfo.mean`);
+4. advance the filter-conditioned information recursion
+   (:class:`~sqp_tan.pcrb.PCRBTracker`) on the filter's particles; the Monte
+   Carlo PCRB of a campaign is computed from the true states of its runs
+   (:func:`sqp_tan.pcrb.monte_carlo_pcrb`).
 
 Faults never stop a run: a solve that fails (solver failure, an exception, or
 ``success = False`` other than an iteration cap / collapsed trust region, see
@@ -387,7 +394,7 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     -------
     RunResult
     """
-    from .fisher import PCRBTracker
+    from .pcrb import PCRBTracker
 
     t_run = time.perf_counter()
     options = options or ClosedLoopOptions()
@@ -416,6 +423,8 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     x_true = np.empty((T + 1, 6))
     x_est = np.empty((T + 1, 6))
     Ps = np.empty((T + 1, 6, 6))
+    measured = np.zeros(T + 1, dtype=bool)
+    estimate: list = [None]             # (mean, cov) of the last update, before resampling
     Js = np.empty((T + 1, 6, 6))
     z = np.empty(T + 1)
     ess = np.empty(T + 1)
@@ -471,6 +480,8 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
         except FilterCollapseError:
             events["filter_collapse_error"] += 1
             return reject(k)
+        if getattr(info, "mean", None) is not None and getattr(info, "cov", None) is not None:
+            estimate[0] = (np.asarray(info.mean, float), np.asarray(info.cov, float))
         ess[k] = float(getattr(info, "ess_after", pf.ess))
         ess_after[k] = float(pf.ess)
         resampled[k] = bool(getattr(info, "resampled", False))
@@ -483,13 +494,17 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
         events["measurement_skipped"] += int(skipped)
         if not skipped:
             rejected[0] = 0
+        measured[k] = not skipped
         return not skipped
 
     def record(k):
         if not np.isfinite(ess[k]):
             ess[k] = ess_after[k] = float(pf.ess)
-        x_est[k] = pf.mean()
-        Ps[k] = pf.cov()
+        if estimate[0] is not None:
+            x_est[k], Ps[k] = estimate[0]
+        else:                            # no update at k: the predicted cloud
+            x_est[k], Ps[k] = pf.mean(), pf.cov()
+        estimate[0] = None
         nees[k] = _nees_horizontal(x_est[k] - x_true[k], Ps[k])
         hit = np.flatnonzero(snap_steps == k)
         if hit.size:
@@ -501,18 +516,21 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     x_true[0] = truth.x0
     pf.initialize(np.asarray(sc.m0), np.asarray(sc.P0))
     measure(0)
-    Js[0] = tracker.initialize(pf.particles, pf.weights)
+    Js[0] = tracker.initialize(pf.particles, pf.weights, measured=bool(measured[0]))
     record(0)
 
     prev_plan: np.ndarray | None = None
     for l in range(T):
         t_step = time.perf_counter()
         n = sc.horizon_length(l)
-        ps, ws = pf.most_likely(Ns)
+        if hasattr(pf, "planning_set"):
+            ps, ws = pf.planning_set(Ns, controller_rng, sc.planning_set)
+        else:
+            ps, ws = pf.most_likely(Ns)
         ws = np.asarray(ws, dtype=float)
         ws = ws / ws.sum()
         noise = dyn.sample_noise(controller_rng, (n, Ns))
-        P_l = pf.cov()
+        P_l = Ps[l]
         warm = _shift(prev_plan, n)
         want_seed = False
         if seeding_ok:
@@ -587,7 +605,8 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     return RunResult(
         policy=name, run_index=int(run_index), scenario_hash=scenario_hash(sc),
         wall_time=time.perf_counter() - t_run,
-        x_true=x_true, x_est=x_est, P=Ps, J=Js, u=u_app, z=z, ess=ess, ess_after=ess_after,
+        x_true=x_true, x_est=x_est, P=Ps, J=Js, u=u_app, z=z, measured=measured,
+        ess=ess, ess_after=ess_after,
         resampled=resampled, tempering_stages=tempering, collapse_detected=collapse,
         nees=nees, scp_nit=nit, scp_success=success, scp_status=status,
         scp_message=message, scp_cost=cost,

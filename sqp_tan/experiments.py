@@ -27,7 +27,9 @@ campaigns, over a Dask cluster through joblib's ``dask`` backend
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import logging
 import math
 import sys
 import warnings
@@ -49,6 +51,8 @@ from .closed_loop import (
     scenario_hash,
 )
 from .errors import ParameterError, SqpTanWarning
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "CampaignResult",
@@ -271,7 +275,46 @@ def _clean(v):
     return v
 
 
-def _policy_summary(runs: list[RunResult]) -> dict[str, Any]:
+def _flight_models(scen: dict):
+    """``(dynamics, altimeter, P0)`` of a run's scenario dict, or ``None`` when it
+    cannot be rebuilt here (e.g. a user's dynamics not registered, a moved map)."""
+    from .measurement import Altimeter
+    from .scenario import Scenario
+
+    names = {f.name for f in dataclasses.fields(Scenario)}
+    try:
+        sc = Scenario(**{k: v for k, v in scen.items() if k in names})
+        return sc.dynamics_model(), Altimeter(sc.terrain_model(), sc.R), sc.P0
+    except Exception as exc:  # noqa: BLE001 - the summary must not fail on this
+        log.warning("Monte Carlo PCRB not computed: the scenario's models could not be "
+                    "rebuilt (%s: %s)", type(exc).__name__, exc)
+        return None
+
+
+def _mc_pcrb(runs: list[RunResult], models) -> dict[str, Any] | None:
+    """``sqrt(diag J^-1)`` of the Monte Carlo PCRB over the runs' true states."""
+    if models is None:
+        return None
+    from .pcrb import monte_carlo_pcrb
+
+    dyn, meas, P0 = models
+    X = np.stack([r.x_true for r in runs])
+    U = np.stack([r.u for r in runs])
+    M = np.stack([r.measured for r in runs])
+    Ji = np.linalg.inv(monte_carlo_pcrb(dyn, meas, P0, X, U, M))
+    return {"x1": np.sqrt(Ji[:, 0, 0]), "x2": np.sqrt(Ji[:, 1, 1]),
+            "horizontal": np.sqrt(Ji[:, 0, 0] + Ji[:, 1, 1])}
+
+
+_PCRB_DEFINITIONS = {
+    "pcrb_mc_std": "posterior CRB (Tichavsky et al. 1998) of the policy, expectations over "
+                   "the runs' true states: sqrt(diag J^-1); the bound on the RMSE",
+    "pcrb_std": "filter-conditioned: the mean over runs of sqrt(diag J_r^-1), J_r the same "
+                "recursion over run r's own filter particles; not the bound",
+}
+
+
+def _policy_summary(runs: list[RunResult], models=None) -> dict[str, Any]:
     E = np.stack([r.error for r in runs])                         # (K, T+1, 6)
     rmse_x1 = np.sqrt(np.mean(E[..., 0] ** 2, axis=0))
     rmse_x2 = np.sqrt(np.mean(E[..., 1] ** 2, axis=0))
@@ -298,6 +341,8 @@ def _policy_summary(runs: list[RunResult]) -> dict[str, Any]:
         "rmse": {"x1": rmse_x1, "x2": rmse_x2, "horizontal": rmse_h},
         "pcrb_std": {"x1": pcrb[:, :, 0].mean(axis=0), "x2": pcrb[:, :, 1].mean(axis=0),
                      "horizontal": pcrb_h},
+        "pcrb_mc_std": _mc_pcrb(runs, models),
+        "pcrb_definitions": _PCRB_DEFINITIONS,
         "rmse_horizontal_final": rmse_h[-1],
         "rmse_horizontal_time_avg": rmse_h.mean(),
         "target_miss_m": {"mean": miss.mean(), "median": np.median(miss),
@@ -308,8 +353,11 @@ def _policy_summary(runs: list[RunResult]) -> dict[str, Any]:
                            np.median([r.scp_nit[0] for r in runs])},
         "scp_success_rate": succ.mean(),
         "nees": {
-            "definition": "horizontal position, e^T P^-1 e / 2 (1 when consistent)",
+            "definition": "horizontal position, e^T P^-1 e / 2: a consistent filter has "
+                          "mean 1 and median ln 2 = 0.69 (chi^2_2 / 2)",
             "mean": nees.mean(axis=0),
+            "median": np.median(nees, axis=0),
+            "consistent_values": {"mean": 1.0, "median": math.log(2.0)},
             "pooled_mean": nees.mean(),
             "run_median": run_median,
             "median_of_run_medians": np.median(run_median),
@@ -364,7 +412,8 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
     scen = dict(scenario if scenario is not None else first.scenario)
     scen["runs"] = max(len(g) for g in groups.values())
     scen["scenario_hash"] = first.scenario_hash
-    policies = {p: _policy_summary(groups[p]) for p in sorted(groups)}
+    models = _flight_models(first.scenario)
+    policies = {p: _policy_summary(groups[p], models) for p in sorted(groups)}
     summary: dict[str, Any] = {"scenario": scen, "policies": policies}
     if "fisher" in policies and "straight" in policies:
         f, s = policies["fisher"], policies["straight"]

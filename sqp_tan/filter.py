@@ -259,6 +259,13 @@ class UpdateInfo:
     jitter_floor_applied: bool = False
     """Whether :attr:`FilterOptions.jitter_floor` raised the jitter covariance."""
 
+    mean: np.ndarray | None = None
+    """Weighted mean of the posterior cloud *before* any final resampling and
+    jitter (the paper's ``sum_i w_i x_i``); the predicted cloud's when skipped."""
+
+    cov: np.ndarray | None = None
+    """Weighted covariance of the same cloud (the estimate's covariance)."""
+
 
 def _logsumexp(a: np.ndarray) -> float:
     m = a.max()
@@ -480,13 +487,22 @@ class ParticleFilter:
         C = (dT * w) @ dT.T
         return m, 0.5 * (C + C.T)
 
-    def most_likely(self, ns: int) -> tuple[np.ndarray, np.ndarray]:
+    def most_likely(self, ns: int, rng: np.random.Generator | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
         """The ``ns`` particles of largest weight, weights renormalised to sum 1.
+
+        Ties (equal weights, as every resampling step leaves them) are broken
+        without regard to array position (see
+        :func:`sqp_tan.planning_set.most_likely_indices`), so the set is not made
+        of copies of a few neighbouring parents.
 
         Parameters
         ----------
         ns : int
             Number of particles, ``1 <= ns <= N``.
+        rng : numpy.random.Generator, optional
+            Randomises the tie-breaking (the controller's generator in the
+            closed loop); without it ties are broken by a fixed even spread.
 
         Returns
         -------
@@ -500,17 +516,35 @@ class ParticleFilter:
         ParameterError
             If ``ns`` is not an integer in ``[1, N]``.
         """
+        return self.planning_set(ns, rng, "most_likely")
+
+    def planning_set(self, ns: int, rng: np.random.Generator | None = None,
+                     rule: str = "most_likely") -> tuple[np.ndarray, np.ndarray]:
+        """The planner's ``ns`` particles and weights under a planning-set ``rule``.
+
+        Parameters
+        ----------
+        ns : int
+            Number of particles, ``1 <= ns <= N``.
+        rng : numpy.random.Generator, optional
+            The controller's generator (required by ``"systematic"``).
+        rule : str
+            ``"most_likely"`` (the paper's) or ``"systematic"``, see
+            :mod:`sqp_tan.planning_set`.
+
+        Returns
+        -------
+        particles : numpy.ndarray (ns, nx)
+        weights : numpy.ndarray (ns,)
+        """
+        from .planning_set import planning_set
+
         self._require()
         ns = positive_int("ns", ns)
-        n = self.n_particles
-        if ns > n:
-            raise ParameterError(f"ns must be <= the number of particles {n}; got {ns}")
-        lw = self._lw
-        idx = np.arange(n) if ns == n else np.argpartition(-lw, ns - 1)[:ns]
-        idx = idx[np.argsort(-lw[idx], kind="stable")]
-        sel = lw[idx]
-        w = np.exp(sel - _logsumexp(sel))
-        return self._x[idx].copy(), w / w.sum()
+        if ns > self.n_particles:
+            raise ParameterError(
+                f"ns must be <= the number of particles {self.n_particles}; got {ns}")
+        return planning_set(self._x, self._lw, ns, rng, rule)
 
     # ------------------------------------------------------------- prediction
     def predict(self, u) -> None:
@@ -581,7 +615,9 @@ class ParticleFilter:
             warnings.warn(f"measurement z={zf!r} is not finite: update skipped "
                           "(prediction only)", MeasurementWarning, stacklevel=2)
             self._diag["skipped"] += 1
-            info = UpdateInfo(ess0, ess0, False, 0, False, True, 0.0, ess0)
+            m_, C_ = self._wcov(self._x, self._w)
+            info = UpdateInfo(ess0, ess0, False, 0, False, True, 0.0, ess0,
+                              mean=m_, cov=C_)
             self.last_info = info
             return info
 
@@ -626,10 +662,10 @@ class ParticleFilter:
 
         collapse = False
         resample_now = opt.ess_threshold >= 1.0 or ess_after < opt.ess_threshold * n
+        post = self._wcov(x, w_post)   # the estimate: before resampling and jitter
         if resample_now:
             if prior_scale is None:
                 prior_scale = self._prior_scale(self._x, self._w)
-            post = self._wcov(x, w_post)
             collapse = ess_after < opt.collapse_ess * n
             if not collapse and opt.collapse_spread > 0:
                 collapse = self._spread_collapsed(post[1], prior_scale)
@@ -659,7 +695,8 @@ class ParticleFilter:
                     "consider more particles, tempering=True or a larger jitter_floor.",
                     FilterWarning, stacklevel=2)
         info = UpdateInfo(ess0, ess_after, bool(resample_now), stages, bool(collapse), False,
-                          float(log_ev), ess_full if stages else ess_after, bool(floor_used))
+                          float(log_ev), ess_full if stages else ess_after, bool(floor_used),
+                          mean=post[0], cov=post[1])
         self.last_info = info
         return info
 

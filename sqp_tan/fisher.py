@@ -47,7 +47,6 @@ __all__ = [
     "fisher_information",
     "fisher_hessian",
     "measurement_information",
-    "PCRBTracker",
 ]
 
 
@@ -383,60 +382,3 @@ def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fish
                 + np.swapaxes(dG, 1, 2) @ lam_next @ Gk + Gk.T @ dlam @ Gk
                 + Gk.T @ lam_next @ dG)
     return 0.5 * (H + H.T), grad
-
-
-class PCRBTracker:
-    """The PCRB recursion along a flight, on the filter's particles.
-
-    ``J_0 = P0^{-1} + E[H(X_0)^T H(X_0)] / R`` (the filter updates on ``Z_0``),
-    then ``J_{k+1} = (Q + F J_k^{-1} F^T)^{-1} + E[H^T H] / R`` with the expectation
-    over the filter's (weighted) particles at ``k+1`` and, for nonlinear
-    dynamics, ``F = E[df/dx]`` over the particles at ``k``. On a planar terrain
-    with linear dynamics ``H`` is constant and ``J_k`` equals the Kalman filter's
-    inverse covariance exactly. ``sqrt(diag(J_k^{-1}))`` is the bound on the RMSE.
-
-    Parameters
-    ----------
-    dynamics : Dynamics
-    measurement : Altimeter
-    P0 : array (6, 6)
-        Prior covariance (positive definite).
-    """
-
-    def __init__(self, dynamics, measurement, P0) -> None:
-        self.dynamics = dynamics
-        self.measurement = measurement
-        self.P0 = covariance("P0", P0, 6, allow_singular=False)
-        self.J = None
-
-    def initialize(self, particles, weights) -> np.ndarray:
-        """``J_0`` from the prior and the first measurement's expected information."""
-        M, _, _ = measurement_information(self.measurement, np.asarray(particles, float),
-                                          np.asarray(weights, float))
-        self.J = _sym(np.linalg.inv(self.P0) + M)
-        return self.J.copy()
-
-    def step(self, u, prev_particles, prev_weights, particles, weights) -> np.ndarray:
-        """Advance one step with control ``u``; particles at ``k`` and ``k+1``."""
-        Phi = self._predict(u, prev_particles, prev_weights)
-        M, _, _ = measurement_information(self.measurement, np.asarray(particles, float),
-                                          np.asarray(weights, float))
-        self.J = _sym(Phi + M)
-        return self.J.copy()
-
-    def skip_measurement_step(self, u, prev_particles, prev_weights) -> np.ndarray:
-        """Advance without a measurement (a missing ``z``): prediction only."""
-        self.J = self._predict(u, prev_particles, prev_weights)
-        return self.J.copy()
-
-    def _predict(self, u, prev_particles, prev_weights) -> np.ndarray:
-        """``Phi(J) = (Q + F J^{-1} F^T)^{-1}``, ``F = E[df/dx]`` over the particles at k."""
-        if self.J is None:
-            raise RuntimeError("call initialize() before step()")
-        dyn = self.dynamics
-        if getattr(dyn, "is_linear", False):
-            F = dyn.F
-        else:
-            A = dyn.jac_x(np.asarray(prev_particles, float), np.asarray(u, float))
-            F = np.einsum("i,iab->ab", np.asarray(prev_weights, float), A)
-        return _sym(np.linalg.inv(dyn.Q + F @ np.linalg.solve(self.J, F.T)))

@@ -17,6 +17,7 @@ the Agg canvas), so no pyplot state or interactive backend is touched.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -154,6 +155,10 @@ def _time_axis(summary: Mapping, n: int) -> np.ndarray:
 def plot_rmse(summary: Mapping, path=None, *, log: bool = True) -> Figure:
     """RMSE of ``x1`` and ``x2`` over runs against time, each policy with its PCRB.
 
+    The dashed "PCRB" is the Monte Carlo posterior CRB over the runs' true states
+    (``pcrb_mc_std``); the dotted line is the filter-conditioned recursion
+    (``pcrb_std``), drawn for comparison and labelled as such.
+
     Parameters
     ----------
     summary : mapping
@@ -173,11 +178,14 @@ def plot_rmse(summary: Mapping, path=None, *, log: bool = True) -> Figure:
     for ax, coord in zip(axes, ("x1", "x2"), strict=True):
         for i, (name, p) in enumerate(pols.items()):
             rm = np.asarray(p["rmse"][coord], dtype=float)
-            pc = np.asarray(p["pcrb_std"][coord], dtype=float)
             t = _time_axis(summary, rm.size)
             c = _color(name, i)
             ax.plot(t, rm, "-o", color=c, ms=3, label=f"{name} RMSE ({p['runs']} runs)")
-            ax.plot(t, pc, "--", color=c, label=f"{name} PCRB")
+            if p.get("pcrb_mc_std"):
+                ax.plot(t, np.asarray(p["pcrb_mc_std"][coord], dtype=float), "--", color=c,
+                        label=f"{name} PCRB")
+            ax.plot(t, np.asarray(p["pcrb_std"][coord], dtype=float), ":", color=c, lw=1,
+                    label=f"{name} filter-conditioned bound")
         ax.set_title(f"${coord[0]}_{coord[1]}$")
         ax.set_xlabel("time (s)")
         if log:
@@ -226,7 +234,8 @@ def plot_scp(runs: Mapping, path=None) -> Figure:
 
 
 def plot_nees(summary: Mapping, path=None) -> Figure:
-    """Horizontal NEES (normalised by the dimension) against time, per policy.
+    """Horizontal NEES/2 against time, per policy: the mean over runs (compare
+    with 1) and the median over runs (compare with ln 2, the median of chi^2_2 / 2).
 
     Parameters
     ----------
@@ -243,12 +252,18 @@ def plot_nees(summary: Mapping, path=None) -> Figure:
     ax = fig.subplots()
     for i, (name, p) in enumerate(summary["policies"].items()):
         m = np.array([np.nan if v is None else v for v in p["nees"]["mean"]], dtype=float)
-        ax.plot(_time_axis(summary, m.size), m, "-o", ms=3, color=_color(name, i),
-                label=f"{name} (run-median {p['nees']['median_of_run_medians']:.2g})")
-    ax.axhline(1.0, color="k", lw=0.8, ls=":", label="consistent")
+        t = _time_axis(summary, m.size)
+        ax.plot(t, m, "-o", ms=3, color=_color(name, i), label=f"{name} mean")
+        if "median" in p["nees"]:
+            med = np.array([np.nan if v is None else v for v in p["nees"]["median"]], float)
+            ax.plot(t, med, "--", color=_color(name, i), lw=1,
+                    label=f"{name} median (of run medians "
+                          f"{p['nees']['median_of_run_medians']:.2g})")
+    ax.axhline(1.0, color="k", lw=0.8, ls=":", label="1: consistent mean")
+    ax.axhline(math.log(2.0), color="k", lw=0.8, ls="-.", label="ln 2: consistent median")
     ax.set_yscale("log")
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("mean NEES / 2 (horizontal)")
+    ax.set_ylabel("NEES / 2 (horizontal)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     return _finish(fig, path)

@@ -134,7 +134,7 @@ class SCPPlanner:
         sc = self.sc
         ocp = ParticleOCP(sc, request.particles, request.weights, request.noise, request.P,
                           dynamics=self._dynamics, measurement=self._measurement,
-                          beta=self.beta)
+                          beta=self.beta, fisher_steps=sc.fisher_steps(request.step))
         nominal = np.asarray(ocp.straight_guidance(), dtype=float)
         u0 = nominal if request.warm_start is None else request.warm_start
         res = solve_scp(ocp, u0, solver=sc.solver, fisher_model=sc.fisher_model,

@@ -5,12 +5,14 @@ Given the ``N_s`` most likely particles ``x^(i)`` with renormalised weights
 ``u = (u_l, ..., u_{l+n-1})`` is::
 
     C(u) = alpha sum_k |u_k|^2 + gamma sum_i w_i |x_n^(i) - target|^2
-           + beta sum_{k=1..n} psi(J_k)
+           + beta sum_{k=1..m} psi(J_k)
 
 with ``x_{k+1}^(i) = f(x_k^(i), u_k) + noise[k, i]``, ``J_0 = P_l^{-1}``, ``J_k``
 the Fisher recursion of :mod:`sqp_tan.fisher`, and ``psi`` a Fisher-cost
-variant from the registry :data:`FISHER_COSTS`: ``"trace"`` is the paper's
-``1 / tr(diag(w) J)`` (eq. ``cout_fisher``), ``"inv_trace"`` is
+variant from the registry :data:`FISHER_COSTS`. ``m = n`` (the paper's
+closed-loop class) unless ``fisher_steps`` limits the Fisher terms to the first
+``m`` steps (the paper's m-measurement-feedback class). The cost variants:
+``"trace"`` is the paper's ``1 / tr(diag(w) J)`` (eq. ``cout_fisher``), ``"inv_trace"`` is
 ``tr(diag(w) J^{-1})``, ``"logdet"`` is ``log det`` of the covariance bound of
 the weighted coordinates.
 
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import as_array, covariance, positive
+from ._validation import as_array, covariance, positive, positive_int
 from .errors import ParameterError, ShapeError, UnknownNameError
 from .fisher import (
     FisherInformation,
@@ -162,9 +164,10 @@ class OCPEvaluation:
         Total true cost.
     control, terminal, fisher : float
         The three terms of the cost.
-    s : array (n,)
-        Fisher scalars ``s(J_k)`` for k = 1..n (``tr(diag(w) J_k)`` for ``"trace"``).
-    ds : array (n, 3n) or None
+    s : array (m,)
+        Fisher scalars ``s(J_k)`` for k = 1..m, ``m`` = :attr:`ParticleOCP.fisher_steps`
+        (``tr(diag(w) J_k)`` for ``"trace"``).
+    ds : array (m, 3n) or None
         Jacobian of ``s`` in ``u.ravel()``.
     grad : array (3n,) or None
         Gradient of the total cost in ``u.ravel()``.
@@ -207,13 +210,17 @@ class ParticleOCP:
         Override the scenario's models (e.g. a user's own dynamics).
     beta : float, optional
         Override the scenario's ``beta`` (the straight policy uses 0).
-    u_norm_max : float, optional
-        Optional bound on the Euclidean norm of each ``u_k`` (m/s^2).
+    fisher_steps : int, optional
+        Count the Fisher terms of the first ``m = min(fisher_steps, n)`` steps only
+        (the paper's m-MF class); default all ``n``.
     """
 
     def __init__(self, sc, particles, weights, noise, P_l, *, dynamics=None,
                  measurement=None, beta: float | None = None,
-                 u_norm_max: float | None = None) -> None:
+                 fisher_steps: int | None = None) -> None:
+        if sc is None or not hasattr(sc, "alpha"):
+            raise ParameterError(
+                f"ParticleOCP needs a Scenario as its first argument; got {type(sc).__name__}")
         self.scenario = sc
         self.particles = as_array("particles", particles, (None, 6))
         ns = self.particles.shape[0]
@@ -239,7 +246,8 @@ class ParticleOCP:
         self.beta = sc.beta if beta is None else positive("beta", beta, allow_zero=True)
         self.target = np.asarray(sc.target, dtype=float)
         self.u_max = sc.u_max
-        self.u_norm_max = None if u_norm_max is None else positive("u_norm_max", u_norm_max)
+        self.fisher_steps = (self.n if fisher_steps is None
+                             else min(self.n, positive_int("fisher_steps", fisher_steps)))
         self.fisher_weights = np.asarray(sc.fisher_weights, dtype=float)
         self.fisher_cost = get_fisher_cost(sc.fisher_cost)
         self.linear = bool(getattr(self.dynamics, "is_linear", False))
@@ -257,11 +265,7 @@ class ParticleOCP:
 
     def clip(self, u) -> np.ndarray:
         """Project ``u`` onto the control bounds."""
-        u = np.clip(np.asarray(u, dtype=float), -self.u_max, self.u_max)
-        if self.u_norm_max is not None:
-            nrm = np.linalg.norm(u, axis=1, keepdims=True)
-            u = u * np.minimum(1.0, self.u_norm_max / np.maximum(nrm, 1e-300))
-        return u
+        return np.clip(np.asarray(u, dtype=float), -self.u_max, self.u_max)
 
     def evaluate(self, u, derivatives: bool = True) -> OCPEvaluation:
         """True cost, its terms and (optionally) its gradient at ``u`` (cached)."""
@@ -272,11 +276,13 @@ class ParticleOCP:
             return self._cache[2]
         self.n_evaluations += 1
         need_fisher = self.beta > 0
+        m = self.fisher_steps
         info = fisher_information(self.dynamics, self.measurement, self.particles,
-                                  self.weights, self.noise, u, self.J0, self.fisher_weights,
+                                  self.weights, self.noise[:m], u[:m], self.J0,
+                                  self.fisher_weights,
                                   derivatives=derivatives and need_fisher, check=False) \
             if need_fisher else None
-        if info is None:
+        if info is None or m < self.n:
             X, S = propagate_particles(self.dynamics, self.particles, self.noise, u,
                                        sensitivities=derivatives)
         else:
@@ -289,21 +295,20 @@ class ParticleOCP:
             s = info.trace[1:] if fc.name == "trace" else fc.scalar(Jk, w6)
             fisher = float(self.beta * np.sum(fc.psi(s)))
         else:
-            s = np.zeros(self.n)
+            s = np.zeros(m)
             fisher = 0.0
         control = float(self.alpha * np.sum(u * u))
         res = X[-1] - self.target
         terminal = float(self.gamma * np.einsum("i,ia,ia->", self.weights, res, res))
         ds = grad = Sn = None
         if derivatives:
+            ds = np.zeros((m, 3 * self.n))
             if info is not None:
                 if fc.name == "trace":
-                    ds = info.trace_jac[1:].reshape(self.n, -1)
+                    ds[:, :3 * m] = info.trace_jac[1:].reshape(m, -1)
                 else:
                     Gs = fc.scalar_grad(Jk, w6)
-                    ds = np.einsum("kab,kpab->kp", Gs, info.dJ[1:])
-            else:
-                ds = np.zeros((self.n, 3 * self.n))
+                    ds[:, :3 * m] = np.einsum("kab,kpab->kp", Gs, info.dJ[1:])
             if S is None:
                 _, S = propagate_particles(self.dynamics, self.particles, self.noise, u)
             Sn = S[-1]
@@ -348,9 +353,12 @@ class ParticleOCP:
                 "terrain with third derivatives (the built-in maps and GridTerrain have "
                 "them); use fisher_model 'hessian' instead")
         ev = self.evaluate(u, derivatives=True)
-        H, _ = fisher_hessian(self.dynamics, self.measurement, self.weights, ev.info,
-                              self.fisher_weights, self.beta, self.fisher_cost.dpsi,
-                              self.fisher_cost.d2psi)
+        Hm, _ = fisher_hessian(self.dynamics, self.measurement, self.weights, ev.info,
+                               self.fisher_weights, self.beta, self.fisher_cost.dpsi,
+                               self.fisher_cost.d2psi)
+        p = 3 * self.fisher_steps
+        H = np.zeros((3 * self.n, 3 * self.n))
+        H[:p, :p] = Hm
         return H
 
     def straight_guidance(self) -> np.ndarray:

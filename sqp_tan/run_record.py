@@ -14,7 +14,7 @@ __all__ = ["RunResult"]
 
 
 _ARRAY_FIELDS = (
-    "x_true", "x_est", "P", "J", "u", "z", "ess", "ess_after", "resampled",
+    "x_true", "x_est", "P", "J", "u", "z", "measured", "ess", "ess_after", "resampled",
     "tempering_stages", "collapse_detected", "nees", "scp_nit", "scp_success",
     "scp_status", "scp_message", "scp_cost", "seeded", "fallback", "step_time", "scp_time",
     "solver_time", "cvxpy_time", "linearize_time", "process_noise",
@@ -39,15 +39,20 @@ class RunResult:
     wall_time : float
         Wall time of the whole run (s).
     x_true, x_est : array (T+1, 6)
-        True states and filter estimates (weighted means).
+        True states and filter estimates: the weighted mean of the updated cloud
+        before any resampling and jitter.
     P : array (T+1, 6, 6)
-        Particle covariances after each update.
+        The estimate's covariance (weighted covariance of the same cloud).
     J : array (T+1, 6, 6)
-        PCRB information matrices on the filter's particles.
+        Filter-conditioned information matrices: the PCRB recursion with its
+        expectations over this run's filter particles (not the PCRB itself, see
+        :func:`sqp_tan.pcrb.monte_carlo_pcrb`).
     u : array (T, 3)
         Applied controls.
     z : array (T+1,)
         Measurements.
+    measured : bool array (T+1,)
+        Whether the filter used ``z[k]`` (False: dropout, outlier or collapse).
     ess : array (T+1,)
         Effective sample size after the measurement update, before any
         resampling (the degeneracy the update caused).
@@ -98,6 +103,7 @@ class RunResult:
     J: np.ndarray
     u: np.ndarray
     z: np.ndarray
+    measured: np.ndarray
     ess: np.ndarray
     ess_after: np.ndarray
     resampled: np.ndarray
@@ -175,6 +181,10 @@ class RunResult:
         with np.load(os.fspath(path), allow_pickle=False) as f:
             if "complete" not in f.files or not bool(f["complete"]):
                 raise ValueError(f"{path}: not a complete run record")
+            missing = [k for k in _ARRAY_FIELDS if k not in f.files]
+            if missing:
+                raise ValueError(f"{path}: not a run record of this version "
+                                 f"(missing {', '.join(missing)})")
             kw = {k: f[k] for k in _ARRAY_FIELDS}
             kw["policy"] = str(f["policy"])
             kw["run_index"] = int(f["run_index"])

@@ -41,7 +41,8 @@ __all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "FISHER_MODELS", "HORIZO
 # FISHER_COSTS: the registry of Fisher-cost variants (sqp_tan.problem), so a cost
 # added with register_fisher_cost can be chosen by name; FISHER_MODELS: the SCP
 # models of the Fisher term (sqp_tan.scp).
-#: horizon modes: shrinking to T, or a fixed window of m steps (the paper's m-MF)
+#: horizon modes: "shrinking" (the paper's closed-loop class, CL) or an int m
+#: (the paper's m-measurement-feedback class, m-MF)
 HORIZONS = ("shrinking",)
 
 _DT = 10.0
@@ -116,7 +117,20 @@ class Scenario:
         QP, see :mod:`sqp_tan.qp_osqp`; the same QPs and iterates as ``"osqp"``),
         ``"osqp"`` or ``"clarabel"`` through CVXPY (or any installed CVXPY solver).
     horizon : str or int
-        ``"shrinking"`` (plan to T at every step) or a window length ``m``.
+        Which future measurements the controller anticipates. ``"shrinking"``
+        (the paper's closed-loop class CL): the Fisher terms of every step up to
+        ``T``. An int ``m`` (the paper's m-measurement-feedback class m-MF): the
+        Fisher terms of the next ``m`` steps ``l+1..l+m`` only; the controls and
+        the terminal cost still run to ``T``.
+    receding_window : int or None
+        ``None`` (default): plan to ``T``. An int ``w``: plan only ``min(w, T-l)``
+        controls with the terminal cost at ``l + w`` (a fixed receding window,
+        *not* one of the paper's classes: the drone is asked to reach the target
+        at ``l + w``).
+    planning_set : str
+        How the planner's ``Ns`` particles are taken from the filter
+        (:mod:`sqp_tan.planning_set`): ``"most_likely"`` (the paper's rule, ties
+        broken at random) or ``"systematic"`` (a systematic draw from the weights).
     dynamics : str
         A registered dynamics model (:func:`~sqp_tan.dynamics.register_dynamics`):
         ``"double-integrator"`` (the paper) or ``"drag"`` (quadratic drag, nonlinear),
@@ -160,6 +174,8 @@ class Scenario:
     fisher_model: str = "hessian"
     solver: str = "osqp-raw"
     horizon: Any = "shrinking"
+    receding_window: Any = None
+    planning_set: str = "most_likely"
     dynamics: str = "double-integrator"
     drag: float = 1e-4
     resampling: str = "systematic"
@@ -218,7 +234,12 @@ class Scenario:
             if isinstance(self.horizon, str) and self.horizon.isdigit():
                 s(self, "horizon", int(self.horizon))
             s(self, "horizon", positive_int(
-                "horizon ('shrinking' or a window length m)", self.horizon))
+                "horizon ('shrinking' or the m of m-MF)", self.horizon))
+        if self.receding_window is not None:
+            s(self, "receding_window", positive_int("receding_window", self.receding_window))
+        from .planning_set import get_planning_set
+
+        get_planning_set(self.planning_set)  # UnknownNameError listing the valid rules
         if not isinstance(self.terrain, (str, os.PathLike)):
             raise ParameterError(
                 f"terrain must be a name or a file path; got {type(self.terrain).__name__}")
@@ -270,11 +291,19 @@ class Scenario:
         return _cached_terrain(self.terrain, load_terrain)
 
     def horizon_length(self, l: int) -> int:
-        """Number of controls planned at receding step ``l`` (shrinking or window m)."""
+        """Number of controls planned at receding step ``l``: ``T - l``, or
+        ``min(receding_window, T - l)``."""
         left = self.T - l
-        if self.horizon == "shrinking":
+        if self.receding_window is None:
             return left
-        return min(int(self.horizon), left)
+        return min(int(self.receding_window), left)
+
+    def fisher_steps(self, l: int) -> int | None:
+        """Number of leading steps whose Fisher term counts at step ``l``: ``None``
+        (all) for ``horizon = "shrinking"``, ``min(m, horizon_length(l))`` for m-MF."""
+        if self.horizon == "shrinking":
+            return None
+        return min(int(self.horizon), self.horizon_length(l))
 
     # ------------------------------------------------------------------ I/O
     def to_dict(self) -> dict[str, Any]:

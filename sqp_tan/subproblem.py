@@ -187,7 +187,7 @@ class ConvexModel:
                 if model == "gauss-newton":
                     w2 = np.clip(ocp.beta * fc.d2psi(s), 0.0, None)
                     rows.append(np.sqrt(w2 / (2 * c0))[:, None] * sig * ds)
-                    qs.append(np.zeros(ocp.n))
+                    qs.append(np.zeros(s.shape[0]))
                 elif model == "bfgs":
                     rows.append(_psd_factor(B) * sig / np.sqrt(2 * c0))
                     qs.append(np.zeros(p))

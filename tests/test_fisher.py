@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from sqp_tan.dynamics import DoubleIntegrator, DragDoubleIntegrator, acceleration_noise_cov
-from sqp_tan.fisher import PCRBTracker, fisher_information
+from sqp_tan.fisher import fisher_information
 from sqp_tan.kalman import kalman_filter
 from sqp_tan.measurement import Altimeter
+from sqp_tan.pcrb import PCRBTracker
 from sqp_tan.terrain import DefaultTerrain, PlanarTerrain
 
 DT = 10.0

@@ -119,6 +119,9 @@ class CasadiProblem:
 
     def parameters(self, ocp, scale: float = 1.0) -> np.ndarray:
         """The parameter vector ``p`` of ``ocp`` (objective multiplied by ``scale``)."""
+        if getattr(ocp, "fisher_steps", ocp.n) < ocp.n:
+            raise ParameterError("the CasADi formulation counts the Fisher terms of every "
+                                 "step; it does not model fisher_steps < n (m-MF)")
         lay = self.layout
         p = np.empty(lay["_size"][1])
         vals = dict(X0=ocp.particles.ravel(), w=ocp.weights, noise=ocp.noise.ravel(),
