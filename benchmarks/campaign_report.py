@@ -31,7 +31,10 @@ from sqp_tan.scenario import Scenario, load_scenario
 def build_scenario(args) -> Scenario:
     """The campaign's scenario from a preset or a TOML file plus overrides."""
     over = dict(beta=args.beta, runs=args.runs, terrain=args.terrain, R=args.R, N=args.N,
-                Ns=args.Ns, seed=args.seed, fisher_model=args.fisher_model)
+                Ns=args.Ns, seed=args.seed, fisher_model=args.fisher_model,
+                planning_set=args.planning_set, receding_window=args.receding_window,
+                horizon=(None if args.horizon is None else
+                         args.horizon if args.horizon == "shrinking" else int(args.horizon)))
     over = {k: v for k, v in over.items() if v is not None}
     if args.config:
         return load_scenario(args.config, **over)
@@ -41,6 +44,11 @@ def build_scenario(args) -> Scenario:
     if getattr(ter, "extent", None) is not None and sc.start is None:
         sc = sc.placed_on(ter)
     return sc
+
+
+def _mean(pc) -> str:
+    """Time average of the Monte Carlo PCRB's horizontal curve, or n/a."""
+    return "n/a" if not pc else f"{np.mean(pc['horizontal']):.1f}"
 
 
 def section(label: str, sc: Scenario, summary: dict, wall: float, cmd: str, figs) -> str:
@@ -53,19 +61,22 @@ def section(label: str, sc: Scenario, summary: dict, wall: float, cmd: str, figs
              f"Scenario: terrain `{sc.terrain}`, T={sc.T}, dt={sc.dt:g} s, N={sc.N}, "
              f"Ns={sc.Ns}, runs={sc.runs} per policy, alpha={sc.alpha:g}, beta={sc.beta:g}, "
              f"gamma={sc.gamma:g}, R={sc.R:g} m^2, solver {sc.solver}, Fisher model "
-             f"{sc.fisher_model}, seed {sc.seed}.", "",
+             f"{sc.fisher_model}, seed {sc.seed}, planning set {sc.planning_set}, horizon "
+             f"{sc.horizon}.", "",
              f"Wall time of the whole campaign (both policies): **{wall:.1f} s**.", "",
              "| policy | RMSE_h time-avg (m) | RMSE_h final (m) | target miss mean / median (m) "
-             "| NEES pooled mean | NEES median of run medians | SCP it. median / first-step "
-             "median / max | run time median (s) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| NEES/2 pooled mean (1) | NEES/2 median of run medians (ln 2 = 0.69) "
+             "| PCRB_h time-avg (m) | SCP it. median / first-step median / max "
+             "| run time median (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, p in pol.items():
         it = p["scp_iterations"]
         lines.append(
             f"| {name} | {p['rmse_horizontal_time_avg']:.1f} | {p['rmse_horizontal_final']:.1f} "
             f"| {p['target_miss_m']['mean']:.1f} / {p['target_miss_m']['median']:.1f} "
             f"| {p['nees']['pooled_mean']:.2f} | {p['nees']['median_of_run_medians']:.2f} "
-            f"| {it['median']:g} / {it.get('first_step_median', float('nan')):g} / "
+            f"| {_mean(p.get('pcrb_mc_std'))} | {it['median']:g} / "
+            f"{it.get('first_step_median', float('nan')):g} / "
             f"{it['max']:g} | {p['time_s'].get('run_median', float('nan')):.2f} |")
     comp = summary.get("comparison")
     if comp:
@@ -92,6 +103,9 @@ def main(argv=None) -> int:
     ap.add_argument("--Ns", type=int)
     ap.add_argument("--seed", type=int)
     ap.add_argument("--fisher-model", dest="fisher_model")
+    ap.add_argument("--planning-set", dest="planning_set")
+    ap.add_argument("--horizon", help="'shrinking' (CL) or the m of m-MF")
+    ap.add_argument("--receding-window", dest="receding_window", type=int)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", required=True)
     ap.add_argument("--label", default="campaign")

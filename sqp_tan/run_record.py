@@ -144,7 +144,9 @@ class RunResult:
 
     @property
     def pcrb_std(self) -> np.ndarray:
-        """``sqrt(diag(J_k^{-1}))`` (T+1, 6)."""
+        """``sqrt(diag(J_k^{-1}))`` (T+1, 6) of the filter-conditioned recursion
+        :attr:`J` (not the PCRB of the policy: see
+        :func:`sqp_tan.pcrb.monte_carlo_pcrb`)."""
         return np.sqrt(np.diagonal(np.linalg.inv(self.J), axis1=1, axis2=2))
 
     @property
