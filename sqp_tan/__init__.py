@@ -56,7 +56,7 @@ from . import (
     terrain_io,
     trust_region,
 )
-from .closed_loop import ClosedLoopOptions, RunResult, run_closed_loop
+from .closed_loop import ClosedLoopOptions, run_closed_loop
 from .dem import GridTerrain
 from .dynamics import (
     DoubleIntegrator,
@@ -88,6 +88,7 @@ from .measurement import Altimeter
 from .pcrb import PCRBTracker, monte_carlo_pcrb
 from .problem import FisherCost, ParticleOCP, register_fisher_cost
 from .resampling import effective_sample_size, register_resampler
+from .run_record import RunResult
 from .scenario import Scenario, load_scenario
 from .scp import SCPOptions, SCPResult, TrustRegionOptions, solve_scp, update_radius
 from .terrain import DefaultTerrain, PlanarTerrain, QuadraticTerrain, Terrain

@@ -30,7 +30,8 @@ Faults never stop a run: a solve that fails (solver failure, an exception, or
 :attr:`ClosedLoopOptions.accept_unconverged`) or returns a non-finite plan falls
 back to the previous plan's next control, else to straight guidance, else to
 zero acceleration; a non-finite control is never applied; every such event is
-counted in :attr:`RunResult.events`. The planner's subproblem solves are
+counted in :attr:`RunResult.events <sqp_tan.run_record.RunResult.events>`
+(:data:`~sqp_tan.loop_parts.EVENT_NAMES`). The planner's subproblem solves are
 counted too: solver errors, inaccurate solutions and non-finite solutions.
 
 Filter faults never stop a run either:
@@ -54,11 +55,11 @@ Filter faults never stop a run either:
   collapsed cloud gets a real search volume) and equal weights
   (``filter_reinitialized``).
 
-Policies are registered by name (:func:`register_policy`): ``"fisher"`` (the
+Policies are registered by name (:func:`~sqp_tan.policies.register_policy`): ``"fisher"`` (the
 scenario's ``beta``) and ``"straight"`` (``beta = 0``: the same SCP machinery,
 a convex QP solved in one or two iterations).
 
->>> from sqp_tan.closed_loop import policy_names
+>>> from sqp_tan.policies import policy_names
 >>> policy_names()
 ['fisher', 'straight']
 """
@@ -74,70 +75,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validation import as_generator, positive, positive_int
-from .errors import (
-    FilterCollapseError,
-    MeasurementWarning,
-    ParameterError,
-    SolverWarning,
-)
+from .errors import ParameterError, SolverWarning
+from .loop_parts import MeasurementGate, Recorder, World, choose_control, plan_is_finite
 from .measurement import Altimeter
-from .policies import (
-    Plan,
-    Planner,
-    PlanRequest,
-    SCPPlanner,
-    make_planner,
-    policy_names,
-    register_policy,
-)
+from .policies import Plan, PlanRequest, make_planner
 from .run_record import RunResult
 
 __all__ = [
     "ClosedLoopOptions",
-    "PlanRequest",
-    "Plan",
-    "Planner",
-    "SCPPlanner",
     "Truth",
-    "RunResult",
     "draw_truth",
     "run_streams",
     "run_closed_loop",
-    "register_policy",
-    "policy_names",
-    "make_planner",
     "scenario_hash",
     "scenario_terrain",
-    "EVENT_NAMES",
 ]
-
-#: the fault / filter events counted in :attr:`RunResult.events`
-EVENT_NAMES = (
-    "scp_not_success",       # the planner reported success=False
-    "scp_nonfinite",         # the planner returned a non-finite plan
-    "scp_exception",         # the planner raised (the run goes on with a fallback)
-    "fallback_previous",     # applied the previous plan's next control
-    "fallback_straight",     # applied straight guidance
-    "fallback_zero",         # applied zero acceleration (nothing finite was available)
-    "control_clipped",       # the applied control was clipped to [-u_max, u_max]
-    "seeded_solves",         # solves that were given seeded starts
-    "filter_resampled",      # filter updates that resampled
-    "filter_tempered",       # filter updates that needed likelihood tempering
-    "filter_collapse_detected",  # the filter's collapse detector fired (and remedied)
-    "filter_collapse_error",     # FilterCollapseError: the update was skipped
-    "measurement_skipped",   # updates skipped by the filter (non-finite z)
-    "measurement_outlier",   # measurements no particle explains (skipped, see outlier_sigma)
-    "filter_reinitialized",  # the cloud was re-initialised after repeated rejections
-    # subproblem solves of the SCP iterations of the reported (winning) start:
-    "solver_errors",         # ... that failed (no solution)
-    "solver_inaccurate",     # ... that returned "optimal_inaccurate"
-    "solver_nonfinite",      # ... that returned a non-finite solution
-)
-
-
-#: SCP statuses whose (finite) plan is applied when ``accept_unconverged`` is set
-_UNCONVERGED_OK = ("iteration_limit", "radius_collapsed")
-
 
 # ----------------------------------------------------------------------------- options
 @dataclass(frozen=True)
@@ -333,22 +285,6 @@ def _rms_slope(dynamics, terrain, particles, weights, noise, u) -> float:
     return float(np.sqrt(s2))
 
 
-def _nees_horizontal(err: np.ndarray, P: np.ndarray) -> float:
-    """``e^T P^{-1} e / 2`` of the horizontal position (1 for a consistent filter)."""
-    P2 = P[:2, :2]
-    e = err[:2]
-    try:
-        return float(e @ np.linalg.solve(P2, e)) / 2.0
-    except np.linalg.LinAlgError:
-        return float("inf")
-
-
-def _snapshot_steps(T: int, n: int) -> np.ndarray:
-    if n <= 0:
-        return np.zeros(0, dtype=int)
-    return np.unique(np.round(np.linspace(0, T, min(n, T + 1))).astype(int))
-
-
 def _default_filter_factory(sc):
     from .filter import FilterOptions, ParticleFilter
 
@@ -373,7 +309,8 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     sc : Scenario
         Model, costs and algorithm settings.
     policy : str or Planner
-        A registered policy name (:func:`policy_names`) or a planner object.
+        A registered policy name (:func:`~sqp_tan.policies.policy_names`) or a
+        planner object.
     rng : int or numpy.random.SeedSequence, optional
         Root of the run's three streams (:func:`run_streams`): truth, filter,
         controller. Needed unless ``truth``, ``filter_rng`` and ``controller_rng``
@@ -398,6 +335,65 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
 
     t_run = time.perf_counter()
     options = options or ClosedLoopOptions()
+    truth, filter_rng, controller_rng = _streams(sc, rng, truth, filter_rng, controller_rng)
+    planner = make_planner(policy, sc) if isinstance(policy, str) else policy
+    name = getattr(planner, "name", str(policy))
+    seeding_ok = (bool(getattr(planner, "supports_seeding", False)) and sc.seeded_starts
+                  and options.seeding != "never")
+    T, Ns, u_max = sc.T, sc.Ns, float(sc.u_max)
+    dyn, ter = sc.dynamics_model(), scenario_terrain(sc)
+    meas = Altimeter(ter, sc.R)
+    est = (filter_factory or _default_filter_factory(sc))(dyn, meas, filter_rng)
+    world = World(truth, dyn, meas, T)
+    rec = Recorder(T, sc.N, options)
+    gate = MeasurementGate(est, meas, options, sc.P0, rec.events)
+    tracker = PCRBTracker(dyn, meas, sc.P0)
+
+    def observe(k: int) -> None:
+        z = world.measure(k)
+        rec.measurement(k, z, gate.assimilate(z), est)
+        rec.consistency(k, world.x[k])
+
+    est.initialize(np.asarray(sc.m0), np.asarray(sc.P0))     # k = 0: prior, Z_0, J_0
+    observe(0)
+    rec.J[0] = tracker.initialize(est.particles, est.weights, measured=bool(rec.measured[0]))
+    prev_plan: np.ndarray | None = None
+    for l in range(T):
+        t_step = time.perf_counter()
+        n = sc.horizon_length(l)
+        ps, ws = _planning_particles(est, Ns, controller_rng, sc.planning_set)
+        noise = dyn.sample_noise(controller_rng, (n, Ns))
+        warm = _shift(prev_plan, n)
+        seeded = seeding_ok and _want_seed(options, l, warm, dyn, ter, ps, ws, noise)
+        plan = _ask(planner, PlanRequest(step=l, particles=ps, weights=ws, noise=noise,
+                                         P=rec.P[l], warm_start=warm, seeded=seeded),
+                    n, name, rec.events)
+        used, how = choose_control(plan, warm, n,
+                                   accept_unconverged=options.accept_unconverged)
+        rec.plan(l, plan, how, seeded, plan_is_finite(plan, n))
+        u = np.clip(used[0], -u_max, u_max)
+        rec.events["control_clipped"] += int(np.any(u != used[0]))
+        rec.u[l] = u
+        prev_plan = np.vstack([u[None], used[1:]])
+        # the world moves, the estimator follows
+        world.move(l, u)
+        prev_p, prev_w = np.array(est.particles, copy=True), np.array(est.weights, copy=True)
+        est.predict(u)
+        observe(l + 1)
+        rec.J[l + 1] = (tracker.step(u, prev_p, prev_w, est.particles, est.weights)
+                        if rec.measured[l + 1] else
+                        tracker.skip_measurement_step(u, prev_p, prev_w))
+        rec.times["step"][l] = time.perf_counter() - t_step
+
+    return rec.result(
+        policy=name, run_index=int(run_index), scenario_hash=scenario_hash(sc),
+        wall_time=time.perf_counter() - t_run, x_true=world.x, truth=truth,
+        target=np.asarray(sc.target, float).copy(),
+        scenario={**sc.to_dict(), "terrain_source": str(getattr(ter, "source", sc.terrain))})
+
+
+def _streams(sc, rng, truth, filter_rng, controller_rng):
+    """The run's truth and its filter and controller generators."""
     if rng is None and (truth is None or filter_rng is None or controller_rng is None):
         raise ParameterError("give rng (a seed), or truth, filter_rng and controller_rng")
     if rng is not None:
@@ -405,218 +401,36 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
         truth = truth if truth is not None else draw_truth(sc, t_rng)
         filter_rng = filter_rng if filter_rng is not None else f_rng
         controller_rng = controller_rng if controller_rng is not None else c_rng
-    filter_rng = as_generator(filter_rng)
-    controller_rng = as_generator(controller_rng)
-    planner = make_planner(policy, sc) if isinstance(policy, str) else policy
-    name = getattr(planner, "name", str(policy))
-    seeding_ok = (bool(getattr(planner, "supports_seeding", False)) and sc.seeded_starts
-                  and options.seeding != "never")
+    return truth, as_generator(filter_rng), as_generator(controller_rng)
 
-    T, Ns = sc.T, sc.Ns
-    dyn = sc.dynamics_model()
-    ter = scenario_terrain(sc)
-    meas = Altimeter(ter, sc.R)
-    pf = (filter_factory or _default_filter_factory(sc))(dyn, meas, filter_rng)
-    tracker = PCRBTracker(dyn, meas, sc.P0)
-    u_max = float(sc.u_max)
 
-    x_true = np.empty((T + 1, 6))
-    x_est = np.empty((T + 1, 6))
-    Ps = np.empty((T + 1, 6, 6))
-    measured = np.zeros(T + 1, dtype=bool)
-    estimate: list = [None]             # (mean, cov) of the last update, before resampling
-    Js = np.empty((T + 1, 6, 6))
-    z = np.empty(T + 1)
-    ess = np.empty(T + 1)
-    ess_after = np.empty(T + 1)
-    resampled = np.zeros(T + 1, dtype=bool)
-    tempering = np.zeros(T + 1, dtype=np.int64)
-    collapse = np.zeros(T + 1, dtype=bool)
-    nees = np.empty(T + 1)
-    u_app = np.empty((T, 3))
-    nit = np.zeros(T, dtype=np.int64)
-    success = np.zeros(T, dtype=bool)
-    status = np.empty(T, dtype="<U32")
-    message = np.empty(T, dtype="<U200")
-    cost = np.full(T, np.nan)
-    seeded = np.zeros(T, dtype=bool)
-    fallback = np.zeros(T, dtype=np.int64)
-    times = {k: np.full(T, np.nan) for k in
-             ("step", "total_s", "solver_s", "cvxpy_s", "linearize_s")}
-    events = dict.fromkeys(EVENT_NAMES, 0)
-    snap_steps = _snapshot_steps(T, options.n_snapshots)
-    m = min(options.snapshot_particles, sc.N)
-    snap_idx = np.unique(np.linspace(0, sc.N - 1, m).round().astype(int))
-    snap_p = np.empty((snap_steps.size, snap_idx.size, 6))
-    snap_w = np.empty((snap_steps.size, snap_idx.size))
+def _planning_particles(est, ns: int, rng, rule: str) -> tuple[np.ndarray, np.ndarray]:
+    """The planner's particles and renormalised weights (:mod:`sqp_tan.planning_set`)."""
+    if hasattr(est, "planning_set"):
+        ps, ws = est.planning_set(ns, rng, rule)
+    else:                                   # a minimal estimator: its own most likely
+        ps, ws = est.most_likely(ns)
+    ws = np.asarray(ws, dtype=float)
+    return np.asarray(ps, dtype=float), ws / ws.sum()
 
-    rejected = [0]                      # consecutive rejected measurements
-    sd_meas = float(np.sqrt(sc.R))
 
-    def reject(k):
-        """A measurement the filter cannot use: skip it, re-initialise if it repeats."""
-        rejected[0] += 1
-        if options.reinit_after and rejected[0] >= options.reinit_after:
-            m = pf.mean()
-            P = options.reinit_inflation * pf.cov() + options.reinit_prior * np.asarray(sc.P0)
-            pf.initialize(m, 0.5 * (P + P.T))
-            events["filter_reinitialized"] += 1
-            rejected[0] = 0
+def _want_seed(options, l, warm, dyn, ter, ps, ws, noise) -> bool:
+    """Whether this step's solve gets seeded starts (:attr:`ClosedLoopOptions.seeding`)."""
+    if options.seeding == "always" or l == 0 or warm is None:
+        return True
+    if options.seeding == "initial":
         return False
+    return _rms_slope(dyn, ter, ps, ws, noise, warm) < options.flat_slope
 
-    def measure(k):
-        z[k] = float(meas.predict(x_true[k])) + float(truth.measurement_noise[k])
-        if np.isfinite(z[k]) and np.isfinite(options.outlier_sigma):
-            with np.errstate(invalid="ignore", over="ignore"):
-                miss = np.abs(z[k] - meas.predict(pf.particles))
-            miss = miss[np.isfinite(miss)]
-            if miss.size and float(miss.min()) > options.outlier_sigma * sd_meas:
-                events["measurement_outlier"] += 1
-                return reject(k)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", MeasurementWarning)
-                info = pf.update(z[k])
-        except FilterCollapseError:
-            events["filter_collapse_error"] += 1
-            return reject(k)
-        if getattr(info, "mean", None) is not None and getattr(info, "cov", None) is not None:
-            estimate[0] = (np.asarray(info.mean, float), np.asarray(info.cov, float))
-        ess[k] = float(getattr(info, "ess_after", pf.ess))
-        ess_after[k] = float(pf.ess)
-        resampled[k] = bool(getattr(info, "resampled", False))
-        tempering[k] = int(getattr(info, "tempering_stages", 0) or 0)
-        collapse[k] = bool(getattr(info, "collapse_detected", False))
-        events["filter_resampled"] += int(resampled[k])
-        events["filter_tempered"] += int(tempering[k] > 0)
-        events["filter_collapse_detected"] += int(collapse[k])
-        skipped = bool(getattr(info, "skipped", False))
-        events["measurement_skipped"] += int(skipped)
-        if not skipped:
-            rejected[0] = 0
-        measured[k] = not skipped
-        return not skipped
 
-    def record(k):
-        if not np.isfinite(ess[k]):
-            ess[k] = ess_after[k] = float(pf.ess)
-        if estimate[0] is not None:
-            x_est[k], Ps[k] = estimate[0]
-        else:                            # no update at k: the predicted cloud
-            x_est[k], Ps[k] = pf.mean(), pf.cov()
-        estimate[0] = None
-        nees[k] = _nees_horizontal(x_est[k] - x_true[k], Ps[k])
-        hit = np.flatnonzero(snap_steps == k)
-        if hit.size:
-            snap_p[hit[0]] = pf.particles[snap_idx]
-            snap_w[hit[0]] = pf.weights[snap_idx]
-
-    # k = 0: prior cloud, first measurement, J_0
-    ess[:] = np.nan
-    x_true[0] = truth.x0
-    pf.initialize(np.asarray(sc.m0), np.asarray(sc.P0))
-    measure(0)
-    Js[0] = tracker.initialize(pf.particles, pf.weights, measured=bool(measured[0]))
-    record(0)
-
-    prev_plan: np.ndarray | None = None
-    for l in range(T):
-        t_step = time.perf_counter()
-        n = sc.horizon_length(l)
-        if hasattr(pf, "planning_set"):
-            ps, ws = pf.planning_set(Ns, controller_rng, sc.planning_set)
-        else:
-            ps, ws = pf.most_likely(Ns)
-        ws = np.asarray(ws, dtype=float)
-        ws = ws / ws.sum()
-        noise = dyn.sample_noise(controller_rng, (n, Ns))
-        P_l = Ps[l]
-        warm = _shift(prev_plan, n)
-        want_seed = False
-        if seeding_ok:
-            if options.seeding == "always" or l == 0 or warm is None:
-                want_seed = True
-            elif options.seeding == "initial":
-                want_seed = False
-            else:
-                want_seed = _rms_slope(dyn, ter, ps, ws, noise, warm) < options.flat_slope
-        seeded[l] = want_seed
-        events["seeded_solves"] += int(want_seed)
-        req = PlanRequest(step=l, particles=np.asarray(ps, float), weights=ws, noise=noise,
-                          P=P_l, warm_start=warm, seeded=want_seed)
-        try:
-            plan = planner(req)
-        except Exception as exc:  # noqa: BLE001 - a failed solve must not end the run
-            events["scp_exception"] += 1
-            warnings.warn(f"planner {name!r} raised at step {l} ({type(exc).__name__}: {exc}); "
-                          "falling back", SolverWarning, stacklevel=2)
-            plan = Plan(u=np.full((n, 3), np.nan), success=False,
-                        status="exception", message=f"{type(exc).__name__}: {exc}")
-        u_plan = np.asarray(plan.u, dtype=float)
-        finite = u_plan.shape == (n, 3) and bool(np.all(np.isfinite(u_plan)))
-        nit[l] = int(plan.nit)
-        success[l] = bool(plan.success)
-        status[l] = str(plan.status)[:32]
-        message[l] = str(plan.message)[:200]
-        cost[l] = float(plan.cost)
-        for key in ("total_s", "solver_s", "cvxpy_s", "linearize_s"):
-            if key in plan.timings:
-                times[key][l] = float(plan.timings[key])
-        events["scp_not_success"] += int(not plan.success)
-        for key, v in (getattr(plan, "solver_events", None) or {}).items():
-            if key in events:
-                events[key] += int(v)
-        events["scp_nonfinite"] += int(not finite)
-        usable = plan.success or (options.accept_unconverged
-                                  and plan.status in _UNCONVERGED_OK)
-        if usable and finite:
-            used = u_plan
-        else:
-            nominal = None if plan.nominal is None else np.asarray(plan.nominal, float)
-            if warm is not None and np.all(np.isfinite(warm)):
-                used, fallback[l] = warm, 1
-                events["fallback_previous"] += 1
-            elif nominal is not None and nominal.shape == (n, 3) \
-                    and np.all(np.isfinite(nominal)):
-                used, fallback[l] = nominal, 2
-                events["fallback_straight"] += 1
-            else:
-                used, fallback[l] = np.zeros((n, 3)), 3
-                events["fallback_zero"] += 1
-        u = used[0]
-        u_clip = np.clip(u, -u_max, u_max)
-        if np.any(u_clip != u):
-            events["control_clipped"] += 1
-        u_app[l] = u_clip
-        prev_plan = np.vstack([u_clip[None], used[1:]])
-
-        # the world moves, the filter follows
-        x_true[l + 1] = dyn.step(x_true[l], u_clip, noise=truth.process_noise[l])
-        prev_p = np.array(pf.particles, copy=True)
-        prev_w = np.array(pf.weights, copy=True)
-        pf.predict(u_clip)
-        if measure(l + 1):
-            Js[l + 1] = tracker.step(u_clip, prev_p, prev_w, pf.particles, pf.weights)
-        else:
-            Js[l + 1] = tracker.skip_measurement_step(u_clip, prev_p, prev_w)
-        record(l + 1)
-        times["step"][l] = time.perf_counter() - t_step
-
-    return RunResult(
-        policy=name, run_index=int(run_index), scenario_hash=scenario_hash(sc),
-        wall_time=time.perf_counter() - t_run,
-        x_true=x_true, x_est=x_est, P=Ps, J=Js, u=u_app, z=z, measured=measured,
-        ess=ess, ess_after=ess_after,
-        resampled=resampled, tempering_stages=tempering, collapse_detected=collapse,
-        nees=nees, scp_nit=nit, scp_success=success, scp_status=status,
-        scp_message=message, scp_cost=cost,
-        seeded=seeded, fallback=fallback, step_time=times["step"],
-        scp_time=times["total_s"], solver_time=times["solver_s"],
-        cvxpy_time=times["cvxpy_s"], linearize_time=times["linearize_s"],
-        process_noise=np.asarray(truth.process_noise, float),
-        measurement_noise=np.asarray(truth.measurement_noise, float),
-        target=np.asarray(sc.target, float).copy(), snapshot_steps=snap_steps,
-        snapshot_particles=snap_p, snapshot_weights=snap_w, events=events,
-        scenario={**sc.to_dict(), "terrain_source": str(getattr(ter, "source", sc.terrain))},
-    )
-
+def _ask(planner, request, n: int, name: str, events: dict) -> Plan:
+    """The planner's answer; an exception becomes a failed, non-finite plan."""
+    try:
+        return planner(request)
+    except Exception as exc:  # noqa: BLE001 - a failed solve must not end the run
+        events["scp_exception"] += 1
+        warnings.warn(f"planner {name!r} raised at step {request.step} "
+                      f"({type(exc).__name__}: {exc}); falling back", SolverWarning,
+                      stacklevel=3)
+        return Plan(u=np.full((n, 3), np.nan), success=False, status="exception",
+                    message=f"{type(exc).__name__}: {exc}")

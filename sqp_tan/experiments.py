@@ -42,15 +42,10 @@ import numpy as np
 
 from ._io import atomic_write
 from ._validation import positive_int
-from .closed_loop import (
-    ClosedLoopOptions,
-    RunResult,
-    make_planner,
-    policy_names,
-    run_closed_loop,
-    scenario_hash,
-)
+from .closed_loop import ClosedLoopOptions, run_closed_loop, scenario_hash
 from .errors import ParameterError, SqpTanWarning
+from .policies import make_planner, policy_names
+from .run_record import RunResult
 
 log = logging.getLogger(__name__)
 
@@ -178,7 +173,7 @@ def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_ou
     sc : Scenario
         The scenario; ``sc.runs`` runs per policy, root seed ``sc.seed``.
     policies : sequence of str
-        Registered policy names (:func:`~sqp_tan.closed_loop.policy_names`).
+        Registered policy names (:func:`~sqp_tan.policies.policy_names`).
     out : path-like
         Output directory: ``runs/<policy>_<r:04d>.npz`` and ``summary.json``.
     jobs : int
@@ -379,7 +374,7 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
     Parameters
     ----------
     run_files : iterable of path-like
-        Run files written by :meth:`~sqp_tan.closed_loop.RunResult.save` (any
+        Run files written by :meth:`~sqp_tan.run_record.RunResult.save` (any
         policies; all from the same scenario).
     scenario : dict, optional
         Scenario dict to report; default the one stored in the run files, with

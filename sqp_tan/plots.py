@@ -1,6 +1,6 @@
 """Figures of closed-loop runs and campaigns (matplotlib, PNG, paper-readable).
 
-Every function takes data (:class:`~sqp_tan.closed_loop.RunResult` objects or a
+Every function takes data (:class:`~sqp_tan.run_record.RunResult` objects or a
 summary dict from :func:`~sqp_tan.experiments.summarize`), returns the
 :class:`matplotlib.figure.Figure` and saves it when given ``path``. Figures are
 built with the object-oriented API (``matplotlib.figure.Figure``, rendered by

@@ -35,13 +35,15 @@ class PlanRequest:
     step : int
         The receding step ``l``.
     particles : array (Ns, 6)
-        The filter's ``Ns`` most likely particles.
+        The planning set: the filter's ``Ns`` particles chosen by the scenario's
+        ``planning_set`` rule (:mod:`sqp_tan.planning_set`).
     weights : array (Ns,)
         Their weights, renormalised to sum to one.
     noise : array (n, Ns, 6)
         Fixed process-noise samples over the horizon ``n``.
     P : array (6, 6)
-        Covariance of all the filter's particles (``J_l^{-1}`` of the controller).
+        Covariance of the current estimate: all the filter's particles after the
+        update, before resampling (``J_l^{-1}`` of the controller).
     warm_start : array (n, 3) or None
         The previous plan shifted by one step (``None`` at the first step).
     seeded : bool

@@ -14,7 +14,7 @@ __all__ = ["RunResult"]
 
 
 _ARRAY_FIELDS = (
-    "x_true", "x_est", "P", "J", "u", "z", "measured", "ess", "ess_after", "resampled",
+    "x_true", "x_est", "P", "J", "u", "z", "measured", "ess", "ess_final", "resampled",
     "tempering_stages", "collapse_detected", "nees", "scp_nit", "scp_success",
     "scp_status", "scp_message", "scp_cost", "seeded", "fallback", "step_time", "scp_time",
     "solver_time", "cvxpy_time", "linearize_time", "process_noise",
@@ -56,7 +56,7 @@ class RunResult:
     ess : array (T+1,)
         Effective sample size after the measurement update, before any
         resampling (the degeneracy the update caused).
-    ess_after : array (T+1,)
+    ess_final : array (T+1,)
         ESS of the filter's final weights at step k (``N`` after a resampling).
     resampled, collapse_detected : bool array (T+1,)
     tempering_stages : int array (T+1,)
@@ -105,7 +105,7 @@ class RunResult:
     z: np.ndarray
     measured: np.ndarray
     ess: np.ndarray
-    ess_after: np.ndarray
+    ess_final: np.ndarray
     resampled: np.ndarray
     tempering_stages: np.ndarray
     collapse_detected: np.ndarray

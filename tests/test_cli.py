@@ -141,9 +141,9 @@ def test_python_dash_m():
 
 
 def test_planar_terrain_file_pcrb_equals_kalman(tmp_path, capsys):
-    from sqp_tan.closed_loop import RunResult
     from sqp_tan.dynamics import double_integrator_matrices
     from sqp_tan.kalman import kalman_filter
+    from sqp_tan.run_record import RunResult
     from sqp_tan.terrain_io import save_terrain_npz
 
     a, b, h0 = 0.03, -0.02, 300.0

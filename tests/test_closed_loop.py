@@ -5,20 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sqp_tan.closed_loop import (
-    EVENT_NAMES,
-    ClosedLoopOptions,
-    Plan,
-    RunResult,
-    draw_truth,
-    make_planner,
-    policy_names,
-    run_closed_loop,
-    run_streams,
-)
+from sqp_tan.closed_loop import ClosedLoopOptions, draw_truth, run_closed_loop, run_streams
 from sqp_tan.dynamics import double_integrator_matrices
 from sqp_tan.errors import ParameterError, SolverWarning, UnknownNameError
 from sqp_tan.kalman import kalman_filter
+from sqp_tan.loop_parts import EVENT_NAMES
+from sqp_tan.policies import Plan, make_planner, policy_names
+from sqp_tan.run_record import RunResult
 from sqp_tan.scenario import Scenario
 from sqp_tan.terrain import PlanarTerrain, register_terrain
 
@@ -85,7 +78,7 @@ def test_record_shapes_and_roundtrip(tmp_path):
     assert r.x_true.shape == r.x_est.shape == (T + 1, 6)
     assert r.P.shape == r.J.shape == (T + 1, 6, 6)
     assert r.u.shape == (T, 3) and np.all(np.isfinite(r.u))
-    for a in (r.ess, r.ess_after, r.nees, r.z, r.resampled, r.tempering_stages):
+    for a in (r.ess, r.ess_final, r.nees, r.z, r.resampled, r.tempering_stages):
         assert a.shape == (T + 1,)
     for a in (r.scp_nit, r.scp_success, r.scp_status, r.step_time, r.fallback):
         assert a.shape == (T,)

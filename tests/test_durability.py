@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 from sqp_tan import cli
-from sqp_tan.closed_loop import RunResult
 from sqp_tan.errors import SqpTanWarning
 from sqp_tan.experiments import run_campaign, run_file_name
+from sqp_tan.run_record import RunResult
 from sqp_tan.scenario import Scenario
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")

@@ -8,10 +8,10 @@ import os
 import numpy as np
 import pytest
 
-from sqp_tan.closed_loop import RunResult
 from sqp_tan.dynamics import double_integrator_matrices
 from sqp_tan.experiments import run_campaign, run_file_name, run_seed, summarize
 from sqp_tan.kalman import kalman_filter
+from sqp_tan.run_record import RunResult
 from sqp_tan.scenario import Scenario
 from sqp_tan.terrain import PlanarTerrain, register_terrain
 

@@ -21,16 +21,12 @@ import pytest
 import sqp_tan.closed_loop as cl
 import sqp_tan.qp_osqp as qp_osqp
 import sqp_tan.scp as scp
-from sqp_tan.closed_loop import (
-    EVENT_NAMES,
-    ClosedLoopOptions,
-    draw_truth,
-    run_closed_loop,
-    run_streams,
-)
+from sqp_tan.closed_loop import ClosedLoopOptions, draw_truth, run_closed_loop, run_streams
 from sqp_tan.errors import SolverWarning
 from sqp_tan.experiments import run_campaign
+from sqp_tan.loop_parts import EVENT_NAMES
 from sqp_tan.measurement import Altimeter
+from sqp_tan.run_record import RunResult
 from sqp_tan.scenario import Scenario
 from sqp_tan.terrain_io import save_terrain_npz
 
@@ -299,7 +295,7 @@ def test_campaign_survives_faults_and_summary_counts_them(tmp_path, monkeypatch)
     for p in POLICIES:
         ev = summary["policies"][p]["events"]
         assert set(ev) >= set(EVENT_NAMES)
-        runs = [cl.RunResult.load(f) for f in res.run_files[p]]
+        runs = [RunResult.load(f) for f in res.run_files[p]]
         for r in runs:
             assert_survived(r, sc)
         for k in EVENT_NAMES:

@@ -88,7 +88,8 @@ def make_instances(beta: float, seed: int = 0, steps: Sequence[int] = (0, 5, 10,
     list of ParticleOCP
         Each has extra attributes ``name`` and ``step``.
     """
-    from ..closed_loop import SCPPlanner, run_closed_loop
+    from ..closed_loop import run_closed_loop
+    from ..policies import SCPPlanner
     from ..problem import ParticleOCP
     from ..scenario import Scenario
 
