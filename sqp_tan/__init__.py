@@ -32,66 +32,40 @@ The layers, in the order data flows through them:
 ((5, 3), True)
 """
 
-from . import (
-    closed_loop,
-    dem,
-    dynamics,
-    errors,
-    experiments,
-    filter,
-    fisher,
-    kalman,
-    measurement,
-    policies,
-    problem,
-    qp_osqp,
-    resampling,
-    run_record,
-    scenario,
-    scp,
-    subproblem,
-    terrain,
-    terrain_io,
-    trust_region,
-)
-from .closed_loop import ClosedLoopOptions, RunResult, run_closed_loop
-from .dem import GridTerrain
-from .dynamics import (
-    DoubleIntegrator,
-    DragDoubleIntegrator,
-    Dynamics,
-    acceleration_noise_cov,
-    register_dynamics,
-)
-from .errors import (
-    FilterCollapseError,
-    FilterWarning,
-    MeasurementWarning,
-    OffMapError,
-    ParameterError,
-    ShapeError,
-    SolverFailure,
-    SolverWarning,
-    SqpTanError,
-    SqpTanWarning,
-    TerrainError,
-    TerrainFileError,
-    UnknownNameError,
-)
-from .experiments import CampaignResult, run_campaign, summarize
-from .filter import FilterOptions, ParticleFilter, UpdateInfo
-from .fisher import FisherInformation, PCRBTracker, fisher_hessian, fisher_information
-from .kalman import kalman_filter
-from .measurement import Altimeter
-from .problem import FisherCost, ParticleOCP, register_fisher_cost
-from .resampling import effective_sample_size, register_resampler
-from .scenario import Scenario, load_scenario
-from .scp import SCPOptions, SCPResult, TrustRegionOptions, solve_scp, update_radius
-from .terrain import DefaultTerrain, PlanarTerrain, QuadraticTerrain, Terrain
-from .terrain_io import load_terrain, save_terrain_asc, save_terrain_npz
+from ._lazy import lazy_attributes
+from ._version import __version__
 
-__version__ = "0.1.0"
-
+# Every public name is imported on first use (PEP 562 module ``__getattr__``), so that
+# ``import sqp_tan`` and ``sqp-tan --help`` stay fast: CVXPY, Matplotlib, CasADi and
+# Dask are imported only by the modules that need them, when they are first used.
+_MODULES = (
+    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
+    "kalman", "measurement", "plots", "policies", "problem", "qp_osqp", "resampling",
+    "run_record", "scenario", "scp", "subproblem", "terrain", "terrain_io",
+    "trust_region", "analysis", "compare",
+)
+_NAMES = {
+    "closed_loop": ("ClosedLoopOptions", "RunResult", "run_closed_loop"),
+    "dem": ("GridTerrain",),
+    "dynamics": ("DoubleIntegrator", "DragDoubleIntegrator", "Dynamics",
+                 "acceleration_noise_cov", "register_dynamics"),
+    "errors": ("FilterCollapseError", "FilterWarning", "MeasurementWarning", "OffMapError",
+               "ParameterError", "ShapeError", "SolverFailure", "SolverWarning",
+               "SqpTanError", "SqpTanWarning", "TerrainError", "TerrainFileError",
+               "UnknownNameError"),
+    "experiments": ("CampaignResult", "run_campaign", "summarize"),
+    "analysis": ("open_campaign",),
+    "filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
+    "fisher": ("FisherInformation", "PCRBTracker", "fisher_hessian", "fisher_information"),
+    "kalman": ("kalman_filter",),
+    "measurement": ("Altimeter",),
+    "problem": ("FisherCost", "ParticleOCP", "register_fisher_cost"),
+    "resampling": ("effective_sample_size", "register_resampler"),
+    "scenario": ("Scenario", "load_scenario"),
+    "scp": ("SCPOptions", "SCPResult", "TrustRegionOptions", "solve_scp", "update_radius"),
+    "terrain": ("DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "Terrain"),
+    "terrain_io": ("load_terrain", "save_terrain_asc", "save_terrain_npz"),
+}
 __all__ = [
     # models
     "Dynamics", "DoubleIntegrator", "DragDoubleIntegrator", "acceleration_noise_cov",
@@ -108,7 +82,7 @@ __all__ = [
     "SCPResult", "TrustRegionOptions", "update_radius",
     # studies
     "Scenario", "load_scenario", "run_closed_loop", "ClosedLoopOptions", "RunResult",
-    "run_campaign", "CampaignResult", "summarize",
+    "run_campaign", "CampaignResult", "summarize", "open_campaign",
     # errors and warnings
     "SqpTanError", "ParameterError", "ShapeError", "TerrainError", "TerrainFileError",
     "OffMapError", "UnknownNameError", "FilterCollapseError", "SolverFailure",
@@ -116,5 +90,7 @@ __all__ = [
     # modules
     "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
     "kalman", "measurement", "policies", "problem", "qp_osqp", "resampling", "run_record",
-    "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region",
+    "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region", "analysis",
 ]
+
+__getattr__, __dir__ = lazy_attributes(__name__, _NAMES, _MODULES, __all__, globals())

@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
+from ._names import FISHER_MODELS, RAW_SOLVERS
 from ._validation import as_array, covariance, positive, positive_int
 from .dynamics import DYNAMICS, acceleration_noise_cov, dynamics_names
 from .errors import ParameterError, UnknownNameError
 from .problem import FISHER_COSTS
-from .scp import FISHER_MODELS, RAW_SOLVERS
 
 try:  # Python >= 3.11
     import tomllib
@@ -341,6 +341,22 @@ def _choice(name: str, value, allowed) -> None:
 _QP_ONLY = ("osqp", "osqp-raw")
 
 
+#: solvers installed with the package (core dependencies) -> the module CVXPY imports
+_BUNDLED_SOLVERS = {"osqp": "osqp", "clarabel": "clarabel"}
+
+
+def _bundled_solver_present(solver: str) -> bool:
+    """Whether ``solver`` is a core-dependency solver whose module is installed.
+
+    Checked without importing CVXPY (which takes seconds), so that building a
+    scenario, and ``sqp-tan --help``, stay fast.
+    """
+    import importlib.util
+
+    module = _BUNDLED_SOLVERS.get(solver)
+    return module is not None and importlib.util.find_spec(module) is not None
+
+
 def _check_solver(solver: str, fisher_model: str) -> None:
     """Refuse, at construction, a solver the SCP would refuse at every step.
 
@@ -348,7 +364,7 @@ def _check_solver(solver: str, fisher_model: str) -> None:
     every planner call raise inside a campaign, and every run would silently fly
     on fallbacks.
     """
-    if solver not in RAW_SOLVERS:
+    if solver not in RAW_SOLVERS and not _bundled_solver_present(solver):
         import cvxpy as cp
 
         installed = [n.lower() for n in cp.installed_solvers()]

@@ -62,6 +62,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
+from ._names import FISHER_MODELS
 from ._validation import positive, positive_int
 from .errors import ParameterError, SolverFailure, SolverWarning, UnknownNameError
 from .subproblem import (
@@ -99,9 +100,6 @@ __all__ = [
     "ConvexModel",
     "get_subproblem",
 ]
-
-#: SCP models of the Fisher term
-FISHER_MODELS = ("linear", "gauss-newton", "hessian", "exact", "bfgs", "inv-pos")
 
 #: solver name -> default options passed to CVXPY (any installed CVXPY solver works too)
 SOLVERS: dict[str, dict[str, Any]] = {

@@ -23,13 +23,11 @@ import cvxpy as cp
 import numpy as np
 import scipy.linalg
 
+from ._names import RAW_SOLVERS
 from .errors import ParameterError
 
 __all__ = ["ConvexSubproblem", "ConvexModel", "get_subproblem", "reset_solver_state",
            "RAW_SOLVERS"]
-
-#: solvers that bypass CVXPY (see :mod:`sqp_tan.qp_osqp`); QP models only
-RAW_SOLVERS = ("osqp-raw",)
 
 
 class ConvexSubproblem:

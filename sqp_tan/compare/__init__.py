@@ -35,25 +35,19 @@ on exactly the same problems.
 """
 
 
-from .casadi_model import CasadiProblem, CasadiUnavailable, build_casadi_problem
-from .cli import add_compare_parser, compare_command, main
-from .instances import load_instances, make_instances, save_instances, small_instance
-from .methods import (
-    METHODS,
-    Method,
-    MethodResult,
-    default_methods,
-    method_names,
-    register_method,
-)
-from .runner import (
-    markdown_table,
-    pivot_markdown,
-    read_rows,
-    run_comparison,
-    summarize_goals,
-    write_outputs,
-)
+from .._lazy import lazy_attributes
+
+# names load on first use, so that ``sqp-tan --help`` does not import CVXPY or CasADi
+_NAMES = {
+    "casadi_model": ("CasadiProblem", "CasadiUnavailable", "build_casadi_problem"),
+    "cli": ("add_compare_parser", "compare_command", "main"),
+    "instances": ("load_instances", "make_instances", "save_instances", "small_instance"),
+    "methods": ("METHODS", "Method", "MethodResult", "default_methods", "method_names",
+                "register_method"),
+    "runner": ("markdown_table", "pivot_markdown", "read_rows", "run_comparison",
+               "summarize_goals", "write_outputs"),
+}
+_MODULES = ("casadi_model", "cli", "instances", "methods", "runner")
 
 __all__ = [
     "MethodResult",
@@ -79,3 +73,5 @@ __all__ = [
     "compare_command",
     "main",
 ]
+
+__getattr__, __dir__ = lazy_attributes(__name__, _NAMES, _MODULES, __all__, globals())

@@ -8,9 +8,6 @@ import sys
 import time
 
 from ..errors import ParameterError, UnknownNameError
-from .instances import load_instances, make_instances, save_instances, small_instance
-from .methods import METHODS, _get_method
-from .runner import machine_info, markdown_table, run_comparison
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -49,7 +46,7 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--save-instances", default=None,
                    help="save the instances to this .npz (default <out>/instances.npz)")
     p.add_argument("--out", default="benchmarks/results/compare", help="output directory")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def add_compare_parser(subparsers) -> argparse.ArgumentParser:
@@ -64,6 +61,11 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
 
 def compare_command(args) -> int:
     """Run the comparison described by parsed ``args``; returns an exit code."""
+    # imported here, not at the top: ``sqp-tan --help`` must not import CVXPY
+    from .instances import load_instances, make_instances, save_instances, small_instance
+    from .methods import METHODS, _get_method
+    from .runner import machine_info, markdown_table, run_comparison
+
     if args.list_methods:
         for name, m in METHODS.items():
             print(f"{name:<32s} {m.description}")
@@ -90,7 +92,7 @@ def compare_command(args) -> int:
             save_instances(save, instances)
         t_inst = time.perf_counter() - t0
         rows = run_comparison(instances, methods=args.methods, repeats=args.repeats,
-                              out_dir=args.out, progress=not args.quiet)
+                              out_dir=args.out, progress=False if args.quiet else None)
     except (ParameterError, UnknownNameError) as exc:
         print(f"compare: {exc}", file=sys.stderr)
         return 2
