@@ -28,8 +28,9 @@ campaigns, over a Dask cluster through joblib's ``dask`` backend
 from __future__ import annotations
 
 import json
+import logging
 import math
-import sys
+import os
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ._io import atomic_write
+from ._progress import advance, progress_bar
 from ._validation import positive_int
 from .closed_loop import (
     ClosedLoopOptions,
@@ -62,6 +64,8 @@ __all__ = [
 ]
 
 DEFAULT_POLICIES = ("fisher", "straight")
+
+logger = logging.getLogger(__name__)
 
 
 def run_file_name(policy: str, r: int) -> str:
@@ -121,16 +125,21 @@ def _is_finished(path: Path, h: str, policy: str, r: int) -> bool:
     return run.scenario_hash == h and run.policy == policy and run.run_index == r
 
 
-def _progress(total: int, enabled):
-    if enabled is None:
-        enabled = sys.stderr.isatty()
-    if not enabled or total == 0:
+def _local_cluster(distributed, address):
+    """A process ``LocalCluster`` for ``address = "local"`` or ``"local:N"``, else ``None``."""
+    if not isinstance(address, str) or address.split(":")[0] != "local":
         return None
+    n_text = address[len("local:"):] if address.startswith("local:") else ""
     try:
-        from tqdm.auto import tqdm
-    except ImportError:  # pragma: no cover - tqdm is optional
-        return None
-    return tqdm(total=total, desc="runs", unit="run", file=sys.stderr, leave=False)
+        n = int(n_text) if n_text else (os.cpu_count() or 1)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ParameterError(f"dask_address {address!r}: expected 'local' or 'local:N' with "
+                             "N >= 1 worker processes")
+    logger.info("starting a Dask LocalCluster of %d worker process(es)", n)
+    return distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                    dashboard_address=None)
 
 
 def _results(tasks: list, jobs: int, dask_address):
@@ -147,14 +156,20 @@ def _results(tasks: list, jobs: int, dask_address):
             ) from exc
         from joblib import parallel_config
 
+        cluster = _local_cluster(distributed, dask_address)
         own = not isinstance(dask_address, distributed.Client)
-        client = distributed.Client(dask_address) if own else dask_address
         try:
-            with parallel_config(backend="dask"):
-                yield from Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
+            client = (dask_address if not own else
+                      distributed.Client(cluster if cluster is not None else dask_address))
+            try:
+                with parallel_config(backend="dask"):
+                    yield from Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
+            finally:
+                if own:
+                    client.close()
         finally:
-            if own:
-                client.close()
+            if cluster is not None:
+                cluster.close()
         return
     if jobs == 1 or len(calls) <= 1:
         for c in calls:
@@ -180,7 +195,10 @@ def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_ou
     jobs : int
         Local parallel processes (joblib; ``-1``: all cores; ``1``: in-process).
     dask_address : str or distributed.Client, optional
-        Run on this Dask cluster instead (joblib's dask backend).
+        Run on this Dask cluster instead (joblib's dask backend): a scheduler
+        address (``"tcp://host:8786"``), a ``Client``, or ``"local"`` /
+        ``"local:N"`` to start (and close afterwards) a ``LocalCluster`` of N
+        single-threaded worker processes (default: one per core).
     resume : bool
         Keep finished run files of the same scenario (default); ``False``
         recomputes every run.
@@ -223,14 +241,16 @@ def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_ou
             todo.append((sc, p, r, options))
     # interleave policies so that a partial campaign has both halves of many pairs
     todo.sort(key=lambda t: (t[2], policies.index(t[1])))
-    bar = _progress(len(todo), progress)
+    bar = progress_bar(len(todo), progress)
+    if todo:
+        logger.info("%d run(s) to compute, %d reused, in %s", len(todo), reused, runs_dir)
     computed = 0
     try:
         for res in _results(todo, jobs, dask_address):
             res.save(runs_dir / run_file_name(res.policy, res.run_index))
             computed += 1
-            if bar is not None:
-                bar.update(1)
+            advance(bar)
+            logger.debug("run %s %d written", res.policy, res.run_index)
     finally:
         if bar is not None:
             bar.close()

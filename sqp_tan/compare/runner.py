@@ -5,16 +5,19 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import os
 import platform
-import sys
 from collections.abc import Sequence
 
 import numpy as np
 
+from .._progress import advance, progress_bar
 from ..errors import ParameterError
 from .casadi_model import CasadiUnavailable, _casadi
 from .methods import _get_method, default_methods
+
+logger = logging.getLogger(__name__)
 
 
 # ----------------------------------------------------------------------------- running
@@ -47,7 +50,7 @@ def _casadi_available() -> bool:
 
 
 def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
-                   progress: bool = True, slow_s: float = 10.0) -> list[dict]:
+                   progress=None, slow_s: float = 10.0) -> list[dict]:
     """Run every method on every instance; one row dict per (instance, method).
 
     Parameters
@@ -62,8 +65,10 @@ def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
         (``first_call_s``, which includes CVXPY's compilation of a new shape).
     out_dir : path, optional
         Write the outputs there (:func:`write_outputs`).
-    progress : bool
-        Print one line per row to stderr.
+    progress : bool or None
+        Show a progress bar (tqdm, stderr) over the (instance, method) pairs;
+        ``None``: only when stderr is a terminal. Each row is also logged (logger
+        ``sqp_tan.compare.runner``, level INFO; ``sqp-tan -v compare`` shows it).
     slow_s : float
         A method whose warm-up call took longer than this is not repeated: that call
         is its only timing (``repeats = 1`` in the row).
@@ -81,9 +86,22 @@ def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
     names = _order(list(methods) if methods is not None else default_methods())
     have_casadi = _casadi_available()
     if not have_casadi and any(_get_method(m).optional == "casadi" for m in names):
-        print("compare: CasADi is not installed; skipping the IPOPT methods "
-              "(pip install .[compare])", file=sys.stderr)
+        logger.warning("compare: CasADi is not installed; skipping the IPOPT methods "
+                       "(pip install .[compare])")
     rows: list[dict] = []
+    bar = progress_bar(len(instances) * len(names), progress, desc="compare", unit="solve")
+    try:
+        _compare_all(instances, names, repeats, slow_s, have_casadi, rows, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    if out_dir is not None:
+        write_outputs(rows, out_dir)
+    return rows
+
+
+def _compare_all(instances, names, repeats, slow_s, have_casadi, rows, bar) -> None:
+    """The loop of :func:`run_comparison`: fills ``rows``."""
     for i, ocp in enumerate(instances):
         iname = _instance_name(ocp, i)
         context = {"u0": ocp.straight_guidance(), "answers": {}}
@@ -116,8 +134,8 @@ def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
                            repeats=0,
                            message=skip, cost_spread=np.nan)
                 inst_rows.append(row)
-                if progress:
-                    print(f"{iname:>18s} {name:<30s} {skip}", file=sys.stderr)
+                logger.info("%18s %-30s %s", iname, name, skip)
+                advance(bar)
                 continue
             times = np.array([r.time_s for r in results])
             costs = np.array([r.cost for r in results])
@@ -130,10 +148,10 @@ def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
                        success=bool(res.success), message=res.message, repeats=reps,
                        cost_spread=float(np.ptp(costs)) / max(abs(float(res.cost)), 1e-300))
             inst_rows.append(row)
-            if progress:
-                print(f"{iname:>18s} {name:<30s} cost {res.cost:.10g}  "
-                      f"{row['time_s'] * 1e3:8.1f} ms  nit {res.nit:4d}  "
-                      f"{'ok' if res.success else 'FAIL'} {res.message}", file=sys.stderr)
+            logger.info("%18s %-30s cost %.10g  %8.1f ms  nit %4d  %s %s", iname, name,
+                        res.cost, row["time_s"] * 1e3, res.nit,
+                        "ok" if res.success else "FAIL", res.message)
+            advance(bar)
         finite = [r["cost"] for r in inst_rows if np.isfinite(r["cost"])]
         best = min(finite) if finite else np.nan
         for r in inst_rows:
@@ -142,9 +160,6 @@ def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
             r["rel_gap"] = ((r["cost"] - best) / abs(best) if np.isfinite(r["cost"])
                             else np.nan)
         rows.extend(inst_rows)
-    if out_dir is not None:
-        write_outputs(rows, out_dir)
-    return rows
 
 
 # ----------------------------------------------------------------------------- reporting
