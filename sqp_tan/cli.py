@@ -18,6 +18,7 @@ the same command again to resume).
 from __future__ import annotations
 
 import argparse
+import logging
 import shutil
 import sys
 import time
@@ -28,6 +29,22 @@ from .errors import SqpTanError
 __all__ = ["main", "build_parser"]
 
 _PROG = "sqp-tan"
+
+
+_EXIT_CODES = """exit codes:
+  0    success
+  1    a failure during the work (message on stderr)
+  2    bad input: a usage error or an unusable option or file (message on stderr)
+  130  interrupted (Ctrl-C): finished runs are kept; rerun the command to resume"""
+
+_RUN_FILES = """files written in OUT:
+  summary.json          the campaign summary (RMSE, PCRB, NEES, SCP statistics, events)
+  runs/<policy>_<r>.npz one record per run (states, estimates, controls, SCP and
+                        filter diagnostics); sqp_tan.open_campaign(OUT) reads them all
+  trajectories.png      paths and particle clouds over the terrain (unless --no-plots)
+  rmse.png              RMSE of x1 and x2 against time, with the PCRB
+  scp.png               SCP iterations and solve time per step
+  nees.png              filter consistency (NEES)"""
 
 
 class _InputError(Exception):
@@ -102,6 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--verbose", "-v", action="count", default=0,
+                        help="more messages on stderr (-v progress, -vv debug)")
+    parser.epilog = _EXIT_CODES
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     run = sub.add_parser(
@@ -111,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "OUT/runs/<policy>_<r>.npz; an interrupted campaign resumes where it "
                     "stopped. Options left unset take their value from --config, else from "
                     "the embedded default scenario (shown in brackets).",
+        epilog=_RUN_FILES + "\n\n" + _EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     g = run.add_argument_group("campaign")
     g.add_argument("--policy", choices=("fisher", "straight", "both"), default="both",
@@ -161,8 +183,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--jobs", type=_jobs, default=1, metavar="J",
                    help="parallel local processes (joblib), -1 = all cores [1]")
     e.add_argument("--dask", metavar="ADDRESS",
-                   help="run on the Dask scheduler at ADDRESS (e.g. tcp://host:8786; needs "
-                        "the dask extra) instead of local processes")
+                   help="run on the Dask scheduler at ADDRESS (e.g. tcp://host:8786), or "
+                        "'local' / 'local:N' to start a local cluster of N worker processes "
+                        "(default: one per core); needs the dask extra")
     e.add_argument("--out", default="sqp_tan_out", metavar="DIR",
                    help="output directory [./sqp_tan_out]")
     rg = e.add_mutually_exclusive_group()
@@ -175,11 +198,28 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not write the PNG figures")
     e.add_argument("--quiet", "-q", action="store_true",
                    help="no progress bar and no table, only errors")
+    _verbose(run)
     run.set_defaults(func=_cmd_run)
-    from .compare import add_compare_parser
+    from .compare.cli import add_compare_parser
 
-    add_compare_parser(sub)
+    _verbose(add_compare_parser(sub))
+    exp = sub.add_parser(
+        "export", help="write a campaign as one netCDF file (needs the analysis extra)",
+        description="Read the run files of a campaign (OUT/runs/*.npz) into one "
+                    "xarray Dataset (sqp_tan.open_campaign) and write it as netCDF.",
+        epilog=_EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    exp.add_argument("out", metavar="OUT", help="output directory of a campaign")
+    exp.add_argument("--netcdf", required=True, metavar="FILE",
+                     help="netCDF file to write (e.g. campaign.nc)")
+    _verbose(exp)
+    exp.set_defaults(func=_cmd_export)
     return parser
+
+
+def _verbose(p: argparse.ArgumentParser) -> None:
+    """``-v`` also after the subcommand (``sqp-tan run -v``)."""
+    p.add_argument("--verbose", "-v", action="count", default=argparse.SUPPRESS,
+                   help="more messages on stderr (-v progress, -vv debug)")
 
 
 # ----------------------------------------------------------------------------- run
@@ -284,6 +324,21 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_export(args) -> int:
+    from .analysis import open_campaign, write_netcdf
+
+    try:
+        ds = open_campaign(args.out)
+    except ImportError as exc:
+        raise _InputError(str(exc)) from exc
+    except SqpTanError as exc:
+        raise _InputError(str(exc)) from exc
+    path = write_netcdf(ds, args.netcdf)
+    logging.getLogger("sqp_tan").info("wrote %s (%s)", path, ", ".join(
+        f"{d} {n}" for d, n in ds.sizes.items()))
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of ``sqp-tan``; returns the exit code.
 
@@ -302,6 +357,9 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
+    from ._progress import configure_logging
+
+    configure_logging(args.verbose, quiet=getattr(args, "quiet", False))
     try:
         return int(args.func(args))
     except _InputError as exc:
