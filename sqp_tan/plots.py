@@ -2,7 +2,9 @@
 
 Every function takes data (:class:`~sqp_tan.closed_loop.RunResult` objects or a
 summary dict from :func:`~sqp_tan.experiments.summarize`), returns the
-:class:`matplotlib.figure.Figure` and saves it when given ``path``. Figures are
+:class:`matplotlib.figure.Figure` and saves it when given ``path``. Given
+``ax=`` (an Axes, or one Axes per panel), it draws into the caller's own
+figure instead, and returns that figure. Figures are
 built with the object-oriented API (``matplotlib.figure.Figure``, rendered by
 the Agg canvas), so no pyplot state or interactive backend is touched.
 
@@ -24,6 +26,8 @@ import numpy as np
 from matplotlib.colors import LightSource, Normalize
 from matplotlib.figure import Figure
 
+from .errors import ParameterError
+
 __all__ = [
     "plot_trajectories",
     "plot_rmse",
@@ -42,8 +46,23 @@ def _color(policy: str, i: int) -> str:
     return POLICY_COLORS.get(policy, f"C{(i + 2) % 10}")
 
 
-def _finish(fig: Figure, path) -> Figure:
+def _axes(ax, n: int, figsize, what: str, **subplots) -> tuple:
+    """``(figure, [n axes])``: a new figure, or the user's ``ax`` (one or ``n`` Axes)."""
+    if ax is None:
+        fig = Figure(figsize=figsize, layout="constrained")
+        axes = fig.subplots(1, n, squeeze=False, **subplots)[0]
+        return fig, list(axes)
+    axes = list(np.ravel(np.asarray(ax, dtype=object)))
+    if len(axes) != n or not all(hasattr(a, "plot") for a in axes):
+        raise ParameterError(f"{what} draws {n} panel(s): ax must be "
+                             f"{'one Axes' if n == 1 else f'{n} Axes'}; got {ax!r}")
+    return axes[0].figure, axes
+
+
+def _finish(fig, path):
     if path is not None:
+        while not isinstance(fig, Figure):  # a SubFigure: save the figure it is in
+            fig = fig.figure
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=_DPI, bbox_inches="tight")
@@ -75,7 +94,7 @@ def _bbox(runs: Sequence, terrain, margin: float = 0.08):
 
 
 def plot_trajectories(runs: Mapping, terrain, path=None, *, resolution: int = 300,
-                      title: str | None = None) -> Figure:
+                      title: str | None = None, ax=None) -> Figure:
     """Terrain with true and estimated paths and particle clouds, one panel per policy.
 
     Parameters
@@ -90,10 +109,14 @@ def plot_trajectories(runs: Mapping, terrain, path=None, *, resolution: int = 30
         Grid points per axis of the hillshade.
     title : str, optional
         Figure title.
+    ax : matplotlib.axes.Axes or sequence of Axes, optional
+        Draw into these axes (one per policy) instead of a new figure, e.g. to put the
+        plot into a panel of one's own figure.
 
     Returns
     -------
     matplotlib.figure.Figure
+        The figure drawn into (the one holding ``ax`` when given).
     """
     names = list(runs)
     if not names:
@@ -113,34 +136,34 @@ def plot_trajectories(runs: Mapping, terrain, path=None, *, resolution: int = 30
     cmap = colormaps["gist_earth"]
     rgb = ls.shade(Z, cmap=cmap, norm=norm, blend_mode="soft", vert_exag=1.0, dx=dx, dy=dx)
 
-    fig = Figure(figsize=(5.2 * len(names) + 0.8, 5.0), layout="constrained")
-    axes = fig.subplots(1, len(names), squeeze=False, sharex=True, sharey=True)[0]
+    fig, axes = _axes(ax, len(names), (5.2 * len(names) + 0.8, 5.0), "plot_trajectories",
+                      sharex=True, sharey=True)
     km = 1e-3
-    for ax, name, r in zip(axes, names, rs, strict=True):
-        ax.imshow(rgb, origin="lower", extent=(x0 * km, x1 * km, y0 * km, y1 * km),
+    for a, name, r in zip(axes, names, rs, strict=True):
+        a.imshow(rgb, origin="lower", extent=(x0 * km, x1 * km, y0 * km, y1 * km),
                   aspect="equal", interpolation="bilinear")
         for j, k in enumerate(r.snapshot_steps):
             p = r.snapshot_particles[j]
-            ax.scatter(p[:, 0] * km, p[:, 1] * km, s=3, c="tab:red", alpha=0.35,
+            a.scatter(p[:, 0] * km, p[:, 1] * km, s=3, c="tab:red", alpha=0.35,
                        linewidths=0, label="particles" if j == 0 else None, rasterized=True)
-            ax.annotate(f"k={int(k)}", (r.x_true[k, 0] * km, r.x_true[k, 1] * km),
+            a.annotate(f"k={int(k)}", (r.x_true[k, 0] * km, r.x_true[k, 1] * km),
                         textcoords="offset points", xytext=(4, 6), fontsize=7)
-        ax.plot(r.x_true[:, 0] * km, r.x_true[:, 1] * km, "k.-", lw=1.5, ms=4,
+        a.plot(r.x_true[:, 0] * km, r.x_true[:, 1] * km, "k.-", lw=1.5, ms=4,
                 label="true path")
-        ax.plot(r.x_est[:, 0] * km, r.x_est[:, 1] * km, "--", color="tab:cyan", lw=1.3,
+        a.plot(r.x_est[:, 0] * km, r.x_est[:, 1] * km, "--", color="tab:cyan", lw=1.3,
                 label="estimate")
-        ax.plot(*(r.x_true[0, :2] * km), "ko", ms=6, mfc="white", label="start")
-        ax.plot(*(r.target[:2] * km), "k*", ms=12, mfc="gold", label="target")
-        ax.set_xlim(x0 * km, x1 * km)
-        ax.set_ylim(y0 * km, y1 * km)
-        ax.set_title(f"{name} (run {r.run_index})")
-        ax.set_xlabel("$x_1$ (km)")
+        a.plot(*(r.x_true[0, :2] * km), "ko", ms=6, mfc="white", label="start")
+        a.plot(*(r.target[:2] * km), "k*", ms=12, mfc="gold", label="target")
+        a.set_xlim(x0 * km, x1 * km)
+        a.set_ylim(y0 * km, y1 * km)
+        a.set_title(f"{name} (run {r.run_index})")
+        a.set_xlabel("$x_1$ (km)")
     axes[0].set_ylabel("$x_2$ (km)")
     axes[-1].legend(loc="best", fontsize=7, framealpha=0.8)
     from matplotlib.cm import ScalarMappable
 
     sm = ScalarMappable(norm=norm, cmap=cmap)
-    fig.colorbar(sm, ax=list(axes), shrink=0.8, label="terrain height (m)")
+    fig.colorbar(sm, ax=axes, shrink=0.8, label="terrain height (m)")
     if title:
         fig.suptitle(title)
     return _finish(fig, path)
@@ -151,7 +174,7 @@ def _time_axis(summary: Mapping, n: int) -> np.ndarray:
     return np.arange(n) * dt
 
 
-def plot_rmse(summary: Mapping, path=None, *, log: bool = True) -> Figure:
+def plot_rmse(summary: Mapping, path=None, *, log: bool = True, ax=None) -> Figure:
     """RMSE of ``x1`` and ``x2`` over runs against time, each policy with its PCRB.
 
     Parameters
@@ -162,33 +185,36 @@ def plot_rmse(summary: Mapping, path=None, *, log: bool = True) -> Figure:
         Save the figure there (PNG).
     log : bool
         Logarithmic error axis.
+    ax : matplotlib.axes.Axes or sequence of Axes, optional
+        Draw into these axes (two: x1 and x2) instead of a new figure, e.g. to put the
+        plot into a panel of one's own figure.
 
     Returns
     -------
     matplotlib.figure.Figure
+        The figure drawn into (the one holding ``ax`` when given).
     """
     pols = summary["policies"]
-    fig = Figure(figsize=(10, 4), layout="constrained")
-    axes = fig.subplots(1, 2, sharey=True)
-    for ax, coord in zip(axes, ("x1", "x2"), strict=True):
+    fig, axes = _axes(ax, 2, (10, 4), "plot_rmse", sharey=True)
+    for a, coord in zip(axes, ("x1", "x2"), strict=True):
         for i, (name, p) in enumerate(pols.items()):
             rm = np.asarray(p["rmse"][coord], dtype=float)
             pc = np.asarray(p["pcrb_std"][coord], dtype=float)
             t = _time_axis(summary, rm.size)
             c = _color(name, i)
-            ax.plot(t, rm, "-o", color=c, ms=3, label=f"{name} RMSE ({p['runs']} runs)")
-            ax.plot(t, pc, "--", color=c, label=f"{name} PCRB")
-        ax.set_title(f"${coord[0]}_{coord[1]}$")
-        ax.set_xlabel("time (s)")
+            a.plot(t, rm, "-o", color=c, ms=3, label=f"{name} RMSE ({p['runs']} runs)")
+            a.plot(t, pc, "--", color=c, label=f"{name} PCRB")
+        a.set_title(f"${coord[0]}_{coord[1]}$")
+        a.set_xlabel("time (s)")
         if log:
-            ax.set_yscale("log")
-        ax.grid(True, which="both", alpha=0.3)
+            a.set_yscale("log")
+        a.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("error (m)")
     axes[1].legend(fontsize=8)
     return _finish(fig, path)
 
 
-def plot_scp(runs: Mapping, path=None) -> Figure:
+def plot_scp(runs: Mapping, path=None, *, ax=None) -> Figure:
     """Per-step SCP iterations and solve time (median over runs, min-max band).
 
     Parameters
@@ -197,13 +223,16 @@ def plot_scp(runs: Mapping, path=None) -> Figure:
         ``policy -> list of RunResult``.
     path : path-like, optional
         Save the figure there (PNG).
+    ax : matplotlib.axes.Axes or sequence of Axes, optional
+        Draw into these axes (two: iterations and solve time) instead of a new
+        figure, e.g. to put the plot into a panel of one's own figure.
 
     Returns
     -------
     matplotlib.figure.Figure
+        The figure drawn into (the one holding ``ax`` when given).
     """
-    fig = Figure(figsize=(10, 3.8), layout="constrained")
-    ax_it, ax_t = fig.subplots(1, 2, sharex=True)
+    fig, (ax_it, ax_t) = _axes(ax, 2, (10, 3.8), "plot_scp", sharex=True)
     for i, (name, rs) in enumerate(runs.items()):
         if not rs:
             continue
@@ -212,20 +241,20 @@ def plot_scp(runs: Mapping, path=None) -> Figure:
         tt = np.stack([np.where(np.isfinite(r.scp_time), r.scp_time, r.step_time)
                        for r in rs])
         k = np.arange(it.shape[1])
-        for ax, a in ((ax_it, it), (ax_t, tt)):
-            ax.plot(k, np.median(a, axis=0), "-o", ms=3, color=c, label=name)
-            ax.fill_between(k, a.min(axis=0), a.max(axis=0), color=c, alpha=0.2, lw=0)
+        for panel, a in ((ax_it, it), (ax_t, tt)):
+            panel.plot(k, np.median(a, axis=0), "-o", ms=3, color=c, label=name)
+            panel.fill_between(k, a.min(axis=0), a.max(axis=0), color=c, alpha=0.2, lw=0)
     ax_it.set_ylabel("SCP iterations")
     ax_t.set_ylabel("solve time (s)")
-    for ax in (ax_it, ax_t):
-        ax.set_xlabel("receding step $l$")
-        ax.grid(True, alpha=0.3)
+    for panel in (ax_it, ax_t):
+        panel.set_xlabel("receding step $l$")
+        panel.grid(True, alpha=0.3)
     ax_t.set_yscale("log")
     ax_it.legend(fontsize=8)
     return _finish(fig, path)
 
 
-def plot_nees(summary: Mapping, path=None) -> Figure:
+def plot_nees(summary: Mapping, path=None, *, ax=None) -> Figure:
     """Horizontal NEES (normalised by the dimension) against time, per policy.
 
     Parameters
@@ -234,13 +263,16 @@ def plot_nees(summary: Mapping, path=None) -> Figure:
         A campaign summary.
     path : path-like, optional
         Save the figure there (PNG).
+    ax : matplotlib.axes.Axes or sequence of Axes, optional
+        Draw into these axes (one) instead of a new figure, e.g. to put the
+        plot into a panel of one's own figure.
 
     Returns
     -------
     matplotlib.figure.Figure
+        The figure drawn into (the one holding ``ax`` when given).
     """
-    fig = Figure(figsize=(5.5, 3.8), layout="constrained")
-    ax = fig.subplots()
+    fig, (ax,) = _axes(ax, 1, (5.5, 3.8), "plot_nees")
     for i, (name, p) in enumerate(summary["policies"].items()):
         m = np.array([np.nan if v is None else v for v in p["nees"]["mean"]], dtype=float)
         ax.plot(_time_axis(summary, m.size), m, "-o", ms=3, color=_color(name, i),
