@@ -34,7 +34,7 @@ DOCS = ROOT / "docs"
 TUTORIALS = sorted((DOCS / "tutorials").glob("*.md"))
 
 # Modules a tutorial needs beyond the core package (skipped, with the reason, without them).
-REQUIRES = {"03_solver_comparison": ("sqp_tan.compare",)}
+REQUIRES = {"03_solver_comparison": ("sqp_tan.compare",), "06_campaign_analysis": ("xarray",)}
 
 _FENCE = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.MULTILINE | re.DOTALL)
 
