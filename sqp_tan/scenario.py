@@ -290,11 +290,36 @@ class Scenario:
         return out
 
     def to_toml(self, path=None) -> str:
-        """TOML text of this scenario; written to ``path`` when given."""
+        """TOML text of this scenario; written to ``path`` when given.
+
+        The file holds the parameters a user sets, so that editing one means what
+        it says: ``Q`` is written only when it is not the one derived from
+        ``sigma_a`` (so editing ``sigma_a`` changes the process noise). ``start``
+        and ``target_xy``, when set, override ``m0[0:2]`` and ``target[0:2]``
+        in the file as in the scenario. A terrain file is
+        written relative to ``path``'s folder (absolute without ``path``), as
+        :func:`load_scenario` reads it. Loading the file gives back an equal
+        scenario.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Write the text there.
+
+        Returns
+        -------
+        str
+            The TOML text.
+        """
         lines = ["# sqp_tan scenario (SI units)"]
+        skip = set()
+        if np.array_equal(self.Q, acceleration_noise_cov(self.dt, self.sigma_a, "discrete")):
+            skip.add("Q")
         for key, v in self.to_dict().items():
-            if v is None:
+            if v is None or key in skip:
                 continue
+            if key == "terrain":
+                v = _terrain_for_toml(v, path)
             lines.append(f"{key} = {_toml_value(v)}")
         text = "\n".join(lines) + "\n"
         if path is not None:
@@ -404,6 +429,34 @@ _FIELDS = {f.name for f in dataclasses.fields(Scenario)}
 _FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy")
 
 
+def _terrain_for_toml(terrain: str, path) -> str:
+    """``terrain`` as a TOML at ``path`` should name it (see :func:`load_scenario`)."""
+    from . import terrain_io  # noqa: F401 - registers the file-based named maps
+    from .terrain import terrain_names
+
+    if terrain in terrain_names():
+        return terrain
+    full = os.path.abspath(os.path.expanduser(terrain))
+    if path is None:
+        return full
+    return os.path.relpath(full, os.path.dirname(os.path.abspath(os.fspath(path))))
+
+
+def _resolve_relative_paths(data: dict, folder: Path) -> None:
+    """Make a relative terrain file in a TOML relative to the TOML's folder (in place).
+
+    A registered map name (``"default"``, ``"jacksboro"``, ...) is left as it is.
+    """
+    from . import terrain_io  # noqa: F401 - registers the file-based named maps
+    from .terrain import terrain_names
+
+    ter = data.get("terrain")
+    if isinstance(ter, str) and ter not in terrain_names():
+        tp = Path(ter).expanduser()
+        if not tp.is_absolute():
+            data["terrain"] = str(folder / tp)
+
+
 def load_scenario(path=None, **overrides) -> Scenario:
     """Read a TOML scenario; keyword arguments override its values.
 
@@ -415,6 +468,13 @@ def load_scenario(path=None, **overrides) -> Scenario:
     **overrides
         Field values that win over the file (``None`` values are ignored, so a
         command line can pass its unset options through).
+
+    Notes
+    -----
+    A relative terrain file named in the TOML (``terrain = "maps/hills.npz"``)
+    is found relative to the TOML file's folder, not to the current directory,
+    so a scenario and its map can be moved together. A ``terrain`` override is
+    used as given (relative to the current directory).
 
     Returns
     -------
@@ -438,6 +498,7 @@ def load_scenario(path=None, **overrides) -> Scenario:
             raise ParameterError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from exc
         except OSError as exc:
             raise ParameterError(f"scenario file {str(p)!r} cannot be read: {exc}") from exc
+        _resolve_relative_paths(data, p.parent)
     data.update({k: v for k, v in overrides.items() if v is not None})
     unknown = sorted(set(data) - _FIELDS)
     if unknown:
