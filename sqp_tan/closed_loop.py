@@ -268,7 +268,16 @@ def run_streams(seed) -> tuple[np.random.Generator, np.random.Generator, np.rand
     ``SeedSequence(sc.seed).spawn(K)[r]`` for any ``K > r``), so run ``r`` sees the
     same streams whatever the number of runs, jobs or execution order.
     """
-    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    if isinstance(seed, np.random.SeedSequence):
+        ss = seed
+    elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
+        ss = np.random.SeedSequence(int(seed))
+    else:
+        hint = (" (a Generator cannot be split into the run's three reproducible streams; "
+                "pass a seed, or truth, filter_rng and controller_rng)"
+                if isinstance(seed, np.random.Generator) else "")
+        raise ParameterError(f"rng must be a seed: an int >= 0 or a numpy.random.SeedSequence; "
+                             f"got {seed!r}{hint}")
     truth, filt, ctrl = ss.spawn(3)
     return (np.random.default_rng(truth), np.random.default_rng(filt),
             np.random.default_rng(ctrl))

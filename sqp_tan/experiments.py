@@ -211,6 +211,8 @@ def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_ou
     -------
     CampaignResult
     """
+    if isinstance(policies, str):  # one policy name, not its letters
+        policies = (policies,)
     policies = tuple(dict.fromkeys(policies))
     if not policies:
         raise ParameterError("policies must name at least one policy")

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from sqp_tan import cli
+from sqp_tan.closed_loop import run_closed_loop
 from sqp_tan.dem import GridTerrain
 from sqp_tan.errors import (
     OffMapError,
@@ -104,6 +105,9 @@ def ocp(**kw):
 
 def grid(**kw):
     return GridTerrain(X, Y, Z, **kw)
+
+
+TINY = Scenario.default(T=2, N=30, Ns=5)
 
 
 # ----------------------------------------------------------------------------- the table
@@ -306,6 +310,18 @@ CASES = [
      r"P_l must be positive definite; its smallest eigenvalue is 0"),
     ("OCP u shape", lambda d: ocp().cost(np.zeros((2, 3))), ShapeError,
      r"u must have shape \(3, 3\); got shape \(2, 3\)"),
+    # --- run_closed_loop seeds (a run spawns three streams from one seed)
+    ("run rng Generator", lambda d: run_closed_loop(TINY, "straight",
+                                                    rng=np.random.default_rng(0)),
+     ParameterError, r"rng must be a seed.*got Generator.*cannot be split"),
+    ("run rng float", lambda d: run_closed_loop(TINY, "straight", rng=1.5), ParameterError,
+     r"rng must be a seed: an int >= 0 .*got 1\.5"),
+    ("run rng bool", lambda d: run_closed_loop(TINY, "straight", rng=True), ParameterError,
+     r"rng must be a seed.*got True"),
+    ("run rng negative", lambda d: run_closed_loop(TINY, "straight", rng=-3), ParameterError,
+     r"rng must be a seed.*got -3"),
+    ("run rng text", lambda d: run_closed_loop(TINY, "straight", rng="0"), ParameterError,
+     r"rng must be a seed.*got '0'"),
     # --- ParticleFilter inputs
     ("filter n_particles", lambda d: ParticleFilter(SC.dynamics_model(), Altimeter(
         DefaultTerrain(), 1.0), 0, RNG), ParameterError, r"n_particles must be .*got 0"),
