@@ -52,3 +52,11 @@ def test_version_has_one_home():
     from sqp_tan._version import __version__
 
     assert sqp_tan.__version__ == __version__
+
+
+def test_python_m_compare_runs():
+    # the command tutorial 03 gives
+    proc = subprocess.run([sys.executable, "-m", "sqp_tan.compare", "--list-methods"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "scp-osqp-hessian" in proc.stdout
