@@ -31,7 +31,7 @@ def progress_bar(total: int, enabled=None, desc: str = "runs", unit: str = "run"
 
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
                 dynamic_ncols=True,
-                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} done, "
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} done"
                            "{postfix} [{elapsed}<{remaining} ETA, {rate_fmt}]",
                 postfix=f"{total} left")
 

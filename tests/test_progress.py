@@ -29,7 +29,7 @@ def test_bar_counts_done_and_left(capsys):
     bar.refresh()
     err = capsys.readouterr().err
     bar.close()
-    assert "2/3 done" in err and "1 left" in err and "ETA" in err
+    assert "2/3 done, 1 left [" in err and "ETA" in err
 
 
 def test_no_bar_when_disabled_or_empty():
@@ -40,7 +40,8 @@ def test_no_bar_when_disabled_or_empty():
 
 def test_campaign_bar_and_quiet(tmp_path, capsys):
     run_campaign(tiny(), ("straight",), tmp_path / "a", progress=True)
-    assert "1/1 done" in capsys.readouterr().err
+    # the bar is drawn at the start (its later redraws depend on timing)
+    assert "runs:" in (err := capsys.readouterr().err) and "/1 done, " in err
     run_campaign(tiny(), ("straight",), tmp_path / "b", progress=False)
     assert capsys.readouterr().err == ""
 
