@@ -40,7 +40,8 @@ from ._version import __version__
 # Dask are imported only by the modules that need them, when they are first used.
 _MODULES = (
     "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
-    "kalman", "measurement", "plots", "policies", "problem", "qp_osqp", "resampling",
+    "kalman", "measurement", "pcrb", "planning_set", "plots", "policies", "problem",
+    "qp_osqp", "resampling",
     "run_record", "scenario", "scp", "subproblem", "terrain", "terrain_io",
     "trust_region", "analysis", "compare",
 )
@@ -56,7 +57,8 @@ _NAMES = {
     "experiments": ("CampaignResult", "run_campaign", "summarize"),
     "analysis": ("open_campaign",),
     "filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
-    "fisher": ("FisherInformation", "PCRBTracker", "fisher_hessian", "fisher_information"),
+    "fisher": ("FisherInformation", "fisher_hessian", "fisher_information"),
+    "pcrb": ("PCRBTracker", "monte_carlo_pcrb"),
     "kalman": ("kalman_filter",),
     "measurement": ("Altimeter",),
     "problem": ("FisherCost", "ParticleOCP", "register_fisher_cost"),
@@ -75,7 +77,7 @@ __all__ = [
     # estimation
     "ParticleFilter", "FilterOptions", "UpdateInfo", "effective_sample_size",
     "register_resampler", "fisher_information", "fisher_hessian", "FisherInformation",
-    "PCRBTracker",
+    "PCRBTracker", "monte_carlo_pcrb",
     "kalman_filter",
     # control
     "ParticleOCP", "FisherCost", "register_fisher_cost", "solve_scp", "SCPOptions",
@@ -89,7 +91,8 @@ __all__ = [
     "SqpTanWarning", "MeasurementWarning", "FilterWarning", "SolverWarning",
     # modules
     "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
-    "kalman", "measurement", "policies", "problem", "qp_osqp", "resampling", "run_record",
+    "kalman", "measurement", "pcrb", "planning_set", "policies", "problem", "qp_osqp",
+    "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region", "analysis",
 ]
 
