@@ -18,9 +18,10 @@ Dimensions:
 
 Variables (a missing ``(policy, run)`` pair is NaN, -1, ``False`` or ``""``;
 ``present`` says which pairs exist): ``x_true``, ``x_est``, ``error``
-(``x_est - x_true``), ``P_diag`` (particle covariance diagonal), ``pcrb_std``
-(``sqrt(diag(J^-1))``), ``z``, ``ess``, ``ess_after``, ``nees``,
-``resampled``, ``tempering_stages``, ``collapse_detected`` over ``k``;
+(``x_est - x_true``), ``P_diag`` (the estimate's covariance diagonal),
+``pcrb_std`` (the filter-conditioned bound ``sqrt(diag(J^-1))``), ``z``,
+``measured``, ``ess``, ``ess_after``, ``nees``, ``resampled``,
+``tempering_stages``, ``collapse_detected`` over ``k``;
 ``u``, ``scp_nit``, ``scp_success``, ``scp_status``, ``scp_cost``,
 ``scp_time``, ``solver_time``, ``step_time``, ``seeded``, ``fallback`` over
 ``l``; ``events`` (counts), ``wall_time``, ``target``, ``target_miss``.
@@ -53,6 +54,7 @@ _K_VARS = {
     "x_true": (("k", "state"), "true state", "m, m/s"),
     "x_est": (("k", "state"), "filter estimate (weighted particle mean)", "m, m/s"),
     "z": (("k",), "altimeter measurement", "m"),
+    "measured": (("k",), "the filter used z[k] (false: dropout, outlier or collapse)", "1"),
     "ess": (("k",), "effective sample size after the update, before resampling", "1"),
     "ess_after": (("k",), "effective sample size of the final weights", "1"),
     "nees": (("k",), "horizontal NEES / 2 (1 when consistent)", "1"),
@@ -175,7 +177,8 @@ def open_campaign(out_dir):
                               {"long_name": "diagonal of the particle covariance",
                                "units": "m^2, m^2/s^2"})
     data_vars["pcrb_std"] = var(lambda rec: rec.pcrb_std, ("k", "state"),
-                                {"long_name": "PCRB standard deviation sqrt(diag(J^-1))",
+                                {"long_name": "filter-conditioned bound sqrt(diag(J^-1)) "
+                                              "(not the PCRB: see sqp_tan.pcrb)",
                                  "units": "m, m/s"})
     events = sorted({e for rec in records for e in rec.events})
     data_vars["events"] = var(lambda rec: np.array([int(rec.events.get(e, 0))
