@@ -78,3 +78,24 @@ def test_library_does_not_print(path):
     prints = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call)
               and isinstance(n.func, ast.Name) and n.func.id == "print"]
     assert prints == [], f"{path.name}: print at lines {prints}; use logging"
+
+
+def test_comparison_bar_and_row_log(capsys, caplog):
+    from sqp_tan.compare import run_comparison, small_instance
+
+    ocp = small_instance(beta=1e-3, seed=0)
+    with caplog.at_level(logging.INFO, logger="sqp_tan"):
+        run_comparison([ocp], methods=["slsqp"], repeats=1, progress=True)
+    assert "compare:" in (err := capsys.readouterr().err) and "/1 done, " in err
+    assert any("slsqp" in r.getMessage() for r in caplog.records)
+
+
+def test_help_lists_files_and_exit_codes(capsys):
+    from sqp_tan.cli import main
+
+    assert main(["run", "--help"]) == 0
+    text = capsys.readouterr().out
+    for item in ("summary.json", "runs/<policy>_<r>.npz", "rmse.png", "exit codes:", "130"):
+        assert item in text, item
+    assert main(["--help"]) == 0
+    assert "exit codes:" in capsys.readouterr().out
