@@ -18,9 +18,10 @@ the same command again to resume).
 from __future__ import annotations
 
 import argparse
-import shutil
+import re
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from .errors import SqpTanError
@@ -170,7 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="keep finished runs of the same scenario found in DIR/runs "
                          "[default]")
     rg.add_argument("--fresh", dest="resume", action="store_false",
-                    help="recompute every run, overwriting DIR/runs")
+                    help="recompute the requested runs, replacing only their files in "
+                         "DIR/runs (other files are never deleted)")
     e.add_argument("--no-plots", dest="plots", action="store_false",
                    help="do not write the PNG figures")
     e.add_argument("--quiet", "-q", action="store_true",
@@ -257,31 +259,90 @@ def _table(summary: dict) -> str:
 
 
 def _cmd_run(args) -> int:
-    from .experiments import load_runs, run_campaign
+    from ._io import check_output_dir
+    from .errors import OutputDirError, ParameterError
+    from .experiments import describe_recomputed, load_runs, run_campaign
 
+    out = Path(args.out)
     try:
+        check_output_dir(out)  # before any work: a bad --out fails at once
         sc, ter = _scenario(args)
     except (SqpTanError, ValueError, OSError) as exc:
         raise _InputError(str(exc)) from exc
     policies = ("fisher", "straight") if args.policy == "both" else (args.policy,)
-    out = Path(args.out)
-    if not args.resume and (out / "runs").is_dir():
-        shutil.rmtree(out / "runs")
     t0 = time.perf_counter()
-    res = run_campaign(sc, policies, out, jobs=args.jobs, dask_address=args.dask,
-                       resume=args.resume, progress=False if args.quiet else None)
+    try:
+        res = run_campaign(sc, policies, out, jobs=args.jobs, dask_address=args.dask,
+                           resume=args.resume, progress=False if args.quiet else None)
+    except (OutputDirError, ParameterError) as exc:
+        raise _InputError(str(exc)) from exc
+    except OSError as exc:  # e.g. the disk filled up: finished run files are kept
+        raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; finished "
+                          "run files are kept, run the same command again to resume"
+                          ) from exc
     if args.plots:
         from .plots import save_campaign_figures
 
         groups = load_runs(f for p in policies for f in res.run_files[p])
         save_campaign_figures(out, res.summary, groups, ter)
     wall = time.perf_counter() - t0
+    if res.recomputed:
+        print(f"{sum(res.recomputed.values())} run(s) recomputed: "
+              f"{describe_recomputed(res.recomputed)}", file=sys.stderr)
     if not args.quiet:
         print(_table(res.summary))
         print(f"{res.computed} run(s) computed, {res.reused} reused; {wall:.1f} s; "
               f"results in {out}/ (summary.json, runs/*.npz"
               f"{', *.png' if args.plots else ''})")
     return 0
+
+
+#: a value that starts with "-" but is a number or a list of numbers ("-5e3", "-50000,700")
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+def _join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
+    """``["--start", "-50000,700"]`` -> ``["--start=-50000,700"]`` for options that take
+    a value, so that negative numbers and coordinates work without ``=`` (argparse
+    takes a token like ``-50000,700`` for an unknown option)."""
+    takes_value = set()
+    stack = [parser]
+    while stack:
+        p = stack.pop()
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                stack.extend(a.choices.values())
+            elif a.option_strings and a.nargs != 0:
+                takes_value.update(o for o in a.option_strings if o.startswith("--"))
+    out, i = [], 0
+    while i < len(argv):
+        tok = argv[i]
+        if tok in takes_value and i + 1 < len(argv) and _NEGATIVE_VALUE.match(argv[i + 1]):
+            out.append(f"{tok}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
+def _one_line(exc) -> str:
+    """The message of ``exc`` on one line, at most 1000 characters."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 1000 else text[:997] + "..."
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings of the package as one ``sqp-tan: warning:`` line on stderr."""
+    from .errors import SqpTanWarning
+
+    if issubclass(category, SqpTanWarning):
+        print(f"{_PROG}: warning: {message}", file=sys.stderr)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
+_default_showwarning = warnings.showwarning
 
 
 def main(argv=None) -> int:
@@ -298,21 +359,26 @@ def main(argv=None) -> int:
         0 success, 1 failure, 2 bad input, 130 interrupted.
     """
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_join_negative_values(parser, argv))
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
     try:
-        return int(args.func(args))
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            # the command prints its own line on the recomputed runs
+            warnings.filterwarnings("ignore", r"\d+ run file\(s\) from another scenario")
+            return int(args.func(args))
     except _InputError as exc:
-        print(f"{_PROG}: error: {exc}", file=sys.stderr)
+        print(f"{_PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{_PROG}: interrupted; finished runs are kept, run the same command again to "
               "resume", file=sys.stderr)
         return 130
     except SqpTanError as exc:
-        print(f"{_PROG}: error: {exc}", file=sys.stderr)
+        print(f"{_PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
 
 

@@ -58,11 +58,13 @@ a convex QP solved in one or two iterations).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -100,6 +102,8 @@ __all__ = [
     "policy_names",
     "make_planner",
     "scenario_hash",
+    "run_provenance",
+    "terrain_digest",
     "scenario_terrain",
     "EVENT_NAMES",
 ]
@@ -289,20 +293,118 @@ def scenario_terrain(sc):
     return sc.terrain_model()
 
 
-def scenario_hash(sc) -> str:
-    """A short hash of everything that determines a single run's result.
+def terrain_digest(terrain) -> str:
+    """A hash of what a terrain model computes from: its class and its public data.
 
-    Everything in ``sc.to_dict()`` except ``runs`` (the number of runs does not
-    change run ``r``, so a campaign can be extended and resumed), plus the
-    terrain's source description.
+    Grid maps are hashed by their arrays (``x``, ``y``, ``z``: the heights read
+    from the file, not the file's name), analytic maps by their parameters.
+
+    Parameters
+    ----------
+    terrain : Terrain
+
+    Returns
+    -------
+    str
+        16 hex digits.
     """
+    key = id(terrain)
+    hit = _DIGESTS.get(key)
+    if hit is not None and hit[0] is terrain:
+        return hit[1]
+    h = hashlib.sha256(f"{type(terrain).__module__}.{type(terrain).__qualname__}".encode())
+    _feed(h, {k: v for k, v in vars(terrain).items()
+              if not k.startswith("_") and k != "source"}, depth=0)
+    digest = h.hexdigest()[:16]
+    if len(_DIGESTS) > 32:
+        _DIGESTS.clear()
+    _DIGESTS[key] = (terrain, digest)
+    return digest
+
+
+_DIGESTS: dict[int, tuple[Any, str]] = {}
+
+
+def _feed(h, v, depth: int) -> None:
+    """Feed a plain value, array or container into hash ``h`` (type-tagged)."""
+    if isinstance(v, np.ndarray):
+        h.update(f"<a {v.dtype.str} {v.shape}>".encode())
+        h.update(np.ascontiguousarray(v).tobytes())
+    elif isinstance(v, dict):
+        h.update(b"<d>")
+        for k in sorted(v, key=str):
+            h.update(str(k).encode())
+            _feed(h, v[k], depth + 1)
+    elif isinstance(v, (list, tuple)):
+        h.update(f"<l {len(v)}>".encode())
+        for x in v:
+            _feed(h, x, depth + 1)
+    elif v is None or isinstance(v, (bool, int, float, str, np.generic)):
+        h.update(f"<{type(v).__name__} {v!r}>".encode())
+    elif hasattr(v, "__dict__") and depth < 3:
+        h.update(f"<o {type(v).__qualname__}>".encode())
+        _feed(h, {k: x for k, x in vars(v).items() if not k.startswith("_")}, depth + 1)
+    else:
+        h.update(f"<{type(v).__qualname__}>".encode())
+
+
+def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, str]:
+    """Digests of everything that determines run ``r`` of a scenario.
+
+    Parameters
+    ----------
+    sc : Scenario
+    options : ClosedLoopOptions, optional
+        Default ``ClosedLoopOptions()``.
+
+    Returns
+    -------
+    dict
+        ``scenario`` (every field but ``runs``: the number of runs does not change
+        run ``r``, so a campaign can be extended and resumed), ``terrain``
+        (:func:`terrain_digest` of the loaded map), ``options`` (the closed-loop
+        options and the defaults of the SCP, trust-region and filter options) and
+        ``version`` (the package version).
+    """
+    from . import __version__
+    from .filter import FilterOptions
+    from .scp import SCPOptions
+
     d = sc.to_dict()
     d.pop("runs", None)
     try:
-        d["_terrain_source"] = str(getattr(scenario_terrain(sc), "source", sc.terrain))
+        digest = terrain_digest(scenario_terrain(sc))
     except Exception:  # noqa: BLE001 - the hash must not fail where the terrain does
-        d["_terrain_source"] = str(sc.terrain)
-    text = json.dumps(d, sort_keys=True, default=str)
+        digest = "unloadable:" + str(sc.terrain)
+    opts = {"closed_loop": dataclasses.asdict(options or ClosedLoopOptions()),
+            "scp_defaults": repr(SCPOptions()), "filter_defaults": repr(FilterOptions())}
+
+    def sha(obj) -> str:
+        text = json.dumps(obj, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    return {"scenario": sha(d), "terrain": digest, "options": sha(opts),
+            "version": str(__version__)}
+
+
+def scenario_hash(sc, options: ClosedLoopOptions | None = None) -> str:
+    """A short hash of everything that determines a single run's result.
+
+    The hash of :func:`run_provenance`: the scenario (except ``runs``), the
+    terrain's data, the options and the package version. A campaign reuses a run
+    file only when this hash is unchanged.
+
+    Parameters
+    ----------
+    sc : Scenario
+    options : ClosedLoopOptions, optional
+
+    Returns
+    -------
+    str
+        16 hex digits.
+    """
+    text = json.dumps(run_provenance(sc, options), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -585,7 +687,8 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
         times["step"][l] = time.perf_counter() - t_step
 
     return RunResult(
-        policy=name, run_index=int(run_index), scenario_hash=scenario_hash(sc),
+        policy=name, run_index=int(run_index), scenario_hash=scenario_hash(sc, options),
+        provenance=run_provenance(sc, options),
         wall_time=time.perf_counter() - t_run,
         x_true=x_true, x_est=x_est, P=Ps, J=Js, u=u_app, z=z, ess=ess, ess_after=ess_after,
         resampled=resampled, tempering_stages=tempering, collapse_detected=collapse,

@@ -18,6 +18,8 @@ __all__ = [
     "UnknownNameError",
     "FilterCollapseError",
     "SolverFailure",
+    "OutputDirError",
+    "OutputLockedError",
     "SqpTanWarning",
     "MeasurementWarning",
     "FilterWarning",
@@ -75,3 +77,11 @@ class FilterWarning(SqpTanWarning):
 
 class SolverWarning(SqpTanWarning):
     """A convex solver returned an inaccurate solution or recovered from a failure."""
+
+
+class OutputDirError(SqpTanError, OSError):
+    """An output folder cannot be used: not a folder, not writable, or locked."""
+
+
+class OutputLockedError(OutputDirError):
+    """Another live process is writing into the same output folder."""

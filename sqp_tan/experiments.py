@@ -29,16 +29,18 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
 import sys
 import warnings
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ._io import atomic_write
+from ._io import OutputLock, atomic_write, check_output_dir, clean_stale_temps
 from ._validation import positive_int
 from .closed_loop import (
     ClosedLoopOptions,
@@ -46,6 +48,7 @@ from .closed_loop import (
     make_planner,
     policy_names,
     run_closed_loop,
+    run_provenance,
     scenario_hash,
 )
 from .errors import ParameterError, SqpTanWarning
@@ -58,6 +61,10 @@ __all__ = [
     "summarize",
     "write_json_atomic",
     "load_runs",
+    "check_resources",
+    "estimate_run_memory",
+    "estimate_run_file_size",
+    "describe_recomputed",
     "DEFAULT_POLICIES",
 ]
 
@@ -98,6 +105,10 @@ class CampaignResult:
         Runs computed by this call.
     reused : int
         Finished runs found on disk and kept.
+    recomputed : dict
+        ``reason -> count`` of the run files found on disk and replaced (e.g.
+        ``"terrain contents changed"``, ``"unreadable or incomplete"``,
+        ``"fresh requested"``); runs that had no file are not counted here.
     """
 
     summary: dict
@@ -105,10 +116,16 @@ class CampaignResult:
     run_files: dict
     computed: int
     reused: int
+    recomputed: dict = field(default_factory=dict)
 
 
-def _is_finished(path: Path, h: str, policy: str, r: int) -> bool:
-    """A complete run file of this scenario, policy and run index?
+#: why a run file is not reused, by the provenance key that differs
+_REASONS = {"scenario": "scenario changed", "terrain": "terrain contents changed",
+            "options": "options changed", "version": "package version changed"}
+
+
+def _stale_reason(path: Path, h: str, prov: dict, policy: str, r: int) -> str | None:
+    """``None`` when ``path`` is a finished run of this campaign, else why not.
 
     The whole record is read (:meth:`RunResult.load`, which checks every array's
     CRC), not only its header fields: a file damaged anywhere is recomputed here
@@ -117,8 +134,15 @@ def _is_finished(path: Path, h: str, policy: str, r: int) -> bool:
     try:
         run = RunResult.load(path)
     except Exception:  # noqa: BLE001 - anything unreadable is simply not finished
-        return False
-    return run.scenario_hash == h and run.policy == policy and run.run_index == r
+        return "unreadable or incomplete"
+    if run.policy != policy or run.run_index != r:
+        return "not the run its name says"
+    if run.scenario_hash == h:
+        return None
+    if not run.provenance:
+        return "written by an older version"
+    diff = [_REASONS[k] for k in _REASONS if run.provenance.get(k) != prov.get(k)]
+    return ", ".join(diff) or "scenario changed"
 
 
 def _progress(total: int, enabled):
@@ -164,17 +188,119 @@ def _results(tasks: list, jobs: int, dask_address):
     yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(calls)
 
 
-def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_out", *,
+# ----------------------------------------------------------------------------- resources
+def estimate_run_memory(sc) -> int:
+    """A rough upper estimate of one run's peak memory (bytes).
+
+    The filter's particles and their working copies (``N``), the per-step
+    records (``T``), and the planner's sensitivities of ``Ns`` particles over the
+    horizon (``Ns T^2``) and its condensed QP (``T^2``).
+
+    Parameters
+    ----------
+    sc : Scenario
+
+    Returns
+    -------
+    int
+    """
+    N, T, Ns = int(sc.N), int(sc.T), int(sc.Ns)
+    return int(50e6 + 1000 * N + 2000 * (T + 1) + 200 * Ns * T * (T + 1) + 1000 * T * T)
+
+
+def estimate_run_file_size(sc, options=None) -> int:
+    """A rough upper estimate of one run file's size (bytes).
+
+    Parameters
+    ----------
+    sc : Scenario
+    options : ClosedLoopOptions, optional
+
+    Returns
+    -------
+    int
+    """
+    options = options or ClosedLoopOptions()
+    T = int(sc.T)
+    snaps = min(int(options.n_snapshots), T + 1)
+    m = min(int(options.snapshot_particles), int(sc.N))
+    return int(20_000 + 1500 * (T + 1) + 7 * 8 * snaps * m)
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+def _available_memory() -> int | None:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+
+
+def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -> None:
+    """Refuse, before any work, a campaign that cannot fit in memory or on disk.
+
+    Parameters
+    ----------
+    sc : Scenario
+    n_runs : int
+        Run files the campaign will write.
+    runs_dir : path-like
+        Where they go (its free space is checked).
+    jobs : int
+        Runs held in memory at once.
+    options : ClosedLoopOptions, optional
+
+    Raises
+    ------
+    ParameterError
+        With the estimate, what is available and what to lower.
+    """
+    mem = estimate_run_memory(sc)
+    avail = _available_memory()
+    held = max(1, int(jobs)) if jobs != -1 else (os.cpu_count() or 1)
+    if avail is not None and mem * held > avail:
+        raise ParameterError(
+            f"a run with N={sc.N} particles, T={sc.T} steps and Ns={sc.Ns} needs about "
+            f"{_gb(mem)} of memory ({held} at once: {_gb(mem * held)}), more than the "
+            f"{_gb(avail)} available; lower N, T or Ns (or --jobs)")
+    disk = estimate_run_file_size(sc, options) * int(n_runs)
+    try:
+        free = shutil.disk_usage(runs_dir).free
+    except OSError:  # pragma: no cover
+        return
+    if disk > free:
+        raise ParameterError(
+            f"{n_runs} run file(s) of T={sc.T} steps need about {_gb(disk)} of disk, more "
+            f"than the {_gb(free)} free in {str(runs_dir)!r}; lower runs or T")
+
+
+def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_out", *,
                  jobs: int = 1, dask_address=None, resume: bool = True, progress=None,
                  options: ClosedLoopOptions | None = None) -> CampaignResult:
     """Run (or resume) a paired Monte Carlo campaign and write ``summary.json``.
+
+    The output folder is locked for the whole call (a second campaign on the
+    same folder gets :class:`~sqp_tan.errors.OutputLockedError` naming the
+    holder), checked writable and the memory and disk needs estimated before
+    any run starts, and the temporary files of dead writers removed. Only the
+    run files of the requested policies and runs are ever replaced; nothing
+    else in ``out`` is deleted.
 
     Parameters
     ----------
     sc : Scenario
         The scenario; ``sc.runs`` runs per policy, root seed ``sc.seed``.
-    policies : sequence of str
-        Registered policy names (:func:`~sqp_tan.closed_loop.policy_names`).
+    policies : str or sequence of str
+        A registered policy name or several (:func:`~sqp_tan.closed_loop.policy_names`).
     out : path-like
         Output directory: ``runs/<policy>_<r:04d>.npz`` and ``summary.json``.
     jobs : int
@@ -182,8 +308,9 @@ def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_ou
     dask_address : str or distributed.Client, optional
         Run on this Dask cluster instead (joblib's dask backend).
     resume : bool
-        Keep finished run files of the same scenario (default); ``False``
-        recomputes every run.
+        Keep the finished run files whose :func:`~sqp_tan.closed_loop.scenario_hash`
+        matches: same scenario, terrain data, options and package version
+        (default); ``False`` recomputes (and replaces) every requested run.
     progress : bool or None
         Show a tqdm progress bar; ``None``: only when stderr is a terminal.
     options : ClosedLoopOptions, optional
@@ -193,34 +320,65 @@ def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_ou
     -------
     CampaignResult
     """
-    policies = tuple(dict.fromkeys(policies))
+    if isinstance(policies, str):
+        policies = (policies,)
+    try:
+        policies = tuple(dict.fromkeys(policies))
+    except TypeError:
+        raise ParameterError(
+            f"policies must be a policy name or a sequence of names; got {policies!r}"
+        ) from None
     if not policies:
         raise ParameterError("policies must name at least one policy")
     for p in policies:
+        if not isinstance(p, str):
+            raise ParameterError(f"policies must be names (str); got {p!r}")
         if p not in policy_names():
             make_planner(p, sc)  # raises UnknownNameError listing the valid names
     if not isinstance(jobs, (int, np.integer)) or isinstance(jobs, bool) or jobs == 0 \
             or jobs < -1:
         raise ParameterError(f"jobs must be a positive integer or -1; got {jobs!r}")
+    if options is not None and not isinstance(options, ClosedLoopOptions):
+        raise ParameterError(
+            f"options must be a ClosedLoopOptions; got {type(options).__name__}")
     options = options or ClosedLoopOptions()
-    out = Path(out)
-    runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    for tmp in runs_dir.glob(".tmp_*.npz"):  # leftovers of an interrupted write
-        tmp.unlink(missing_ok=True)
-    h = scenario_hash(sc)
     K = positive_int("runs", sc.runs)
+    out = check_output_dir(out)
+    runs_dir = out / "runs"
+    with OutputLock(out, " ".join(sys.argv)):
+        for d in (out, runs_dir):
+            clean_stale_temps(d)
+        check_resources(sc, K * len(policies), runs_dir, jobs=jobs, options=options)
+        return _campaign_locked(sc, policies, out, K, jobs, dask_address, resume, progress,
+                                options)
+
+
+def _campaign_locked(sc, policies, out: Path, K: int, jobs, dask_address, resume, progress,
+                     options) -> CampaignResult:
+    runs_dir = out / "runs"
+    prov = run_provenance(sc, options)
+    h = scenario_hash(sc, options)
     files = {p: [runs_dir / run_file_name(p, r) for r in range(K)] for p in policies}
     todo, reused = [], 0
+    recomputed: dict[str, int] = {}
     for p in policies:
         for r, f in enumerate(files[p]):
-            if resume and f.exists():
-                if _is_finished(f, h, p, r):
+            if f.exists():
+                why = _stale_reason(f, h, prov, p, r) if resume else "fresh requested"
+                if why is None:
                     reused += 1
                     continue
-                warnings.warn(f"{f} is incomplete or from another scenario; recomputing it",
-                              SqpTanWarning, stacklevel=2)
+                recomputed[why] = recomputed.get(why, 0) + 1
+                if why == "unreadable or incomplete":
+                    warnings.warn(f"{f} is incomplete or unreadable; recomputing it",
+                                  SqpTanWarning, stacklevel=3)
             todo.append((sc, p, r, options))
+    stale = {k: v for k, v in recomputed.items()
+             if k not in ("unreadable or incomplete", "fresh requested")}
+    if stale:
+        warnings.warn(f"{sum(stale.values())} run file(s) from another scenario or version "
+                      f"recomputed: {describe_recomputed(stale)}", SqpTanWarning,
+                      stacklevel=3)
     # interleave policies so that a partial campaign has both halves of many pairs
     todo.sort(key=lambda t: (t[2], policies.index(t[1])))
     bar = _progress(len(todo), progress)
@@ -236,9 +394,29 @@ def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_ou
             bar.close()
     all_files = [f for p in policies for f in files[p]]
     summary = summarize(all_files)
+    for msg in summary.get("warnings", []):
+        warnings.warn(msg, SqpTanWarning, stacklevel=3)
     write_json_atomic(out / "summary.json", summary)
     return CampaignResult(summary=summary, out=out, run_files=files, computed=computed,
-                          reused=reused)
+                          reused=reused, recomputed=recomputed)
+
+
+def describe_recomputed(recomputed: dict) -> str:
+    """``"3 terrain contents changed, 1 unreadable or incomplete"`` (largest first).
+
+    Parameters
+    ----------
+    recomputed : dict
+        :attr:`CampaignResult.recomputed`.
+
+    Returns
+    -------
+    str
+    """
+    items = sorted(recomputed.items(), key=lambda kv: (-kv[1], kv[0]))
+    if len(items) == 1:
+        return items[0][0]
+    return ", ".join(f"{n} {why}" for why, n in items)
 
 
 # ----------------------------------------------------------------------------- summary
@@ -289,6 +467,9 @@ def _policy_summary(runs: list[RunResult]) -> dict[str, Any]:
         for k, v in r.events.items():
             events[k] = events.get(k, 0) + int(v)
     succ = np.concatenate([r.scp_success for r in runs])
+    n_meas = sum(r.z.shape[0] for r in runs)
+    trouble = sum(events.get(k, 0) for k in _FILTER_TROUBLE)
+    fell_back = float(np.mean(np.concatenate([r.fallback for r in runs]) != 0))
     steps = np.concatenate([r.step_time for r in runs])
     scp_t = np.concatenate([r.scp_time for r in runs])
     solver_t = np.concatenate([r.solver_time for r in runs])
@@ -315,6 +496,12 @@ def _policy_summary(runs: list[RunResult]) -> dict[str, Any]:
             "median_of_run_medians": np.median(run_median),
         },
         "events": events,
+        "health": {
+            "definition": "share of measurement steps where the filter collapsed or "
+                          "rejected the measurement; share of control steps that fell back",
+            "filter_trouble_rate": trouble / max(1, n_meas),
+            "fallback_rate": fell_back,
+        },
         "time_s": {
             "total": float(sum(r.wall_time for r in runs)),
             "step_median": float(np.median(steps)),
@@ -323,6 +510,28 @@ def _policy_summary(runs: list[RunResult]) -> dict[str, Any]:
             "solver_total": float(np.nansum(solver_t)),
         },
     }
+
+
+#: events that mean a measurement did not inform the filter as it should
+_FILTER_TROUBLE = ("filter_collapse_detected", "filter_collapse_error", "measurement_outlier")
+#: above this share of steps, a campaign's results are flagged as unreliable
+HEALTH_THRESHOLD = 0.5
+
+
+def _health_warnings(policies: dict) -> list[str]:
+    out = []
+    for name, p in policies.items():
+        h = p["health"]
+        if h["filter_trouble_rate"] > HEALTH_THRESHOLD:
+            out.append(
+                f"{name}: the filter collapsed or rejected the measurement at "
+                f"{100 * h['filter_trouble_rate']:.0f}% of the steps; its estimates are not "
+                "trustworthy (check R, the terrain and the start)")
+        if h["fallback_rate"] > HEALTH_THRESHOLD:
+            out.append(
+                f"{name}: the planner fell back at {100 * h['fallback_rate']:.0f}% of the "
+                "steps (see the scp_status of the run files)")
+    return out
 
 
 def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, Any]:
@@ -343,7 +552,10 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
         ``{"scenario": {...}, "policies": {name: {...}}, "comparison": {...}}``
         with the keys of DESIGN.md section 4 and extras: ``rmse.horizontal``,
         final and time-averaged horizontal RMSE, NEES (pooled mean per step and
-        per-run medians, robust to a collapsed run), event counts, target miss
+        per-run medians, robust to a collapsed run), event counts, ``health``
+        (the share of steps where the filter collapsed or rejected the
+        measurement, and where the planner fell back; ``warnings`` lists the
+        policies where either is above :data:`HEALTH_THRESHOLD`), target miss
         (3-D, and horizontal as an extra) and, when both ``fisher`` and
         ``straight`` are present, ``fisher / straight`` ratios. Every number
         except those under ``time_s`` is a deterministic function of the run
@@ -366,6 +578,9 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
     scen["scenario_hash"] = first.scenario_hash
     policies = {p: _policy_summary(groups[p]) for p in sorted(groups)}
     summary: dict[str, Any] = {"scenario": scen, "policies": policies}
+    alarms = _health_warnings(policies)
+    if alarms:
+        summary["warnings"] = alarms
     if "fisher" in policies and "straight" in policies:
         f, s = policies["fisher"], policies["straight"]
 

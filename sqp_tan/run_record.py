@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -86,6 +86,10 @@ class RunResult:
     scenario : dict
         ``sc.to_dict()`` of the producing scenario, plus ``terrain_source`` (the
         terrain's description: analytic map name or file path).
+    provenance : dict
+        :func:`~sqp_tan.closed_loop.run_provenance`: digests of the scenario, the
+        terrain's data, the options and the package version (empty for a file
+        written by a version that did not record them).
     """
 
     policy: str
@@ -124,6 +128,7 @@ class RunResult:
     snapshot_weights: np.ndarray
     events: dict
     scenario: dict
+    provenance: dict = field(default_factory=dict)
 
     # -------------------------------------------------------------- derived
     @property
@@ -164,6 +169,7 @@ class RunResult:
         arrays["wall_time"] = np.array(self.wall_time)
         arrays["events_json"] = np.array(json.dumps(self.events, sort_keys=True))
         arrays["scenario_json"] = np.array(json.dumps(self.scenario, sort_keys=True))
+        arrays["provenance_json"] = np.array(json.dumps(self.provenance, sort_keys=True))
         arrays["complete"] = np.array(True)
         atomic_write(path, lambda fh: np.savez(fh, **arrays), binary=True, suffix=".npz")
         return path
@@ -182,4 +188,6 @@ class RunResult:
             kw["wall_time"] = float(f["wall_time"])
             kw["events"] = json.loads(str(f["events_json"]))
             kw["scenario"] = json.loads(str(f["scenario_json"]))
+            kw["provenance"] = (json.loads(str(f["provenance_json"]))
+                                if "provenance_json" in f.files else {})
         return cls(**kw)

@@ -323,13 +323,22 @@ class Scenario:
         return self.replace(m0=m0, target=target, start=tuple(start), target_xy=tuple(tgt))
 
 
-_TERRAIN_CACHE: dict[str, Any] = {}
+_TERRAIN_CACHE: dict[Any, Any] = {}
 
 
 def _cached_terrain(key: str, loader):
-    if key not in _TERRAIN_CACHE:
-        _TERRAIN_CACHE[key] = loader(key)
-    return _TERRAIN_CACHE[key]
+    """``loader(key)``, cached; a file is loaded again once it has changed on disk
+    (its size or modification time), so an edited map is never served stale."""
+    try:
+        st = os.stat(key)
+        stamp = (key, st.st_size, st.st_mtime_ns, st.st_ino)
+    except (OSError, ValueError):
+        stamp = (key,)
+    if stamp not in _TERRAIN_CACHE:
+        for k in [k for k in _TERRAIN_CACHE if k[0] == key]:
+            del _TERRAIN_CACHE[k]
+        _TERRAIN_CACHE[stamp] = loader(key)
+    return _TERRAIN_CACHE[stamp]
 
 
 def _choice(name: str, value, allowed) -> None:

@@ -117,7 +117,7 @@ def test_resume_redoes_only_missing_or_broken_runs(campaign, tmp_path):
     (runs / run_file_name("straight", 1)).unlink()                 # interrupted before it
     (runs / run_file_name("fisher", 1)).write_bytes(b"PK\x03\x04 half-written")  # torn write
     (runs / ".tmp_abc.npz").write_bytes(b"junk")                   # leftover temp file
-    with pytest.warns(UserWarning, match="incomplete or from another scenario"):
+    with pytest.warns(UserWarning, match="incomplete or unreadable"):
         res = run_campaign(tiny(), out=out, progress=False)
     assert (res.computed, res.reused) == (2, 2)
     assert keep.stat().st_mtime_ns == mtime

@@ -48,7 +48,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="load instances from this .npz instead of flying")
     p.add_argument("--save-instances", default=None,
                    help="save the instances to this .npz (default <out>/instances.npz)")
-    p.add_argument("--out", default="benchmarks/results/compare", help="output directory")
+    p.add_argument("--out", default="sqp_tan_compare",
+                   help="output directory, relative to the current one [./sqp_tan_compare]")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
