@@ -161,21 +161,37 @@ def check_output_dir(out, subdirs=("runs",)) -> Path:
     """
     out = Path(out)
     for d in (out, *(out / s for s in subdirs)):
-        if d.exists() and not d.is_dir():
-            raise OutputDirError(f"output folder {str(d)!r} exists and is not a folder")
-        if d.is_symlink() and not d.exists():
-            raise OutputDirError(
-                f"output folder {str(d)!r} is a broken symbolic link (or a link loop)")
         try:
-            d.mkdir(parents=True, exist_ok=True)
-            fd, probe = tempfile.mkstemp(prefix=temp_prefix(), suffix=".probe", dir=d)
-            os.close(fd)
-            os.unlink(probe)
+            _check_one_dir(d)
         except OSError as exc:
+            if isinstance(exc, OutputDirError):
+                raise
             raise OutputDirError(
-                f"output folder {str(d)!r} is not writable: {_describe_os_error(exc)}"
+                f"output folder {_shown(d)} is not usable: {_describe_os_error(exc)}"
             ) from None
     return out
+
+
+def _shown(d: Path) -> str:
+    text = str(d)
+    return repr(text if len(text) <= 100 else text[:60] + "..." + text[-30:])
+
+
+def _check_one_dir(d: Path) -> None:
+    if d.is_symlink() and not d.exists():
+        raise OutputDirError(
+            f"output folder {_shown(d)} is a broken symbolic link (or a link loop)")
+    if d.exists() and not d.is_dir():
+        raise OutputDirError(f"output folder {_shown(d)} exists and is not a folder")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=temp_prefix(), suffix=".probe", dir=d)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputDirError(
+            f"output folder {_shown(d)} is not writable: {_describe_os_error(exc)}"
+        ) from None
 
 
 class OutputLock:

@@ -8,6 +8,35 @@ import numpy as np
 
 from .errors import ParameterError, ShapeError
 
+#: largest plausible |position| (m), |velocity| (m/s) and standard deviation (m)
+MAX_POSITION = 1e8
+MAX_SPEED = 1e5
+MAX_STD = 1e8
+#: plausible terrain heights (m): below the deepest trench, above the highest peak
+HEIGHT_RANGE = (-12_000.0, 10_000.0)
+
+#: longest repr of a value quoted in an error message
+MAX_REPR = 80
+
+
+def short(value, limit: int = MAX_REPR) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a huge value must not make a huge
+    message); arrays are summarised by shape and dtype."""
+    if isinstance(value, np.ndarray) and value.size > 8:
+        return f"<array of shape {value.shape}, dtype {value.dtype}>"
+    if isinstance(value, (list, tuple, dict, set)) and len(value) > 8:
+        return f"<{type(value).__name__} of {len(value)} items>"
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a repr that fails must not hide the real error
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _is_bool(value) -> bool:
+    return isinstance(value, (bool, np.bool_)) or (
+        isinstance(value, np.ndarray) and value.dtype == np.bool_)
+
 
 def as_array(name: str, value, shape: Sequence[int | None] | None = None, *,
              finite: bool = True) -> np.ndarray:
@@ -15,10 +44,13 @@ def as_array(name: str, value, shape: Sequence[int | None] | None = None, *,
 
     ``shape`` entries of ``None`` accept any length on that axis.
     """
+    if _is_bool(value) or (isinstance(value, (list, tuple)) and value
+                           and all(isinstance(v, (bool, np.bool_)) for v in value)):
+        raise ShapeError(f"{name} must be numeric, not true/false; got {short(value)}")
     try:
         arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name} must be numeric array-like; got {value!r}") from exc
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ShapeError(f"{name} must be numeric array-like; got {short(value)}") from exc
     if shape is not None:
         ok = arr.ndim == len(shape) and all(
             s is None or s == n for s, n in zip(shape, arr.shape, strict=False))
@@ -32,13 +64,34 @@ def as_array(name: str, value, shape: Sequence[int | None] | None = None, *,
 
 def positive(name: str, value, *, allow_zero: bool = False) -> float:
     """Check a positive (or non-negative) finite scalar and return it as float."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name} must be a number; got {value!r}") from exc
+    v = number(name, value)
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         rng = ">= 0" if allow_zero else "> 0"
-        raise ParameterError(f"{name} must be finite and {rng}; got {value!r}")
+        raise ParameterError(f"{name} must be finite and {rng}; got {short(value)}")
+    return v
+
+
+def number(name: str, value) -> float:
+    """``float(value)`` for a real number; a bool, a string or an array is refused."""
+    if _is_bool(value):
+        raise ParameterError(f"{name} must be a number, not true/false; got {value!r}")
+    if isinstance(value, str) or not np.isscalar(value) and np.ndim(value) != 0:
+        raise ParameterError(f"{name} must be a number; got {short(value)}")
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ParameterError(f"{name} must be a number; got {short(value)}") from exc
+
+
+def in_range(name: str, value, lo: float, hi: float, unit: str = "") -> float:
+    """A finite number in ``[lo, hi]`` (physically plausible), as float.
+
+    The message names the parameter, the range with its unit and the value.
+    """
+    v = number(name, value)
+    if not (lo <= v <= hi):
+        u = f" {unit}" if unit else ""
+        raise ParameterError(f"{name} must be between {lo:g} and {hi:g}{u}; got {short(value)}")
     return v
 
 
@@ -48,9 +101,10 @@ def positive_int(name: str, value, *, minimum: int = 1) -> int:
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         else:
-            raise ParameterError(f"{name} must be an integer >= {minimum}; got {value!r}")
+            raise ParameterError(
+                f"{name} must be an integer >= {minimum}; got {short(value)}")
     if value < minimum:
-        raise ParameterError(f"{name} must be an integer >= {minimum}; got {value!r}")
+        raise ParameterError(f"{name} must be an integer >= {minimum}; got {short(value)}")
     return int(value)
 
 
@@ -60,7 +114,11 @@ def covariance(name: str, value, n: int, *, allow_singular: bool = True) -> np.n
     if not np.allclose(arr, arr.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(arr).max())):
         raise ParameterError(f"{name} must be symmetric")
     arr = 0.5 * (arr + arr.T)
-    eig = np.linalg.eigvalsh(arr)
+    try:
+        eig = np.linalg.eigvalsh(arr)
+    except np.linalg.LinAlgError:
+        raise ParameterError(f"{name}: its eigenvalues cannot be computed (entries of "
+                             f"magnitude up to {np.abs(arr).max():.3g})") from None
     scale = max(1.0, float(np.abs(eig).max()))
     if eig.min() < -1e-10 * scale:
         raise ParameterError(

@@ -226,6 +226,7 @@ def _scenario(args):
             if has_target:
                 keep.update(target=sc.target, target_xy=sc.target_xy)
             sc = placed.replace(**keep) if keep else placed
+    sc.check_on_map(ter)
     return sc, ter
 
 

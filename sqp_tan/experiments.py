@@ -268,10 +268,11 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
     avail = _available_memory()
     held = max(1, int(jobs)) if jobs != -1 else (os.cpu_count() or 1)
     if avail is not None and mem * held > avail:
+        at_once = f" ({held} at once: {_gb(mem * held)})" if held > 1 else ""
         raise ParameterError(
             f"a run with N={sc.N} particles, T={sc.T} steps and Ns={sc.Ns} needs about "
-            f"{_gb(mem)} of memory ({held} at once: {_gb(mem * held)}), more than the "
-            f"{_gb(avail)} available; lower N, T or Ns (or --jobs)")
+            f"{_gb(mem)} of memory{at_once}, more than the {_gb(avail)} available; "
+            "lower N, T or Ns" + (" or jobs" if held > 1 else ""))
     disk = estimate_run_file_size(sc, options) * int(n_runs)
     try:
         free = shutil.disk_usage(runs_dir).free
@@ -320,6 +321,10 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
     -------
     CampaignResult
     """
+    from .scenario import Scenario
+
+    if not isinstance(sc, Scenario):
+        raise ParameterError(f"sc must be a Scenario; got {type(sc).__name__}")
     if isinstance(policies, str):
         policies = (policies,)
     try:
@@ -343,6 +348,7 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
             f"options must be a ClosedLoopOptions; got {type(options).__name__}")
     options = options or ClosedLoopOptions()
     K = positive_int("runs", sc.runs)
+    sc.check_on_map()
     out = check_output_dir(out)
     runs_dir = out / "runs"
     with OutputLock(out, " ".join(sys.argv)):

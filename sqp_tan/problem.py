@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import as_array, covariance, positive
+from ._validation import MAX_POSITION, MAX_SPEED, MAX_STD, as_array, covariance, positive
 from .errors import ParameterError, ShapeError, UnknownNameError
 from .fisher import (
     FisherInformation,
@@ -188,6 +188,17 @@ class OCPEvaluation:
     info: FisherInformation
 
 
+def _plausible_states(name: str, X: np.ndarray) -> np.ndarray:
+    """Refuse states beyond the plausible positions and speeds (they overflow the costs)."""
+    if X.size and (np.abs(X[..., :3]).max() > MAX_POSITION
+                   or np.abs(X[..., 3:]).max() > MAX_SPEED):
+        raise ParameterError(
+            f"{name} must have |position| <= {MAX_POSITION:g} m and |velocity| <= "
+            f"{MAX_SPEED:g} m/s; the largest entries are {np.abs(X[..., :3]).max():.3g} m "
+            f"and {np.abs(X[..., 3:]).max():.3g} m/s")
+    return X
+
+
 class ParticleOCP:
     """The deterministic problem ``P_CF^l`` at one receding step.
 
@@ -214,8 +225,13 @@ class ParticleOCP:
     def __init__(self, sc, particles, weights, noise, P_l, *, dynamics=None,
                  measurement=None, beta: float | None = None,
                  u_norm_max: float | None = None) -> None:
+        from .scenario import Scenario
+
+        if not isinstance(sc, Scenario):
+            raise ParameterError(f"sc must be a Scenario; got {type(sc).__name__}")
         self.scenario = sc
-        self.particles = as_array("particles", particles, (None, 6))
+        self.particles = _plausible_states("particles", as_array("particles", particles,
+                                                                 (None, 6)))
         ns = self.particles.shape[0]
         self.weights = as_array("weights", weights, (ns,))
         if np.any(self.weights < 0):
@@ -224,11 +240,16 @@ class ParticleOCP:
         if abs(self.weights.sum() - 1.0) > 1e-8:
             raise ParameterError(
                 f"weights must sum to 1; they sum to {float(self.weights.sum()):.12g}")
-        self.noise = as_array("noise", noise, (None, ns, 6))
+        self.noise = _plausible_states("noise", as_array("noise", noise, (None, ns, 6)))
         self.n = self.noise.shape[0]
         if self.n < 1:
             raise ShapeError("noise must have at least one step (shape (n, Ns, 6), n >= 1)")
-        self.P_l = covariance("P_l", P_l, 6, allow_singular=False)
+        self.P_l = as_array("P_l", P_l, (6, 6))
+        if np.abs(self.P_l).max() > MAX_STD ** 2:
+            raise ParameterError(f"P_l must have entries <= {MAX_STD ** 2:g} (a standard "
+                                 f"deviation of {MAX_STD:g}); its largest is "
+                                 f"{np.abs(self.P_l).max():.3g}")
+        self.P_l = covariance("P_l", self.P_l, 6, allow_singular=False)
         self.J0 = np.linalg.inv(self.P_l)
         self.J0 = 0.5 * (self.J0 + self.J0.T)
         self.dynamics = dynamics if dynamics is not None else sc.dynamics_model()

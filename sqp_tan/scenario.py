@@ -25,7 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import as_array, covariance, positive, positive_int
+from ._validation import (
+    MAX_POSITION,
+    MAX_SPEED,
+    MAX_STD,
+    as_array,
+    covariance,
+    in_range,
+    number,
+    positive,
+    positive_int,
+    short,
+)
 from .dynamics import DYNAMICS, acceleration_noise_cov, dynamics_names
 from .errors import ParameterError, UnknownNameError
 from .problem import FISHER_COSTS
@@ -48,6 +59,20 @@ _DT = 10.0
 _M0 = (0.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
 _TARGET = (10000.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
 _P0_STD = (300.0, 300.0, 20.0, 2.0, 2.0, 0.5)
+
+#: physically plausible ranges ``(low, high, unit)`` of the scalar fields; a value
+#: outside is refused (it would overflow, or make every step of the filter or the
+#: planner fail) with a message that names the field and the range
+LIMITS: dict[str, tuple[float, float, str]] = {
+    "dt": (1e-3, 1e5, "s"),
+    "R": (1e-8, 1e10, "m^2"),
+    "alpha": (1e-12, 1e12, "s^4/m^2"),
+    "beta": (0.0, 1e12, ""),
+    "gamma": (1e-12, 1e12, "1/m^2"),
+    "u_max": (1e-6, 1e4, "m/s^2"),
+    "sigma_a": (0.0, 1e4, "m/s^2"),
+    "drag": (0.0, 1e3, "1/m"),
+}
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -170,26 +195,22 @@ class Scenario:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "dt", positive("dt", self.dt))
+        s(self, "dt", _limited("dt", self.dt))
         s(self, "T", positive_int("T", self.T))
         s(self, "N", positive_int("N", self.N))
         s(self, "Ns", positive_int("Ns", self.Ns))
         if self.Ns > self.N:
             raise ParameterError(f"Ns must be <= N; got Ns={self.Ns}, N={self.N}")
-        for name in ("alpha", "gamma"):
-            s(self, name, positive(name, getattr(self, name)))
-        s(self, "beta", positive("beta", self.beta, allow_zero=True))
+        for name in ("alpha", "gamma", "beta", "R", "u_max", "drag"):
+            s(self, name, _limited(name, getattr(self, name)))
         s(self, "seed", positive_int("seed", self.seed, minimum=0))
         s(self, "runs", positive_int("runs", self.runs))
-        s(self, "R", positive("R", self.R))
-        s(self, "u_max", positive("u_max", self.u_max))
-        s(self, "drag", positive("drag", self.drag, allow_zero=True))
-        m0 = as_array("m0", self.m0, (6,))
-        target = as_array("target", self.target, (6,))
+        m0 = _state("m0", self.m0)
+        target = _state("target", self.target)
         for name in ("start", "target_xy"):
             v = getattr(self, name)
             if v is not None:
-                v = tuple(float(c) for c in as_array(name, v, (2,)))
+                v = tuple(float(c) for c in _position(name, v))
                 s(self, name, v)
         if self.start is not None:
             m0[:2] = self.start
@@ -197,11 +218,11 @@ class Scenario:
             target[:2] = self.target_xy
         s(self, "m0", _frozen(m0))
         s(self, "target", _frozen(target))
-        s(self, "P0", _frozen(covariance("P0", self.P0, 6, allow_singular=False)))
-        s(self, "sigma_a", positive("sigma_a", self.sigma_a, allow_zero=True))
+        s(self, "P0", _frozen(_cov("P0", self.P0, allow_singular=False)))
+        s(self, "sigma_a", _limited("sigma_a", self.sigma_a))
         if self.Q is None:
             s(self, "Q", acceleration_noise_cov(self.dt, self.sigma_a, "discrete"))
-        s(self, "Q", _frozen(covariance("Q", self.Q, 6)))
+        s(self, "Q", _frozen(_cov("Q", self.Q)))
         w = as_array("fisher_weights", self.fisher_weights, (6,))
         if np.any(w < 0) or not np.any(w > 0):
             raise ParameterError(
@@ -211,29 +232,30 @@ class Scenario:
         _choice("fisher_model", self.fisher_model, FISHER_MODELS)
         _choice("dynamics", self.dynamics, dynamics_names())
         if not isinstance(self.solver, str) or not self.solver:
-            raise ParameterError(f"solver must be a solver name; got {self.solver!r}")
+            raise ParameterError(f"solver must be a solver name; got {short(self.solver)}")
         s(self, "solver", self.solver.lower())
         _check_solver(self.solver, self.fisher_model)
-        if self.horizon != "shrinking":
-            if isinstance(self.horizon, str) and self.horizon.isdigit():
-                s(self, "horizon", int(self.horizon))
-            s(self, "horizon", positive_int(
-                "horizon ('shrinking' or a window length m)", self.horizon))
+        if not (isinstance(self.horizon, str) and self.horizon == "shrinking"):
+            h = self.horizon
+            if isinstance(h, str) and h.isascii() and h.isdecimal():
+                h = int(h)
+            s(self, "horizon", positive_int("horizon ('shrinking' or a window length m)", h))
         if not isinstance(self.terrain, (str, os.PathLike)):
             raise ParameterError(
                 f"terrain must be a name or a file path; got {type(self.terrain).__name__}")
         s(self, "terrain", os.fspath(self.terrain))
         if not isinstance(self.resampling, str):
-            raise ParameterError(f"resampling must be a scheme name; got {self.resampling!r}")
+            raise ParameterError(f"resampling must be a scheme name; got {short(self.resampling)}")
         from .resampling import get_resampler
 
         get_resampler(self.resampling)  # UnknownNameError listing the valid schemes
         try:
-            ess = float(self.ess_threshold)
-        except (TypeError, ValueError):
+            ess = number("ess_threshold", self.ess_threshold)
+        except ParameterError:  # a bool, a string, ...: reported with the range below
             ess = float("nan")
         if not (0.0 < ess <= 1.0):
-            raise ParameterError(f"ess_threshold must be in (0, 1]; got {self.ess_threshold!r}")
+            raise ParameterError(
+                f"ess_threshold must be in (0, 1]; got {short(self.ess_threshold)}")
         s(self, "ess_threshold", ess)
         s(self, "regularize", _bool("regularize", self.regularize))
         s(self, "seeded_starts", _bool("seeded_starts", self.seeded_starts))
@@ -301,6 +323,36 @@ class Scenario:
             Path(path).write_text(text)
         return text
 
+    def check_on_map(self, terrain=None) -> Scenario:
+        """Refuse a start or a target off a gridded map; return ``self``.
+
+        Parameters
+        ----------
+        terrain : Terrain, optional
+            Default :meth:`terrain_model`. A terrain without an ``extent``
+            (an analytic map, defined everywhere) accepts any position.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        ParameterError
+            Naming the point, its coordinates and the map's extent.
+        """
+        ter = self.terrain_model() if terrain is None else terrain
+        ext = getattr(ter, "extent", None)
+        if ext is None:
+            return self
+        x0, x1, y0, y1 = ext
+        for name, p in (("start", self.m0[:2]), ("target", self.target[:2])):
+            if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+                raise ParameterError(
+                    f"{name} ({p[0]:g}, {p[1]:g}) is off the map {self.terrain!r}, which "
+                    f"covers x {x0:g}..{x1:g} m and y {y0:g}..{y1:g} m")
+        return self
+
     def placed_on(self, terrain) -> Scenario:
         """Start and target placed from a map's extent (unless given explicitly).
 
@@ -342,8 +394,44 @@ def _cached_terrain(key: str, loader):
 
 
 def _choice(name: str, value, allowed) -> None:
-    if value not in allowed:
-        raise UnknownNameError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+    if not isinstance(value, str) or value not in allowed:
+        raise UnknownNameError(
+            f"{name} must be one of {', '.join(allowed)}; got {short(value)}")
+
+
+def _limited(name: str, value) -> float:
+    lo, hi, unit = LIMITS[name]
+    if lo == 0.0:
+        v = positive(name, value, allow_zero=True)
+    else:
+        v = positive(name, value)
+    return in_range(name, v, lo, hi, unit)
+
+
+def _position(name: str, value) -> np.ndarray:
+    xy = as_array(name, value, (2,))
+    if np.any(np.abs(xy) > MAX_POSITION):
+        raise ParameterError(f"{name} must be within {MAX_POSITION:g} m of the origin in x "
+                             f"and y; got {short(xy.tolist())}")
+    return xy
+
+
+def _state(name: str, value) -> np.ndarray:
+    x = as_array(name, value, (6,))
+    if np.any(np.abs(x[:3]) > MAX_POSITION) or np.any(np.abs(x[3:]) > MAX_SPEED):
+        raise ParameterError(
+            f"{name} must have |position| <= {MAX_POSITION:g} m and |velocity| <= "
+            f"{MAX_SPEED:g} m/s; got {short(x.tolist())}")
+    return x
+
+
+def _cov(name: str, value, *, allow_singular: bool = True) -> np.ndarray:
+    P = as_array(name, value, (6, 6))
+    if np.abs(P).max() > MAX_STD ** 2:
+        raise ParameterError(f"{name} must have entries <= {MAX_STD ** 2:g} (a standard "
+                             f"deviation of {MAX_STD:g}); its largest is "
+                             f"{np.abs(P).max():.3g}")
+    return covariance(name, P, 6, allow_singular=allow_singular)
 
 
 #: solvers that solve QPs only (no second-order cones)
@@ -363,7 +451,7 @@ def _check_solver(solver: str, fisher_model: str) -> None:
         installed = [n.lower() for n in cp.installed_solvers()]
         if solver not in installed:
             raise UnknownNameError(
-                f"solver {solver!r} is not installed; installed CVXPY solvers: "
+                f"solver {short(solver)} is not installed; installed CVXPY solvers: "
                 f"{', '.join(installed)} (or {', '.join(RAW_SOLVERS)})")
     if fisher_model == "inv-pos" and solver in _QP_ONLY:
         raise ParameterError(
@@ -374,7 +462,7 @@ def _check_solver(solver: str, fisher_model: str) -> None:
 def _bool(name: str, value) -> bool:
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
-    raise ParameterError(f"{name} must be true or false; got {value!r}")
+    raise ParameterError(f"{name} must be true or false; got {short(value)}")
 
 
 def _toml_value(v) -> str:
@@ -434,8 +522,11 @@ def load_scenario(path=None, **overrides) -> Scenario:
     data.update({k: v for k, v in overrides.items() if v is not None})
     unknown = sorted(set(data) - _FIELDS)
     if unknown:
+        names = ", ".join(short(k, 40) if not isinstance(k, str) or len(k) > 40 else k
+                          for k in unknown[:10])
+        more = f" (and {len(unknown) - 10} more)" if len(unknown) > 10 else ""
         raise ParameterError(
-            f"unknown scenario key(s) {', '.join(unknown)}; "
+            f"unknown scenario key(s) {names}{more}; "
             f"valid keys: {', '.join(sorted(_FIELDS))}")
     sc = Scenario(**data)
     from .terrain import terrain_names
@@ -452,4 +543,5 @@ def load_scenario(path=None, **overrides) -> Scenario:
             if {"target", "target_xy"} & given:
                 keep.update(target=sc.target, target_xy=sc.target_xy)
             sc = placed.replace(**keep) if keep else placed
+        sc.check_on_map()
     return sc

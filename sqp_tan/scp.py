@@ -54,6 +54,7 @@ Açıkmeşe 2016, Algorithm 1).
 
 from __future__ import annotations
 
+import functools
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -62,8 +63,8 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from ._validation import positive, positive_int
-from .errors import ParameterError, SolverFailure, SolverWarning, UnknownNameError
+from ._validation import as_array, positive, positive_int, short
+from .errors import ParameterError, ShapeError, SolverFailure, SolverWarning, UnknownNameError
 from .subproblem import (
     RAW_SOLVERS,
     ConvexModel,
@@ -181,7 +182,74 @@ class SCPOptions:
         positive_int("max_solver_retries", self.max_solver_retries)
         if isinstance(self.trust_region, dict):
             object.__setattr__(self, "trust_region", TrustRegionOptions(**self.trust_region))
-        object.__setattr__(self, "starts", tuple(self.starts))
+        if not isinstance(self.trust_region, TrustRegionOptions):
+            raise ParameterError(
+                "trust_region must be a TrustRegionOptions or a dict of its fields; got "
+                f"{short(self.trust_region)}")
+        if isinstance(self.starts, np.ndarray) and self.starts.ndim == 2:
+            raise ShapeError(
+                "starts must be a sequence of control sequences of shape (n, 3); got one "
+                f"array of shape {self.starts.shape}: pass [u] for a single extra start")
+        try:
+            object.__setattr__(self, "starts", tuple(self.starts))
+        except TypeError:
+            raise ParameterError("starts must be a sequence of control sequences (n, 3); "
+                                 f"got {short(self.starts)}") from None
+        for name in ("seeded_starts", "raise_on_failure"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParameterError(
+                    f"{name} must be True or False; got {short(getattr(self, name))}")
+        _check_solver_options(self.solver, self.solver_options)
+
+
+#: CVXPY's own keywords of ``Problem.solve`` that may be passed in ``solver_options``
+_CVXPY_KEYWORDS = ("verbose", "ignore_dpp", "enforce_dpp", "canon_backend")
+
+
+@functools.cache
+def _solver_option_names(solver: str) -> frozenset | None:
+    """The valid ``solver_options`` names of ``solver`` (``None``: not checked).
+
+    OSQP's settings for ``"osqp-raw"``; the solver's settings plus CVXPY's own
+    solve keywords for ``"osqp"`` and ``"clarabel"``; other CVXPY solvers are
+    not checked.
+
+    Parameters
+    ----------
+    solver : str
+
+    Returns
+    -------
+    frozenset or None
+    """
+    if solver in ("osqp", "osqp-raw"):
+        import osqp
+
+        names = {a for a in dir(osqp.OSQP().ext.OSQPSettings()) if not a.startswith("_")}
+        names.add("polish")
+    elif solver == "clarabel":
+        import clarabel
+
+        names = {a for a in dir(clarabel.DefaultSettings())
+                 if not a.startswith("_") and a != "default"}
+    else:
+        return None
+    if solver != "osqp-raw":
+        names.update(_CVXPY_KEYWORDS)
+    return frozenset(names)
+
+
+def _check_solver_options(solver: str, options) -> None:
+    if not isinstance(options, dict):
+        raise ParameterError(f"solver_options must be a dict; got {short(options)}")
+    valid = _solver_option_names(solver)
+    if valid is None:
+        return
+    unknown = sorted(short(k, 40) for k in options if k not in valid)
+    if unknown:
+        raise ParameterError(
+            f"unknown solver_options for solver {solver!r}: {', '.join(unknown[:10])}; "
+            f"valid names: {', '.join(sorted(valid))}")
 
 
 @dataclass(frozen=True)
@@ -436,7 +504,7 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
         starts["detour+"] = ocp.lateral_detour(+1)
         starts["detour-"] = ocp.lateral_detour(-1)
     for i, s in enumerate(opts.starts):
-        starts[f"extra{i}"] = ocp.check_u(s)
+        starts[f"extra{i}"] = as_array(f"starts[{i}]", s, ocp.shape)
     initial_cost = ocp.cost(ocp.clip(u0))
     results = {}
     tot = dict(linearize_s=0.0, cvxpy_s=0.0, solver_s=0.0)
@@ -458,8 +526,9 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
     status = _STATUS[reason]
     tot["total_s"] = time.perf_counter() - t0
     if status == "solver_failed" and opts.raise_on_failure:
-        raise SolverFailure(f"SCP: solver {opts.solver!r} failed repeatedly; try "
-                            "solver='clarabel' or a smaller trust_region radius0")
+        raise SolverFailure(f"SCP: solver {opts.solver!r} failed repeatedly (subproblem "
+                            f"statuses: {statuses}); try solver='clarabel' or a smaller "
+                            "trust_region radius0")
     if not np.all(np.isfinite(u)):  # pragma: no cover - defensive, never expected
         u, f, status, reason = ocp.clip(u0), initial_cost, "solver_failed", "non-finite iterate"
     return SCPResult(u=u, cost=float(f), success=status == "converged", status=status,

@@ -55,7 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validation import as_array
+from ._validation import HEIGHT_RANGE, MAX_POSITION, as_array, short
 from .dem import GridTerrain
 from .errors import ParameterError, ShapeError, TerrainError, TerrainFileError
 from .terrain import Terrain, named_terrain, register_terrain, terrain_names
@@ -86,7 +86,7 @@ class TerrainFileNotFoundError(TerrainFileError, FileNotFoundError):
 
 # ---------------------------------------------------------------------------- loading
 def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
-                 origin=None) -> Terrain:
+                 origin=None, height_range=HEIGHT_RANGE) -> Terrain:
     """Load a named terrain or a terrain file.
 
     Parameters
@@ -103,6 +103,10 @@ def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
     origin : (float, float), optional
         GeoTIFF without georeferencing tags only: position (m) of the centre of
         the south-west pixel; default ``(0, 0)``.
+    height_range : (float, float) or None
+        Plausible heights (m) of a terrain file; a file with a height outside is
+        refused (default: deeper than any trench or higher than any peak on
+        Earth). ``None`` accepts any finite height.
 
     Returns
     -------
@@ -145,18 +149,62 @@ def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
         raise TerrainFileNotFoundError(
             f"terrain file not found: {str(path)!r}"
             + (" (it is a directory)" if path.is_dir() else ""))
+    if height_range is not None:
+        lo, hi = as_array("height_range", height_range, (2,))
+        if not lo < hi:
+            raise ParameterError(f"height_range must be (low, high) with low < high; got "
+                                 f"{short(height_range)}")
+        height_range = (float(lo), float(hi))
     if suffix in (".tif", ".tiff"):
-        return load_geotiff(path, cellsize=cellsize, origin=origin, off_map=off_map)
-    if cellsize is not None or origin is not None:
+        ter = load_geotiff(path, cellsize=cellsize, origin=origin, off_map=off_map)
+    elif cellsize is not None or origin is not None:
         raise ParameterError(
             f"cellsize and origin apply only to GeoTIFF files; {path.name} carries its own grid")
-    if suffix == ".npz":
-        return load_npz(path, off_map=off_map)
-    return load_asc(path, off_map=off_map)
+    elif suffix == ".npz":
+        ter = load_npz(path, off_map=off_map)
+    else:
+        ter = load_asc(path, off_map=off_map)
+    _check_plausible(ter, path, height_range)
+    return ter
+
+
+#: relative tolerance of a NODATA match: a NODATA value written with six significant
+#: digits (``%g``, e.g. ``-3.40282e+38`` for float32's lowest) still matches
+NODATA_RTOL = 1e-5
+
+
+def _is_nodata(z: np.ndarray, nodata: float) -> np.ndarray:
+    """Cells equal to ``nodata`` up to :data:`NODATA_RTOL` (NaN NODATA: the NaN cells)."""
+    if not math.isfinite(nodata):
+        return np.isnan(z) if nodata != nodata else z == nodata
+    return np.isclose(z, nodata, rtol=NODATA_RTOL, atol=0.0)
+
+
+def _check_plausible(ter, path, height_range) -> None:
+    """Refuse heights outside ``height_range``."""
+    if height_range is None:
+        return
+    lo, hi = height_range
+    zmin, zmax = float(np.min(ter.z)), float(np.max(ter.z))
+    if zmin < lo or zmax > hi:
+        raise TerrainFileError(
+            f"{path}: heights range from {zmin:.6g} to {zmax:.6g} m, outside the plausible "
+            f"{lo:g}..{hi:g} m (a NODATA value that did not match, or heights not in "
+            "metres?); pass height_range=None to load_terrain to accept them")
 
 
 def _grid(path, x, y, z, off_map) -> GridTerrain:
-    """Build a GridTerrain, re-raising content errors as TerrainFileError naming the file."""
+    """Build a GridTerrain, re-raising content errors as TerrainFileError naming the file.
+
+    Coordinates beyond :data:`MAX_POSITION` are refused first (they overflow the
+    interpolant's spacing powers)."""
+    for name, a in (("x", x), ("y", y)):
+        a = np.asarray(a)
+        if a.dtype.kind in "fiu" and a.size and np.nanmax(np.abs(a)) > MAX_POSITION:
+            raise TerrainFileError(
+                f"{path}: {name} coordinates reach {np.nanmax(np.abs(a)):.3g} m, beyond the "
+                f"plausible {MAX_POSITION:g} m; coordinates must be metres in a local "
+                "projection")
     try:
         return GridTerrain(x, y, z, off_map=off_map, source=str(path))
     except ParameterError:
@@ -278,8 +326,16 @@ def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
             header[key] = float(parts[1])
         except ValueError:
             raise TerrainFileError(
-                f"{path}, line {k + 1}: value of {parts[0]} is not a number: {parts[1]!r}"
-            ) from None
+                f"{path}, line {k + 1}: value of {parts[0]} is not a number: "
+                f"{short(parts[1])}") from None
+        if not math.isfinite(header[key]) and key != "nodata_value":
+            raise TerrainFileError(
+                f"{path}, line {k + 1}: value of {parts[0]} must be finite; got {parts[1]!r}")
+        if key not in ("ncols", "nrows", "nodata_value") and \
+                abs(header[key]) > MAX_POSITION:
+            raise TerrainFileError(
+                f"{path}, line {k + 1}: value of {parts[0]} is beyond the plausible "
+                f"{MAX_POSITION:g} m; got {parts[1]!r}")
         k += 1
     first_data = k
     need = [name for name, alts in (("ncols", ("ncols",)), ("nrows", ("nrows",)),
@@ -346,7 +402,7 @@ def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
     y = y0 + dy * np.arange(nrows)
     holes = ~np.isfinite(zf)
     if "nodata_value" in header:
-        holes |= zf == header["nodata_value"]
+        holes |= _is_nodata(zf, header["nodata_value"])
     if holes.any():
         r, c = np.argwhere(holes)[0]
         raise TerrainFileError(
@@ -448,7 +504,7 @@ def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") ->
     nodata = tags.get(42113)
     if nodata is not None:
         try:
-            holes |= z == float(str(nodata).strip("\x00 "))
+            holes |= _is_nodata(z, float(str(nodata).strip("\x00 ")))
         except ValueError:
             pass
     if holes.any():

@@ -208,3 +208,231 @@ def test_a_write_interrupted_midway_leaves_no_file_under_the_final_name(campaign
     monkeypatch.setattr(np, "savez", real)
     run.save(target)
     np.testing.assert_array_equal(RunResult.load(target).x_est, run.x_est)
+
+
+# ----------------------------------------------------------------------------- the output folder
+def small_grid(path: Path, bump: float = 0.0) -> Path:
+    """A small gridded map (2 km square); ``bump`` raises one height."""
+    from sqp_tan.terrain_io import save_terrain_npz
+
+    x = np.linspace(0.0, 2000.0, 21)
+    y = np.linspace(0.0, 2000.0, 21)
+    X, Y = np.meshgrid(x, y)
+    z = 100.0 + 30.0 * np.sin(X / 300.0) * np.cos(Y / 400.0)
+    z[10, 10] += bump
+    save_terrain_npz(path, x, y, z)
+    return path
+
+
+def dead_pid() -> int:
+    """The pid of a process that has exited (and been reaped)."""
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_second_writer_is_refused_naming_the_holder_and_loses_nothing(tmp_path, capsys):
+    """Two campaigns on one folder: the second one is refused at once with the
+    holder's pid; the first finishes with every one of its runs."""
+    out = tmp_path / "shared"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    one_run = [a if a != "3" else "1" for a in ARGS]          # --runs 1: 2 files
+    a = subprocess.Popen([sys.executable, "-c", SLOW_CLI.replace("0.4", "1.0"), "run",
+                          *one_run, "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 60
+        lock = out / ".sqp_tan.lock"
+        while not (lock.exists() and lock.read_text()):
+            assert a.poll() is None, a.communicate()
+            assert time.monotonic() < deadline, "the first campaign never took the lock"
+            time.sleep(0.01)
+        code = cli.main(["run", *ARGS[:-6], "--seed", "5", "--quiet", "--no-plots",
+                         "--out", str(out)])
+        b_err = capsys.readouterr().err
+        assert a.poll() is None, "the first campaign ended before the second was tried"
+        assert code == 2, b_err
+        assert f"in use by another campaign (pid {a.pid} " in b_err
+        assert "Traceback" not in b_err and len(b_err.strip().splitlines()) == 1
+        _, err = a.communicate(timeout=120)
+    finally:
+        if a.poll() is None:
+            a.kill()
+            a.wait()
+    assert a.returncode == 0, err
+    assert len(finished(out)) == 2
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"]["seed"] == 4
+    assert not list(out.glob(".tmp_*")) and not list((out / "runs").glob(".tmp_*"))
+
+
+def test_lock_in_process_is_exclusive_and_released(tmp_path):
+    from sqp_tan._io import OutputLock
+    from sqp_tan.errors import OutputLockedError
+
+    with OutputLock(tmp_path, "first"):
+        with pytest.raises(OutputLockedError, match=rf"pid {os.getpid()} .*: first"):
+            with OutputLock(tmp_path, "second"):
+                pass  # pragma: no cover
+    with OutputLock(tmp_path, "third"):          # released on exit
+        pass
+
+
+@pytest.mark.parametrize("where", ["out", "runs"])
+@pytest.mark.parametrize("suffix", [".json", ".npz", ".probe"])
+def test_temp_files_of_dead_writers_are_cleaned_live_ones_kept(where, suffix, tmp_path):
+    from sqp_tan._io import _HOST
+
+    out = tmp_path / "o"
+    d = out if where == "out" else out / "runs"
+    d.mkdir(parents=True)
+    dead = d / f".tmp_{dead_pid()}_{_HOST}_abc{suffix}"          # a kill -9 mid-write
+    live = d / f".tmp_{os.getppid()}_{_HOST}_abc{suffix}"        # a live writer's
+    other_host = d / f".tmp_{dead_pid()}_00000000_abc{suffix}"   # cannot tell: kept
+    old_style = d / f".tmp_xyz{suffix}"                          # older versions: no pid
+    for p in (dead, live, other_host, old_style):
+        p.write_bytes(b"half")
+    run_campaign(tiny(), policies="straight", out=out, progress=False)
+    assert not dead.exists() and not old_style.exists()
+    assert live.exists() and other_host.exists()
+
+
+def test_fresh_replaces_only_the_runs_it_recomputes(tmp_path, capsys):
+    out = tmp_path / "home"
+    own = out / "runs" / "thesis" / "chapter1.tex"
+    own.parent.mkdir(parents=True)
+    own.write_text("my thesis")
+    (out / "notes.txt").write_text("keep me")
+    assert cli.main(["run", *ARGS, "--out", str(out)]) == 0
+    straight = {f: f.read_bytes() for f in (out / "runs").glob("straight_*.npz")}
+    fisher = {f: f.stat().st_mtime_ns for f in (out / "runs").glob("fisher_*.npz")}
+    assert len(straight) == len(fisher) == 3
+    capsys.readouterr()
+    assert cli.main(["run", *ARGS, "--out", str(out), "--policy", "fisher", "--fresh"]) == 0
+    assert "3 run(s) recomputed: fresh requested" in capsys.readouterr().err
+    assert own.read_text() == "my thesis" and (out / "notes.txt").read_text() == "keep me"
+    assert {f: f.read_bytes() for f in (out / "runs").glob("straight_*.npz")} == straight
+    assert all(f.stat().st_mtime_ns != t for f, t in fisher.items())
+
+
+def test_fresh_through_a_symlinked_runs_folder(tmp_path, capsys):
+    real = tmp_path / "elsewhere"
+    real.mkdir()
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "runs").symlink_to(real, target_is_directory=True)
+    assert cli.main(["run", *ARGS, "--out", str(out), "--fresh"]) == 0
+    assert len(list(real.glob("*.npz"))) == N_FILES
+    (out / "runs").unlink()
+    (out / "runs").symlink_to(tmp_path / "gone", target_is_directory=True)
+    assert cli.main(["run", *ARGS, "--out", str(out), "--fresh"]) == 2
+    err = capsys.readouterr().err
+    assert "broken symbolic link" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("change, reason", [
+    ("terrain", "terrain contents changed"),
+    ("options", "options changed"),
+    ("version", "package version changed"),
+    ("scenario", "scenario changed"),
+])
+def test_stale_runs_are_recomputed_with_the_reason(change, reason, tmp_path, monkeypatch):
+    import sqp_tan
+    from sqp_tan.closed_loop import ClosedLoopOptions
+
+    terrain = small_grid(tmp_path / "map.npz")
+    sc = Scenario.default(T=3, N=100, Ns=5, runs=2, seed=7, terrain=str(terrain))
+    sc = sc.placed_on(sc.terrain_model())
+    out = tmp_path / "o"
+    first = run_campaign(sc, "straight", out, progress=False)
+    assert (first.computed, first.reused) == (2, 0)
+    opts = None
+    if change == "terrain":
+        time.sleep(0.01)
+        small_grid(terrain, bump=0.5)                   # one height, same file name
+    elif change == "options":
+        opts = ClosedLoopOptions(outlier_sigma=25.0)
+    elif change == "version":
+        monkeypatch.setattr(sqp_tan, "__version__", sqp_tan.__version__ + ".post1")
+    else:
+        sc = sc.replace(alpha=sc.alpha * 2)
+    with pytest.warns(SqpTanWarning, match=f"2 run file.* recomputed: {reason}"):
+        again = run_campaign(sc, "straight", out, progress=False, options=opts)
+    assert (again.computed, again.reused) == (2, 0)
+    assert again.recomputed == {reason: 2}
+    same = run_campaign(sc, "straight", out, progress=False, options=opts)
+    assert (same.computed, same.reused) == (0, 2)
+
+
+def test_cli_says_why_runs_were_recomputed(tmp_path, capsys):
+    terrain = small_grid(tmp_path / "map.npz")
+    argv = ["run", *ARGS[:-2], "--terrain", str(terrain), "--out", str(tmp_path / "o"),
+            "--no-plots"]
+    assert cli.main([*argv, "--quiet"]) == 0
+    time.sleep(0.01)
+    small_grid(terrain, bump=-1.0)                  # not the highest point: same placement
+    capsys.readouterr()
+    assert cli.main(argv) == 0
+    out, err = capsys.readouterr()
+    assert f"{N_FILES} run(s) recomputed: terrain contents changed" in err
+    assert f"{N_FILES} run(s) computed, 0 reused" in out
+
+
+def test_read_only_output_fails_before_any_work(tmp_path, monkeypatch, capsys):
+    """A folder where no file can be created: exit 2 at once, nothing computed."""
+    import tempfile
+
+    import sqp_tan._io as io
+    import sqp_tan.experiments as ex
+
+    out = tmp_path / "o"
+    (out / "runs").mkdir(parents=True)
+    real = tempfile.mkstemp
+
+    def refuse(*args, dir=None, **kw):
+        if Path(dir).name == "runs":
+            raise PermissionError(13, "Permission denied")
+        return real(*args, dir=dir, **kw)
+
+    monkeypatch.setattr(io.tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(ex, "_run_one", lambda *a: pytest.fail("a run was started"))
+    assert cli.main(["run", *ARGS, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "runs' is not writable: permission denied" in err and "Traceback" not in err
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0,
+                    reason="root writes into read-only folders")
+def test_read_only_runs_folder_really_read_only(tmp_path, capsys):  # pragma: no cover
+    out = tmp_path / "o"
+    (out / "runs").mkdir(parents=True)
+    (out / "runs").chmod(0o555)
+    try:
+        assert cli.main(["run", *ARGS, "--out", str(out)]) == 2
+    finally:
+        (out / "runs").chmod(0o755)
+    assert "not writable" in capsys.readouterr().err
+
+
+def test_full_disk_while_saving_keeps_the_finished_runs(tmp_path, monkeypatch, capsys):
+    import errno
+
+    calls = {"n": 0}
+    real = RunResult.save
+
+    def save(self, path):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, path)
+
+    monkeypatch.setattr(RunResult, "save", save)
+    out = tmp_path / "o"
+    assert cli.main(["run", *ARGS, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "No space left on device" in err and "finished run files are kept" in err
+    assert "Traceback" not in err
+    assert len(finished(out)) == 2
+    monkeypatch.setattr(RunResult, "save", real)
+    assert cli.main(["run", *ARGS[:-2], "--no-plots", "--out", str(out)]) == 0
+    assert f"{N_FILES - 2} run(s) computed, 2 reused" in capsys.readouterr().out
