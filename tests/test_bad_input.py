@@ -19,6 +19,7 @@ from sqp_tan import cli
 from sqp_tan.dem import GridTerrain
 from sqp_tan.errors import (
     OffMapError,
+    OutputDirError,
     ParameterError,
     ShapeError,
     SqpTanError,
@@ -330,6 +331,219 @@ CASES = [
 ]
 
 
+# ----------------------------------------------------------------------------- round 2
+# Each kind of hostile or careless input is tried with several values: the mechanism
+# (a range, a type check, a size estimate, ...) is what is tested, not one value.
+HUGE_LIST = ["x"] * 200_000
+
+
+def small_map(d, **over):
+    """A 2 km square map as .npz (``x``/``y``/``z`` overridable)."""
+    x = np.linspace(0.0, 1900.0, 20)
+    y = np.linspace(0.0, 1900.0, 20)
+    arrays = dict(x=x, y=y, z=100.0 + 0.01 * x[None, :] + 0.02 * y[:, None])
+    arrays.update(over)
+    return npz(d, "small.npz", **arrays)
+
+
+def asc_header(d, key, value):
+    """The reference .asc with one header value replaced."""
+    lines = asc_text().splitlines()
+    for i, line in enumerate(lines):
+        if line.split()[0].lower() == key.lower():
+            lines[i] = f"{line.split()[0]} {value}"
+    return write(d, f"{key}.asc", "\n".join(lines) + "\n")
+
+
+def nodata_asc(d, nodata, cell):
+    text = asc_text().replace("NODATA_value -9999", f"NODATA_value {nodata}")
+    lines = text.splitlines()
+    vals = lines[8].split()
+    vals[1] = cell
+    lines[8] = " ".join(vals)
+    return write(d, "nd.asc", "\n".join(lines) + "\n")
+
+
+def solve(**kw):
+    from sqp_tan.scp import solve_scp
+
+    return solve_scp(ocp(), **kw)
+
+
+def campaign(d, sc=SC, policies=("straight",), out="out", **kw):
+    from sqp_tan.experiments import run_campaign
+
+    return run_campaign(sc, policies, d / out, progress=False, **kw)
+
+
+ROUND2 = [
+    # --- physical magnitudes of the scenario, named with their range
+    *[(f"dt={v!r}", lambda d, v=v: Scenario(dt=v), ParameterError,
+       r"dt must be between 0\.001 and 100000 s; got " + re.escape(f"{v!r}"))
+      for v in (1e308, 5e-324, 1e6, 1e-4)],
+    *[(f"R={v!r}", lambda d, v=v: Scenario(R=v), ParameterError,
+       r"R must be between 1e-08 and 1e\+10 m\^2; got " + re.escape(f"{v!r}"))
+      for v in (1e308, 5e-324, 1e11, 1e-9)],
+    *[(f"{k}={v!r}", lambda d, k=k, v=v: Scenario(**{k: v}), ParameterError,
+       rf"{k} must be between .*; got " + re.escape(f"{v!r}"))
+      for k, v in (("alpha", 1e308), ("alpha", 5e-324), ("gamma", 1e13), ("beta", 1e300),
+                   ("u_max", 1e5), ("sigma_a", 1e9), ("drag", 1e6))],
+    ("m0 position 1e308", lambda d: Scenario(m0=[1e308, 0, 1500, 50, 0, 0]), ParameterError,
+     r"m0 must have \|position\| <= 1e\+08 m and \|velocity\| <= 100000 m/s"),
+    ("m0 speed 1e6", lambda d: Scenario(m0=[0, 0, 1500, 1e6, 0, 0]), ParameterError,
+     r"m0 must have .*velocity"),
+    ("target -1e9", lambda d: Scenario(target=[-1e9, 0, 1500, 50, 0, 0]), ParameterError,
+     r"target must have \|position\| <= 1e\+08 m"),
+    ("start 1e308", lambda d: Scenario(start=(1e308, 0.0)), ParameterError,
+     r"start must be within 1e\+08 m of the origin"),
+    ("target_xy -1e300", lambda d: Scenario(target_xy=(0.0, -1e300)), ParameterError,
+     r"target_xy must be within 1e\+08 m"),
+    ("P0 1e300", lambda d: Scenario(P0=1e300 * np.eye(6)), ParameterError,
+     r"P0 must have entries <= 1e\+16 .*its largest is 1e\+300"),
+    ("Q 1e20", lambda d: Scenario(Q=1e20 * np.eye(6)), ParameterError,
+     r"Q must have entries <= 1e\+16"),
+    # --- no bool where a number is meant
+    *[(f"{k}=True", lambda d, k=k: load_scenario(None, **{k: True}), ParameterError,
+       rf"{k} must be a number, not true/false; got True")
+      for k in ("dt", "alpha", "R", "gamma", "beta", "u_max", "sigma_a")],
+    ("R=np.True_", lambda d: Scenario(R=np.True_), ParameterError, r"R must be a number, not"),
+    ("m0 of bools", lambda d: Scenario(m0=[True] * 6), ShapeError,
+     r"m0 must be numeric, not true/false"),
+    ("ess_threshold=True", lambda d: Scenario(ess_threshold=True), ParameterError,
+     r"ess_threshold must be in \(0, 1\]; got True"),
+    ("horizon=True", lambda d: Scenario(horizon=True), ParameterError,
+     r"horizon .*got True"),
+    ("TOML dt = true", lambda d: load_scenario(toml(d, "dt = true\n")), ParameterError,
+     r"dt must be a number, not true/false"),
+    # --- names in messages
+    *[(f"horizon={v!r}", lambda d, v=v: Scenario(horizon=v), ParameterError,
+       r"horizon \('shrinking' or a window length m\) must be an integer >= 1; got "
+       + re.escape(repr(v))) for v in ("²", "3.5", "-2", "", "٣")],
+    # --- long values are cut short in messages
+    ("T = 200000 strings", lambda d: Scenario(T=HUGE_LIST), ParameterError,
+     r"T must be an integer >= 1; got <list of 200000 items>$"),
+    ("m0 = 200000 strings", lambda d: Scenario(m0=HUGE_LIST), ShapeError,
+     r"m0 must be numeric array-like; got <list of 200000 items>$"),
+    ("fisher_cost = long", lambda d: Scenario(fisher_cost="y" * 100_000), UnknownNameError,
+     r"fisher_cost must be one of .*; got 'y{10,}\.\.\.$"),
+    ("TOML 50000 strings", lambda d: load_scenario(toml(d, "dt = [" + ", ".join(
+        ['"x"'] * 50_000) + "]\n")), ParameterError, r"dt must be a number; got <list of "),
+    ("TOML long unknown key", lambda d: load_scenario(toml(d, "k" * 5000 + " = 1\n")),
+     ParameterError, r"unknown scenario key\(s\) 'k{10,}\.\.\.; valid keys"),
+    # --- start and target on the map
+    *[(f"{k}={v} off the map", lambda d, k=k, v=v: load_scenario(
+        None, terrain=str(small_map(d)), **{k: v}), ParameterError,
+       rf"{k[:5] if k == 'start' else 'target'} \(.*\) is off the map .*small\.npz.*covers "
+       r"x 0\.\.1900 m and y 0\.\.1900 m")
+      for k, v in (("start", (-50000.0, 700.0)), ("start", (700.0, 5000.0)),
+                   ("target_xy", (1901.0, 700.0)), ("target_xy", (0.0, -1.0)))],
+    # --- terrain files: header values, NODATA, plausible coordinates and heights
+    *[(f".asc {k} {v}", lambda d, k=k, v=v: load_terrain(asc_header(d, k, v)),
+       TerrainFileError, rf"{k}\.asc, line \d: value of {k} must be finite; got '{v}'")
+      for k, v in (("ncols", "inf"), ("ncols", "nan"), ("nrows", "-inf"), ("cellsize", "inf"),
+                   ("xllcorner", "nan"))],
+    *[(f".asc {k} {v}", lambda d, k=k, v=v: load_terrain(asc_header(d, k, v)),
+       TerrainFileError, rf"value of {k} is beyond the plausible 1e\+08 m; got '{v}'")
+      for k, v in (("xllcorner", "1e300"), ("yllcorner", "-2e9"), ("cellsize", "1e12"))],
+    *[(f"NODATA {nd} as {cell}", lambda d, nd=nd, cell=cell: load_terrain(
+        nodata_asc(d, nd, cell)), TerrainFileError,
+       r"nd\.asc: 1 of 30 cells are NODATA")
+      for nd, cell in (("-3.4028234663852886e+38", "-3.40282e+38"),
+                       ("-3.4028234663852886e+38", "-3.4028e+38"),
+                       ("-3.40282e+38", "-3.4028234663852886e+38"),
+                       ("-9999", "-9999.00001"), ("1e30", "1.00000e+30"))],
+    *[(f"heights {v}", lambda d, v=v: load_terrain(asc_with(d, "hh.asc", 2, 2, v)),
+       TerrainFileError, r"hh\.asc: heights range from .* outside the plausible "
+       r"-12000\.\.10000 m .*height_range=None")
+      for v in ("-3.4e38", "20000", "-50000", "1e300")],
+    *[(f".npz {k} x {f:g}", lambda d, k=k, f=f: load_terrain(small_map(
+        d, **{k: np.linspace(0.0, 1900.0, 20) * f})), TerrainFileError,
+       rf"small\.npz: {k} coordinates reach .* beyond the plausible 1e\+08 m")
+      for k, f in (("x", 1e300), ("y", 1e300), ("x", 1e6))],
+    ("height_range reversed", lambda d: load_terrain(small_map(d), height_range=(5, 1)),
+     ParameterError, r"height_range must be \(low, high\) with low < high; got \(5, 1\)"),
+    # --- solve_scp options
+    *[(f"solver_options {solver} {key}", lambda d, solver=solver, key=key: solve(
+        solver=solver, solver_options={key: 5}), ParameterError,
+       rf"unknown solver_options for solver '{solver}': '{key}'; valid names: .*{valid}")
+      for solver, key, valid in (("osqp", "max_iterr", "max_iter"),
+                                 ("osqp-raw", "eps", "eps_abs"),
+                                 ("clarabel", "eps_abs", "tol_gap_abs"),
+                                 ("osqp", "verbosity", "verbose"))],
+    ("solver_options list", lambda d: solve(solver_options=[("max_iter", 5)]), ParameterError,
+     r"solver_options must be a dict; got \[\('max_iter', 5\)\]"),
+    *[(f"trust_region={v!r}", lambda d, v=v: solve(trust_region=v), ParameterError,
+       r"trust_region must be a TrustRegionOptions or a dict of its fields; got "
+       + re.escape(repr(v))) for v in ("big", 3.0, None)],
+    ("starts one array", lambda d: solve(starts=np.zeros((3, 3))), ShapeError,
+     r"starts must be a sequence of control sequences of shape \(n, 3\); got one array "
+     r"of shape \(3, 3\)"),
+    ("starts wrong shape", lambda d: solve(starts=[np.zeros((4, 3))]), ShapeError,
+     r"starts\[0\] must have shape \(3, 3\); got shape \(4, 3\)"),
+    ("starts=5", lambda d: solve(starts=5), ParameterError,
+     r"starts must be a sequence of control sequences"),
+    ("raise_on_failure='yes'", lambda d: solve(raise_on_failure="yes"), ParameterError,
+     r"raise_on_failure must be True or False; got 'yes'"),
+    # --- ParticleOCP
+    *[(f"OCP sc={v!r}", lambda d, v=v: ocp(sc=v), ParameterError,
+       rf"sc must be a Scenario; got {type(v).__name__}") for v in (None, "default", {})],
+    *[(f"OCP particles x {f:g}", lambda d, f=f: ocp(particles=PARTS * f),
+       ParameterError, r"particles must have \|position\| <= 1e\+08 m")
+      for f in (1e300, 1e10)],
+    ("OCP noise 1e300", lambda d: ocp(noise=NOISE + 1e300), ParameterError,
+     r"noise must have \|position\| <= 1e\+08 m"),
+    *[(f"OCP P_l {f:g} I", lambda d, f=f: ocp(P_l=f * np.eye(6)), ParameterError,
+       r"P_l must have entries <= 1e\+16") for f in (1e300, 1e20)],
+    # --- campaigns
+    *[(f"campaign sc={v!r}", lambda d, v=v: campaign(d, sc=v), ParameterError,
+       rf"sc must be a Scenario; got {type(v).__name__}") for v in (None, "default")],
+    ("campaign policies=[3]", lambda d: campaign(d, policies=[3]), ParameterError,
+     r"policies must be names \(str\); got 3"),
+    ("campaign policies=5", lambda d: campaign(d, policies=5), ParameterError,
+     r"policies must be a policy name or a sequence of names; got 5"),
+    ("campaign policy 'fishr'", lambda d: campaign(d, policies="fishr"), UnknownNameError,
+     r"unknown policy 'fishr'; valid policies: .*fisher"),
+    ("campaign options", lambda d: campaign(d, options={"seeding": "never"}), ParameterError,
+     r"options must be a ClosedLoopOptions; got dict"),
+    *[(f"campaign {k}={v:g}", lambda d, k=k, v=v: campaign(d, sc=SC.replace(**{k: v})),
+       ParameterError, r"a run with .*needs about .* of memory, more than the .* "
+       "available; lower N, T or Ns") for k, v in (("T", 10**10), ("N", 10**11))],
+    *[(f"campaign runs={v:g}", lambda d, v=v: campaign(d, sc=SC.replace(runs=v, T=1)),
+       ParameterError, rf"{v} run file\(s\) of T=1 steps need about .* of disk, more "
+       "than the .* free") for v in (10**11, 10**14)],
+    *[(f"campaign out={name[:10]}", lambda d, name=name: campaign(d, out=name),
+       OutputDirError, rf"output folder .* {why}")
+      for name, why in (("afile", "exists and is not a folder"),
+                        ("afile/sub", "is not writable: a part of the path is a file"),
+                        ("loop", "is a broken symbolic link"),
+                        ("a" * 300, "is not usable: the path .* is too long"))],
+]
+
+
+def _prepare(d):
+    (d / "afile").write_text("a file, not a folder")
+    (d / "loop").symlink_to(d / "loop2")
+    (d / "loop2").symlink_to(d / "loop")
+
+
+@pytest.mark.parametrize("make, exc, match", [c[1:] for c in ROUND2],
+                         ids=[c[0] for c in ROUND2])
+def test_round2_bad_input_raises_a_clear_short_error(make, exc, match, tmp_path):
+    _prepare(tmp_path)
+    with pytest.raises(exc, match=match) as info:
+        make(tmp_path)
+    err = info.value
+    assert isinstance(err, SqpTanError), type(err)
+    assert isinstance(err, (ValueError, OSError)), type(err)
+    assert len(str(err)) < 1200, len(str(err))
+    assert "\n" not in str(err)
+
+
+def test_round2_table_is_big_and_distinct():
+    assert len(ROUND2) >= 100
+    assert len({c[0] for c in ROUND2}) == len(ROUND2)
+
+
 @pytest.mark.parametrize("make, exc, match", [c[1:] for c in CASES],
                          ids=[c[0] for c in CASES])
 def test_bad_input_raises_a_clear_error(make, exc, match, tmp_path):
@@ -380,16 +594,122 @@ CLI_CASES = [
 ]
 
 
-@pytest.mark.parametrize("argv, match", CLI_CASES, ids=[" ".join(a) for a, _ in CLI_CASES])
-def test_cli_bad_input_exits_2_with_a_message(argv, match, tmp_path, capsys):
-    (tmp_path / "bad.toml").write_text("T = = 3\n")
-    (tmp_path / "key.toml").write_text("T = 3\nspeed = 4\n")
+CLI_ROUND2 = [
+    # magnitudes, named with their range
+    *[([opt, v], rf"{key} must be between .*; got {re.escape(got)}")
+      for opt, key, v, got in (("--dt", "dt", "1e308", "1e+308"), ("--dt", "dt", "5e-324",
+                                                                   "5e-324"),
+                               ("--R", "R", "1e308", "1e+308"), ("--R", "R", "5e-324", "5e-324"),
+                               ("--alpha", "alpha", "1e308", "1e+308"),
+                               ("--alpha", "alpha", "5e-324", "5e-324"),
+                               ("--gamma", "gamma", "1e300", "1e+300"),
+                               ("--beta", "beta", "1e300", "1e+300"))],
+    (["--start", "1e308,0"], r"start must be within 1e\+08 m"),
+    (["--target", "0,-1e300"], r"target_xy must be within 1e\+08 m"),
+    # negative numbers work without '=' (and are then judged on their value)
+    (["--start", "-1e9,0"], r"start must be within 1e\+08 m"),
+    (["--target", "-5e9,-2"], r"target_xy must be within 1e\+08 m"),
+    (["--beta", "-1e-3"], r"argument --beta: expected a finite number >= 0; got '-1e-3'"),
+    (["--dt", "-.5"], r"argument --dt: expected a finite number > 0; got '-.5'"),
+    (["--R", "-inf"], r"argument --R: expected a finite number > 0; got '-inf'"),
+    # off the map
+    (["--terrain", "{tmp}/small.npz", "--start", "-50000,700"],
+     r"start \(-50000, 700\) is off the map .*small\.npz.*covers x 0\.\.1900 m"),
+    (["--terrain", "{tmp}/small.npz", "--start=700,-1"], r"start \(700, -1\) is off the map"),
+    (["--terrain", "{tmp}/small.npz", "--target", "5000,700"],
+     r"target \(5000, 700\) is off the map"),
+    # sizes: memory and disk estimated up front
+    (["--T", "10000000000"], r"needs about .* GB of memory, more than the .* available"),
+    (["--particles", "100000000000", "--ns", "10"], r"N=100000000000 particles.*of memory"),
+    (["--T", "100000", "--ns", "1000", "--particles", "1000"], r"of memory"),
+    (["--runs", "100000000000", "--T", "1"], r"run file\(s\) of T=1 steps need about .* of "
+                                            r"disk"),
+    (["--runs", "10000000000000"], r"20000000000000 run file\(s\) .* of disk"),
+    (["--T", "2000000", "--ns", "5"], r"T=2000000 steps and Ns=5 needs about .* of memory"),
+    # the output folder: checked before any work
+    (["--out", "{tmp}/afile"], r"output folder '.*afile' exists and is not a folder"),
+    (["--out", "/dev/null"], r"output folder '/dev/null' exists and is not a folder"),
+    (["--out", "{tmp}/loop"], r"output folder '.*loop' is a broken symbolic link"),
+    (["--out", "{tmp}/afile/sub"], r"not writable: a part of the path is a file"),
+    (["--out", "{tmp}/" + "a" * 300], r"is not usable: the path \(or one of its names\) is "
+                                      r"too long"),
+    (["--out", "{tmp}/" + "b" * 300 + "/c"], r"too long"),
+    (["--out", "{tmp}/loop/runs"], r"symbolic-link loop"),
+    # terrain files
+    (["--terrain", "{tmp}/inf.asc"], r"inf\.asc, line 1: value of ncols must be finite; got "
+                                     r"'inf'"),
+    (["--terrain", "{tmp}/nan.asc"], r"nan\.asc, line 1: value of ncols must be finite"),
+    (["--terrain", "{tmp}/f32.asc"], r"f32\.asc: 1 of 30 cells are NODATA"),
+    (["--terrain", "{tmp}/high.asc"], r"high\.asc: heights range from .* outside the "
+                                      r"plausible"),
+    (["--terrain", "{tmp}/far.npz"], r"far\.npz: x coordinates reach .* beyond the plausible"),
+    # TOML files: no bool for a number, long values cut
+    (["--config", "{tmp}/bool.toml"], r"dt must be a number, not true/false; got True"),
+    (["--config", "{tmp}/alpha.toml"], r"alpha must be a number, not true/false"),
+    (["--config", "{tmp}/long.toml"], r"m0 must be numeric array-like; got <list of 50000 "
+                                      r"items>"),
+    (["--config", "{tmp}/horizon.toml"], r"horizon \('shrinking' or a window length m\) must "
+                                         r"be an integer >= 1; got '²'"),
+]
+
+
+def _cli_files(d):
+    (d / "bad.toml").write_text("T = = 3\n")
+    (d / "key.toml").write_text("T = 3\nspeed = 4\n")
+    (d / "bool.toml").write_text("dt = true\n")
+    (d / "alpha.toml").write_text("alpha = false\n")
+    (d / "long.toml").write_text("m0 = [" + ", ".join(['"x"'] * 50_000) + "]\n")
+    (d / "horizon.toml").write_text('horizon = "²"\n')
+    (d / "afile").write_text("not a folder")
+    (d / "loop").symlink_to(d / "loop2")
+    (d / "loop2").symlink_to(d / "loop")
+    small_map(d, x=np.linspace(0.0, 1900.0, 20) * 1e300).rename(d / "far.npz")
+    small_map(d)
+    asc_header(d, "ncols", "inf").rename(d / "inf.asc")
+    asc_header(d, "ncols", "nan").rename(d / "nan.asc")
+    nodata_asc(d, "-3.4028234663852886e+38", "-3.40282e+38").rename(d / "f32.asc")
+    asc_with(d, "high.asc", 1, 1, "25000")
+
+
+ALL_CLI = [*CLI_CASES, *CLI_ROUND2]
+
+
+@pytest.mark.parametrize("argv, match", ALL_CLI, ids=[" ".join(a)[:60] for a, _ in ALL_CLI])
+def test_cli_bad_input_exits_2_with_a_message(argv, match, tmp_path, capsys, monkeypatch):
+    import sqp_tan.experiments as ex
+
+    _cli_files(tmp_path)
+    monkeypatch.setattr(ex, "_run_one", lambda *a: pytest.fail("a run was started"))
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     out = tmp_path / "out"
-    code = cli.main(["run", *argv, "--out", str(out), "--quiet", "--no-plots"])
+    if "--out" not in argv:
+        argv += ["--out", str(out)]
+    code = cli.main(["run", *argv, "--quiet", "--no-plots"])
     _, err = capsys.readouterr()
     assert code == 2, err
     assert re.search(match, err), err
     assert err.startswith("usage:") or err.startswith("sqp-tan: error:"), err
     assert "Traceback" not in err
+    if err.startswith("sqp-tan: error:"):
+        assert len(err.strip().splitlines()) == 1 and len(err) < 1200, err
     assert not (out / "summary.json").exists()
+
+
+def test_cli_tables_are_big_and_distinct():
+    assert len(CLI_ROUND2) >= 40
+    assert len({" ".join(a) for a, _ in ALL_CLI}) == len(ALL_CLI)
+
+
+def test_negative_coordinates_parse_without_equals():
+    from sqp_tan.cli import _join_negative_values, build_parser
+
+    parser = build_parser()
+    for argv, want in ((["--start", "-50000,700"], (-50000.0, 700.0)),
+                       (["--start", "-1.5e3,-2"], (-1500.0, -2.0)),
+                       (["--start", "-.5,0"], (-0.5, 0.0))):
+        args = parser.parse_args(_join_negative_values(parser, ["run", *argv]))
+        assert args.start == want
+    # a real option after a value-taking option is left alone
+    assert _join_negative_values(parser, ["run", "--out", "-q"]) == ["run", "--out", "-q"]
+    args = parser.parse_args(_join_negative_values(parser, ["run", "--beta", "-0", "-q"]))
+    assert args.beta == 0.0 and args.quiet
