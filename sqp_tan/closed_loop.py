@@ -59,6 +59,7 @@ a convex QP solved in one or two iterations).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import time
@@ -367,8 +368,6 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
         ``version`` (the package version).
     """
     from . import __version__
-    from .filter import FilterOptions
-    from .scp import SCPOptions
 
     d = sc.to_dict()
     d.pop("runs", None)
@@ -377,7 +376,7 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
     except Exception:  # noqa: BLE001 - the hash must not fail where the terrain does
         digest = "unloadable:" + str(sc.terrain)
     opts = {"closed_loop": dataclasses.asdict(options or ClosedLoopOptions()),
-            "scp_defaults": repr(SCPOptions()), "filter_defaults": repr(FilterOptions())}
+            **_option_defaults()}
 
     def sha(obj) -> str:
         text = json.dumps(obj, sort_keys=True, default=str)
@@ -385,6 +384,15 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
 
     return {"scenario": sha(d), "terrain": digest, "options": sha(opts),
             "version": str(__version__)}
+
+
+@functools.cache
+def _option_defaults() -> dict[str, str]:
+    """The defaults of the option classes a run uses but the scenario does not set."""
+    from .filter import FilterOptions
+    from .scp import SCPOptions
+
+    return {"scp_defaults": repr(SCPOptions()), "filter_defaults": repr(FilterOptions())}
 
 
 def scenario_hash(sc, options: ClosedLoopOptions | None = None) -> str:

@@ -11,9 +11,13 @@ extended to more runs.
 
 Every finished run is written atomically to ``<out>/runs/<policy>_<r:04d>.npz``
 (temporary file in the same directory, then :func:`os.replace`); a rerun with
-``resume=True`` keeps the files whose scenario hash matches and recomputes the
-rest, so an interrupted campaign loses nothing it had finished. ``summary.json``
-(DESIGN.md section 4) is computed by :func:`summarize` from the run files only.
+``resume=True`` keeps the files whose hash matches
+(:func:`~sqp_tan.closed_loop.scenario_hash`: scenario, terrain data, options and
+package version) and recomputes the rest, saying why
+(:attr:`CampaignResult.recomputed`), so an interrupted campaign loses nothing it
+had finished. The output folder is locked while a campaign writes into it, and
+only the requested run files are ever replaced. ``summary.json`` is computed by
+:func:`summarize` from the run files only.
 
 Runs are spread over local processes with joblib (``jobs``) or, for big
 campaigns, over a Dask cluster through joblib's ``dask`` backend

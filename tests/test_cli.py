@@ -171,3 +171,29 @@ def test_planar_terrain_file_pcrb_equals_kalman(tmp_path, capsys):
         std.append(np.sqrt(np.diagonal(kf.cov, axis1=1, axis2=2)))
     np.testing.assert_allclose(s["policies"]["straight"]["pcrb_std"]["x1"],
                                np.mean(std, axis=0)[:, 0], rtol=1e-7)
+
+
+def test_a_campaign_whose_filter_collapses_says_so_loudly(tmp_path, capsys):
+    """An altimeter far more precise than the map (R = 1e-8 m^2): every measurement
+    is rejected or collapses the filter. Exit 0, but stderr and summary say so."""
+    out = tmp_path / "o"
+    code, _, err = run(["run", "--T", "3", "--particles", "100", "--ns", "5", "--runs", "1",
+                        "--R", "1e-8", "--out", str(out), "--quiet", "--no-plots"], capsys)
+    assert code == 0, err
+    s = json.loads((out / "summary.json").read_text())
+    for p in ("fisher", "straight"):
+        assert s["policies"][p]["health"]["filter_trouble_rate"] > 0.5
+        assert f"sqp-tan: warning: {p}: the filter collapsed or rejected the measurement" in err
+    assert len(s["warnings"]) == 2
+    # a healthy campaign has none
+    code, _, err = run(["run", "--T", "3", "--particles", "100", "--ns", "5", "--runs", "1",
+                        "--out", str(tmp_path / "ok"), "--quiet", "--no-plots"], capsys)
+    assert code == 0 and "warning" not in err
+    assert "warnings" not in json.loads((tmp_path / "ok" / "summary.json").read_text())
+
+
+def test_compare_out_defaults_to_the_current_folder():
+    from sqp_tan.cli import build_parser
+
+    args = build_parser().parse_args(["compare"])
+    assert args.out == "sqp_tan_compare"

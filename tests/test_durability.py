@@ -436,3 +436,22 @@ def test_full_disk_while_saving_keeps_the_finished_runs(tmp_path, monkeypatch, c
     monkeypatch.setattr(RunResult, "save", real)
     assert cli.main(["run", *ARGS[:-2], "--no-plots", "--out", str(out)]) == 0
     assert f"{N_FILES - 2} run(s) computed, 2 reused" in capsys.readouterr().out
+
+
+def test_a_run_file_without_provenance_is_recomputed(campaign, tmp_path):
+    """A file of an older version (no provenance, another hash) is not reused."""
+    import shutil
+
+    out = tmp_path / "old"
+    shutil.copytree(campaign.out, out)
+    victim = out / "runs" / run_file_name("straight", 0)
+    with np.load(victim, allow_pickle=False) as f:
+        arrays = {k: f[k] for k in f.files if k != "provenance_json"}
+    arrays["scenario_hash"] = np.array("0123456789abcdef")
+    with open(victim, "wb") as fh:
+        np.savez(fh, **arrays)
+    assert RunResult.load(victim).provenance == {}
+    with pytest.warns(SqpTanWarning, match="1 run file.* recomputed: written by an older"):
+        res = run_campaign(tiny(), out=out, progress=False)
+    assert res.recomputed == {"written by an older version": 1}
+    assert RunResult.load(victim).provenance["version"]
