@@ -353,6 +353,9 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
     options = options or ClosedLoopOptions()
     K = positive_int("runs", sc.runs)
     sc.check_on_map()
+    why = sc.implausible_speed()
+    if why is not None:
+        warnings.warn(why, SqpTanWarning, stacklevel=2)
     out = check_output_dir(out)
     runs_dir = out / "runs"
     with OutputLock(out, " ".join(sys.argv)):

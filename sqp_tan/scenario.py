@@ -59,6 +59,8 @@ _DT = 10.0
 _M0 = (0.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
 _TARGET = (10000.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
 _P0_STD = (300.0, 300.0, 20.0, 2.0, 2.0, 0.5)
+#: fastest plausible flight speed (m/s): the speed of sound at sea level
+MAX_CRUISE = 343.0
 
 #: physically plausible ranges ``(low, high, unit)`` of the scalar fields; a value
 #: outside is refused (it would overflow, or make every step of the filter or the
@@ -343,15 +345,36 @@ class Scenario:
         """
         ter = self.terrain_model() if terrain is None else terrain
         ext = getattr(ter, "extent", None)
-        if ext is None:
-            return self
-        x0, x1, y0, y1 = ext
-        for name, p in (("start", self.m0[:2]), ("target", self.target[:2])):
-            if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
-                raise ParameterError(
-                    f"{name} ({p[0]:g}, {p[1]:g}) is off the map {self.terrain!r}, which "
-                    f"covers x {x0:g}..{x1:g} m and y {y0:g}..{y1:g} m")
+        if ext is not None:
+            x0, x1, y0, y1 = ext
+            for name, p in (("start", self.m0[:2]), ("target", self.target[:2])):
+                if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+                    raise ParameterError(
+                        f"{name} ({p[0]:g}, {p[1]:g}) is off the map {self.terrain!r}, which "
+                        f"covers x {x0:g}..{x1:g} m and y {y0:g}..{y1:g} m")
         return self
+
+    def implausible_speed(self) -> str | None:
+        """Why the flight asks for an implausible speed, or ``None``.
+
+        The straight line from the start to the target in ``T dt`` (the speed the
+        placed geometry flies) and the initial speed must not exceed
+        :data:`MAX_CRUISE`, the speed of sound: faster than a drone flies, and the
+        sign of a start, target, ``T`` or ``dt`` that is not what was meant.
+
+        Returns
+        -------
+        str or None
+        """
+        span = self.T * self.dt
+        line = float(np.linalg.norm(self.target[:3] - self.m0[:3])) / span
+        v0 = float(np.linalg.norm(self.m0[3:]))
+        if max(line, v0) <= MAX_CRUISE:
+            return None
+        what = (f"the straight line from start to target needs {line:.4g} m/s over T dt = "
+                f"{span:g} s" if line >= v0 else f"the initial speed is {v0:.4g} m/s")
+        return (f"{what}, beyond a plausible flight speed ({MAX_CRUISE:g} m/s); check the "
+                "start, the target, T and dt")
 
     def placed_on(self, terrain) -> Scenario:
         """Start and target placed from a map's extent (unless given explicitly).

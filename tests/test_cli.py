@@ -197,3 +197,22 @@ def test_compare_out_defaults_to_the_current_folder():
 
     args = build_parser().parse_args(["compare"])
     assert args.out == "sqp_tan_compare"
+
+
+@pytest.mark.parametrize("extra, warned", [
+    (["--start=-50000,0"], "the straight line from start to target needs 2000 m/s"),
+    (["--start", "0,-30000"], "needs 1054 m/s"),
+    (["--T", "2"], "needs 500 m/s over T dt = 20 s"),
+    (["--dt", "1"], "needs 3333 m/s"),
+    (["--T", "3"], None),
+])
+def test_an_implausible_speed_is_reported(extra, warned, tmp_path, capsys):
+    code, _, err = run(["run", "--T", "3", "--particles", "50", "--ns", "5", "--runs", "1",
+                        "--policy", "straight", *extra, "--out", str(tmp_path), "--quiet",
+                        "--no-plots"], capsys)
+    assert code == 0, err
+    if warned:
+        assert "sqp-tan: warning: " in err and warned in err, err
+        assert "beyond a plausible flight speed" in err
+    else:
+        assert "warning" not in err, err
