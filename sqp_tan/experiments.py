@@ -353,9 +353,6 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
     options = options or ClosedLoopOptions()
     K = positive_int("runs", sc.runs)
     sc.check_on_map()
-    why = sc.implausible_speed()
-    if why is not None:
-        warnings.warn(why, SqpTanWarning, stacklevel=2)
     out = check_output_dir(out)
     runs_dir = out / "runs"
     with OutputLock(out, " ".join(sys.argv)):
@@ -568,7 +565,9 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
         per-run medians, robust to a collapsed run), event counts, ``health``
         (the share of steps where the filter collapsed or rejected the
         measurement, and where the planner fell back; ``warnings`` lists the
-        policies where either is above :data:`HEALTH_THRESHOLD`), target miss
+        policies where either is above :data:`HEALTH_THRESHOLD`, and an
+        implausible flight speed,
+        :meth:`~sqp_tan.scenario.Scenario.implausible_speed`), target miss
         (3-D, and horizontal as an extra) and, when both ``fisher`` and
         ``straight`` are present, ``fisher / straight`` ratios. Every number
         except those under ``time_s`` is a deterministic function of the run
@@ -592,6 +591,14 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
     policies = {p: _policy_summary(groups[p]) for p in sorted(groups)}
     summary: dict[str, Any] = {"scenario": scen, "policies": policies}
     alarms = _health_warnings(policies)
+    from .scenario import implausible_speed
+
+    try:
+        fast = implausible_speed(scen["m0"], scen["target"], scen["T"], scen["dt"])
+    except (KeyError, TypeError, ValueError):  # a foreign scenario dict: nothing to say
+        fast = None
+    if fast is not None:
+        alarms.insert(0, fast)
     if alarms:
         summary["warnings"] = alarms
     if "fisher" in policies and "straight" in policies:

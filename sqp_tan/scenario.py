@@ -366,15 +366,7 @@ class Scenario:
         -------
         str or None
         """
-        span = self.T * self.dt
-        line = float(np.linalg.norm(self.target[:3] - self.m0[:3])) / span
-        v0 = float(np.linalg.norm(self.m0[3:]))
-        if max(line, v0) <= MAX_CRUISE:
-            return None
-        what = (f"the straight line from start to target needs {line:.4g} m/s over T dt = "
-                f"{span:g} s" if line >= v0 else f"the initial speed is {v0:.4g} m/s")
-        return (f"{what}, beyond a plausible flight speed ({MAX_CRUISE:g} m/s); check the "
-                "start, the target, T and dt")
+        return implausible_speed(self.m0, self.target, self.T, self.dt)
 
     def placed_on(self, terrain) -> Scenario:
         """Start and target placed from a map's extent (unless given explicitly).
@@ -396,6 +388,31 @@ class Scenario:
         m0 = np.array([start[0], start[1], zmax + 500.0, vel[0], vel[1], 0.0])
         target = np.array([tgt[0], tgt[1], zmax + 500.0, vel[0], vel[1], 0.0])
         return self.replace(m0=m0, target=target, start=tuple(start), target_xy=tuple(tgt))
+
+
+def implausible_speed(m0, target, T: int, dt: float) -> str | None:
+    """:meth:`Scenario.implausible_speed` from the plain values (e.g. of a run file).
+
+    Parameters
+    ----------
+    m0, target : array (6,)
+    T : int
+    dt : float
+
+    Returns
+    -------
+    str or None
+    """
+    m0, target = np.asarray(m0, dtype=float), np.asarray(target, dtype=float)
+    span = T * dt
+    line = float(np.linalg.norm(target[:3] - m0[:3])) / span
+    v0 = float(np.linalg.norm(m0[3:]))
+    if max(line, v0) <= MAX_CRUISE:
+        return None
+    what = (f"the straight line from start to target needs {line:.4g} m/s over T dt = "
+            f"{span:g} s" if line >= v0 else f"the initial speed is {v0:.4g} m/s")
+    return (f"{what}, beyond a plausible flight speed ({MAX_CRUISE:g} m/s); check the "
+            "start, the target, T and dt")
 
 
 _TERRAIN_CACHE: dict[Any, Any] = {}

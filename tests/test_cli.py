@@ -211,8 +211,10 @@ def test_an_implausible_speed_is_reported(extra, warned, tmp_path, capsys):
                         "--policy", "straight", *extra, "--out", str(tmp_path), "--quiet",
                         "--no-plots"], capsys)
     assert code == 0, err
+    warnings = json.loads((tmp_path / "summary.json").read_text()).get("warnings", [])
     if warned:
         assert "sqp-tan: warning: " in err and warned in err, err
         assert "beyond a plausible flight speed" in err
+        assert warned in warnings[0]                         # recorded in the summary
     else:
-        assert "warning" not in err, err
+        assert "warning" not in err and not warnings, err
