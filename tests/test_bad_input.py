@@ -161,7 +161,11 @@ CASES = [
     ("resampling", lambda d: Scenario(resampling="magic"), UnknownNameError,
      r"resampling scheme 'magic'; valid names: .*systematic"),
     ("horizon word", lambda d: Scenario(horizon="long"), ParameterError,
-     r"horizon .*'shrinking' or a window length.*got 'long'"),
+     r"horizon .*'shrinking' or the m of m-MF.*got 'long'"),
+    ("receding window 0", lambda d: Scenario(receding_window=0), ParameterError,
+     r"receding_window .*>= 1; got 0"),
+    ("planning set word", lambda d: Scenario(planning_set="best"), UnknownNameError,
+     r"unknown planning_set 'best'; valid: most_likely, systematic"),
     ("horizon 0", lambda d: Scenario(horizon=0), ParameterError, r"horizon .*>= 1; got 0"),
     ("ess_threshold=0", lambda d: Scenario(ess_threshold=0.0), ParameterError,
      r"ess_threshold must be in \(0, 1\]; got 0\.0"),
@@ -417,7 +421,7 @@ ROUND2 = [
      r"dt must be a number, not true/false"),
     # --- names in messages
     *[(f"horizon={v!r}", lambda d, v=v: Scenario(horizon=v), ParameterError,
-       r"horizon \('shrinking' or a window length m\) must be an integer >= 1; got "
+       r"horizon \('shrinking' or the m of m-MF\) must be an integer >= 1; got "
        + re.escape(repr(v))) for v in ("²", "3.5", "-2", "", "٣")],
     # --- long values are cut short in messages
     ("T = 200000 strings", lambda d: Scenario(T=HUGE_LIST), ParameterError,
@@ -486,7 +490,8 @@ ROUND2 = [
      r"raise_on_failure must be True or False; got 'yes'"),
     # --- ParticleOCP
     *[(f"OCP sc={v!r}", lambda d, v=v: ocp(sc=v), ParameterError,
-       rf"sc must be a Scenario; got {type(v).__name__}") for v in (None, "default", {})],
+       rf"ParticleOCP needs a Scenario as its first argument; got {type(v).__name__}")
+      for v in (None, "default", {})],
     *[(f"OCP particles x {f:g}", lambda d, f=f: ocp(particles=PARTS * f),
        ParameterError, r"particles must have \|position\| <= 1e\+08 m")
       for f in (1e300, 1e10)],
@@ -648,7 +653,7 @@ CLI_ROUND2 = [
     (["--config", "{tmp}/alpha.toml"], r"alpha must be a number, not true/false"),
     (["--config", "{tmp}/long.toml"], r"m0 must be numeric array-like; got <list of 50000 "
                                       r"items>"),
-    (["--config", "{tmp}/horizon.toml"], r"horizon \('shrinking' or a window length m\) must "
+    (["--config", "{tmp}/horizon.toml"], r"horizon \('shrinking' or the m of m-MF\) must "
                                          r"be an integer >= 1; got '²'"),
 ]
 
