@@ -8,9 +8,9 @@ import shutil
 import numpy as np
 import pytest
 
-from sqp_tan.closed_loop import RunResult
 from sqp_tan.errors import SqpTanWarning
 from sqp_tan.experiments import run_campaign, run_file_name
+from sqp_tan.run_record import RunResult
 from sqp_tan.scenario import Scenario
 
 

@@ -49,7 +49,8 @@ def test_campaign_bar_and_quiet(tmp_path, capsys):
 def test_cli_verbose_logs_and_quiet_is_silent(tmp_path, capsys):
     from sqp_tan.cli import main
 
-    args = ["run", "--policy", "straight", "--runs", "1", "--T", "2", "--particles", "60",
+    args = ["run", "--policy", "straight", "--runs", "1", "--T", "2", "--target", "1000,0",
+            "--particles", "60",
             "--ns", "5", "--no-plots"]
     assert main(["-v", *args, "--out", str(tmp_path / "v")]) == 0
     out = capsys.readouterr()
