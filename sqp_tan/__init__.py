@@ -10,7 +10,8 @@ programming (CVXPY with OSQP or Clarabel).
 The layers, in the order data flows through them:
 
 * models: :mod:`~sqp_tan.dynamics`, :mod:`~sqp_tan.terrain`, :mod:`~sqp_tan.dem`,
-  :mod:`~sqp_tan.terrain_io`, :mod:`~sqp_tan.measurement`;
+  :mod:`~sqp_tan.terrain_io`, :mod:`~sqp_tan.geo` (geo-referenced rasters),
+  :mod:`~sqp_tan.infomap` (the information map), :mod:`~sqp_tan.measurement`;
 * estimation: :mod:`~sqp_tan.filter`, :mod:`~sqp_tan.resampling`,
   :mod:`~sqp_tan.fisher` (PCRB and its control derivatives), :mod:`~sqp_tan.kalman`;
 * control: :mod:`~sqp_tan.problem` (``ParticleOCP``), :mod:`~sqp_tan.scp`
@@ -40,6 +41,8 @@ from . import (
     experiments,
     filter,
     fisher,
+    geo,
+    infomap,
     kalman,
     measurement,
     policies,
@@ -81,6 +84,7 @@ from .errors import (
 from .experiments import CampaignResult, run_campaign, summarize
 from .filter import FilterOptions, ParticleFilter, UpdateInfo
 from .fisher import FisherInformation, PCRBTracker, fisher_hessian, fisher_information
+from .infomap import InformationMap, information_map
 from .kalman import kalman_filter
 from .measurement import Altimeter
 from .problem import FisherCost, ParticleOCP, register_fisher_cost
@@ -98,6 +102,7 @@ __all__ = [
     "register_dynamics",
     "Terrain", "DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "GridTerrain",
     "load_terrain", "save_terrain_npz", "save_terrain_asc", "Altimeter",
+    "information_map", "InformationMap",
     # estimation
     "ParticleFilter", "FilterOptions", "UpdateInfo", "effective_sample_size",
     "register_resampler", "fisher_information", "fisher_hessian", "FisherInformation",
@@ -114,7 +119,8 @@ __all__ = [
     "OffMapError", "UnknownNameError", "FilterCollapseError", "SolverFailure",
     "SqpTanWarning", "MeasurementWarning", "FilterWarning", "SolverWarning",
     # modules
-    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
+    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher", "geo",
+    "infomap",
     "kalman", "measurement", "policies", "problem", "qp_osqp", "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region",
 ]

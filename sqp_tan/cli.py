@@ -49,6 +49,22 @@ def _xy(text: str) -> tuple[float, float]:
     return x, y
 
 
+def _lonlat(text: str) -> tuple[float, float]:
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        lon, lat = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected two numbers LON,LAT in degrees (e.g. -84.25,36.30); got {text!r}"
+        ) from None
+    if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
+        raise argparse.ArgumentTypeError(
+            f"LON must be in [-180, 180] and LAT in [-90, 90] degrees; got {text!r}")
+    return lon, lat
+
+
 def _int_type(what: str, ok):
     """An argparse type: an integer for which ``ok(v)`` holds, else "expected <what>"."""
 
@@ -137,6 +153,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--target", type=_xy, metavar="X,Y",
                    help=f"target horizontal position, metres [{d.target[0]:g},"
                         f"{d.target[1]:g}; placed from the map extent for a file]")
+    m.add_argument("--start-lonlat", type=_lonlat, metavar="LON,LAT", dest="start_lonlat",
+                   help="initial position as longitude,latitude (degrees), for a terrain file "
+                        "with a CRS (converted into its local frame); instead of --start. "
+                        "Write --start-lonlat=-84.2,36.3 when LON is negative")
+    m.add_argument("--target-lonlat", type=_lonlat, metavar="LON,LAT", dest="target_lonlat",
+                   help="target as longitude,latitude (degrees); instead of --target")
     m.add_argument("--R", type=_pos_float, metavar="R",
                    help=f"altimeter noise variance (m^2) [{d.R:g}]")
     c = run.add_argument_group("controller and filter")
@@ -179,14 +201,99 @@ def build_parser() -> argparse.ArgumentParser:
     from .compare import add_compare_parser
 
     add_compare_parser(sub)
+    _add_infomap_parser(sub, d)
     return parser
+
+
+def _add_infomap_parser(sub, d) -> None:
+    im = sub.add_parser(
+        "infomap", help="draw the terrain's information map (where readings tell most)",
+        description="Draw, per cell, the expected Fisher information of one altimeter reading "
+                    "about horizontal position, E[grad h grad h^T] / R smoothed at the "
+                    "prior's scale (its trace or smallest eigenvalue), with the start, the "
+                    "target and, given a campaign folder, the flown paths on top.")
+    im.add_argument("--terrain", metavar="PATH",
+                    help="terrain name or file [the campaign's, else the default]")
+    im.add_argument("--R", type=_pos_float, metavar="R",
+                    help=f"altimeter noise variance (m^2) [the scenario's, {d.R:g}]")
+    im.add_argument("--scale", type=_nonneg_float, metavar="M",
+                    help="smoothing standard deviation (m) [the prior's horizontal standard "
+                         "deviation]")
+    im.add_argument("--quantity", choices=("trace", "min-eig"), default="trace",
+                    help="show the trace or the smallest eigenvalue [trace]")
+    im.add_argument("--config", metavar="PATH", help="TOML scenario (start, target, R, P0)")
+    im.add_argument("--start", type=_xy, metavar="X,Y", help="start (m)")
+    im.add_argument("--target", type=_xy, metavar="X,Y", help="target (m)")
+    im.add_argument("--start-lonlat", type=_lonlat, metavar="LON,LAT", dest="start_lonlat",
+                    help="start as longitude,latitude (degrees)")
+    im.add_argument("--target-lonlat", type=_lonlat, metavar="LON,LAT", dest="target_lonlat",
+                    help="target as longitude,latitude (degrees)")
+    im.add_argument("--campaign", metavar="DIR",
+                    help="campaign folder (summary.json, runs/): draw its flown paths")
+    im.add_argument("--resolution", type=_pos_int, metavar="N",
+                    help="grid points along the longer side [the map's grid, <= 600]")
+    im.add_argument("--out", required=True, metavar="PNG", help="output image")
+    im.set_defaults(func=_cmd_infomap)
+
+
+def _cmd_infomap(args) -> int:
+    import json
+
+    import numpy as np
+
+    from .infomap import information_map, plot_information_map
+    from .plots import frame_caption
+    from .scenario import Scenario, load_scenario
+
+    paths = None
+    try:
+        if args.campaign is not None:
+            camp = Path(args.campaign)
+            summ = camp / "summary.json"
+            if not summ.is_file():
+                raise _InputError(f"campaign folder {str(camp)!r} has no summary.json")
+            scen = dict(json.loads(summ.read_text())["scenario"])
+            keep = {k: scen[k] for k in ("terrain", "R", "P0", "m0", "target", "start",
+                                         "target_xy", "T", "dt", "u_max") if k in scen}
+            if args.terrain is not None:
+                keep["terrain"] = args.terrain
+            sc = Scenario(**keep)
+            from .experiments import load_runs
+
+            groups = load_runs(sorted((camp / "runs").glob("*.npz")))
+            paths = {p: [r.x_true[:, :2] for r in rs] for p, rs in groups.items()}
+        else:
+            sc = load_scenario(args.config, terrain=args.terrain, start=args.start,
+                               target_xy=args.target, start_lonlat=args.start_lonlat,
+                               target_lonlat=args.target_lonlat)
+        ter = sc.terrain_model()
+        R = sc.R if args.R is None else args.R
+        scale = args.scale if args.scale is not None else \
+            float(np.sqrt(0.5 * (sc.P0[0, 0] + sc.P0[1, 1])))
+        extent = getattr(ter, "extent", None)
+        if extent is None:   # analytic map: a box around start and target
+            pts = np.array([sc.m0[:2], sc.target[:2]])
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            pad = 0.3 * max(float(np.max(hi - lo)), 1000.0)
+            extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
+        imap = information_map(ter, R, scale, extent=extent, resolution=args.resolution)
+        plot_information_map(imap, args.out, quantity=args.quantity, start=sc.m0[:2],
+                             target=sc.target[:2], paths=paths, caption=frame_caption(ter),
+                             title=f"information map of {Path(str(sc.terrain)).name}: "
+                                   f"R = {R:g} m$^2$, smoothed at {scale:g} m")
+    except (SqpTanError, ValueError, OSError, KeyError) as exc:
+        raise _InputError(str(exc)) from exc
+    print(f"information map written to {args.out} (max {args.quantity}: "
+          f"{float(np.max(imap.trace if args.quantity == 'trace' else imap.min_eig)):.3g} "
+          "1/m^2)")
+    return 0
 
 
 # ----------------------------------------------------------------------------- run
 def _given_geometry(args) -> tuple[bool, bool]:
     """Whether the start / the target were given on the command line or in --config."""
-    start = args.start is not None
-    target = args.target is not None
+    start = args.start is not None or args.start_lonlat is not None
+    target = args.target is not None or args.target_lonlat is not None
     if args.config is not None:
         try:
             import tomllib
@@ -196,8 +303,8 @@ def _given_geometry(args) -> tuple[bool, bool]:
             data = tomllib.loads(Path(args.config).read_text())
         except (OSError, ValueError):
             data = {}  # load_scenario reports the problem
-        start = start or bool({"m0", "start"} & set(data))
-        target = target or bool({"target", "target_xy"} & set(data))
+        start = start or bool({"m0", "start", "start_lonlat"} & set(data))
+        target = target or bool({"target", "target_xy", "target_lonlat"} & set(data))
     return start, target
 
 
@@ -209,6 +316,7 @@ def _scenario(args):
     overrides = dict(runs=args.runs, seed=args.seed, T=args.T, dt=args.dt, N=args.particles,
                      Ns=args.ns, alpha=args.alpha, beta=args.beta, gamma=args.gamma,
                      terrain=args.terrain, start=args.start, target_xy=args.target,
+                     start_lonlat=args.start_lonlat, target_lonlat=args.target_lonlat,
                      solver=args.solver, fisher_model=args.fisher_model, R=args.R)
     sc = load_scenario(args.config, **overrides)
     ter = scenario_terrain(sc)

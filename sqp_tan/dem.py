@@ -182,6 +182,10 @@ class GridTerrain(Terrain):
         The off-map policy.
     source : str
         Origin of the data.
+    georef : GeoReference or None
+        For rasters read with :func:`sqp_tan.geo.load_raster`: the CRS, the local
+        frame and the window read (:class:`sqp_tan.geo.GeoReference`); ``None``
+        otherwise.
 
     Raises
     ------
@@ -213,6 +217,8 @@ class GridTerrain(Terrain):
 
     A point with a NaN coordinate gives NaN results under every policy.
     """
+
+    georef = None
 
     def __init__(self, x, y, z, *, off_map: str = "clamp", source: str | None = None) -> None:
         if off_map not in OFF_MAP_POLICIES:

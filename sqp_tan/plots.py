@@ -30,6 +30,7 @@ __all__ = [
     "plot_scp",
     "plot_nees",
     "save_campaign_figures",
+    "frame_caption",
     "POLICY_COLORS",
 ]
 
@@ -143,7 +144,32 @@ def plot_trajectories(runs: Mapping, terrain, path=None, *, resolution: int = 30
     fig.colorbar(sm, ax=list(axes), shrink=0.8, label="terrain height (m)")
     if title:
         fig.suptitle(title)
+    caption = frame_caption(terrain)
+    if caption:
+        fig.text(0.01, -0.01, caption, fontsize=7, ha="left", va="top")
     return _finish(fig, path)
+
+
+def frame_caption(terrain) -> str:
+    """Caption naming the local frame of a geo-referenced terrain (``""`` otherwise).
+
+    Parameters
+    ----------
+    terrain : Terrain
+        A terrain; those read by :func:`sqp_tan.geo.load_raster` carry ``georef``.
+
+    Returns
+    -------
+    str
+        E.g. ``"axes: km east/north of lon -84.25000, lat 36.30000 (azimuthal
+        equidistant, WGS 84); source CRS EPSG:4326"``.
+    """
+    georef = getattr(terrain, "georef", None)
+    if georef is None or georef.frame is None:
+        return ""
+    fr = georef.frame
+    return (f"axes: km east/north of lon {fr.lon0:.5f}, lat {fr.lat0:.5f} (azimuthal "
+            f"equidistant, WGS 84); source CRS {georef.crs}")
 
 
 def _time_axis(summary: Mapping, n: int) -> np.ndarray:

@@ -103,6 +103,11 @@ class Scenario:
         ``"default"``, a registered map name (``"jacksboro"``, ``"flat"``) or a file path.
     start, target_xy : (float, float) or None
         Overrides of ``m0[0:2]`` and ``target[0:2]`` (already applied to ``m0``/``target``).
+    start_lonlat, target_lonlat : (float, float) or None
+        The same given as (longitude, latitude) in degrees, for a geo-referenced
+        terrain file (a raster with a CRS): converted into the terrain's local
+        frame (:mod:`sqp_tan.geo`) and stored in ``start``/``target_xy`` too (a
+        metric value given as well must agree).
     fisher_weights : array (6,)
         Diagonal ``w`` of the Fisher cost; default horizontal position ``(1,1,0,0,0,0)``;
         all ones is the paper-literal ``tr(J)``.
@@ -155,6 +160,8 @@ class Scenario:
     terrain: str = "default"
     start: Any = None
     target_xy: Any = None
+    start_lonlat: Any = None
+    target_lonlat: Any = None
     fisher_weights: Any = (1.0, 1.0, 0.0, 0.0, 0.0, 0.0)
     fisher_cost: str = "trace"
     fisher_model: str = "hessian"
@@ -186,6 +193,7 @@ class Scenario:
         s(self, "drag", positive("drag", self.drag, allow_zero=True))
         m0 = as_array("m0", self.m0, (6,))
         target = as_array("target", self.target, (6,))
+        _lonlat_geometry(self)
         for name in ("start", "target_xy"):
             v = getattr(self, name)
             if v is not None:
@@ -264,10 +272,19 @@ class Scenario:
         return DYNAMICS[self.dynamics](self)
 
     def terrain_model(self):
-        """The :class:`~sqp_tan.terrain.Terrain` of this scenario (loaded once, cached)."""
+        """The :class:`~sqp_tan.terrain.Terrain` of this scenario (loaded once, cached).
+
+        A raster file read with rasterio is read only over the window the flight
+        can reach once start and target are placed (:func:`sqp_tan.geo.terrain_window`).
+        """
+        from .geo import terrain_window
         from .terrain_io import load_terrain
 
-        return _cached_terrain(self.terrain, load_terrain)
+        window = terrain_window(self)
+        if window is None:
+            return _cached_terrain(self.terrain, load_terrain)
+        return _cached_terrain((self.terrain, window),
+                               lambda key: load_terrain(key[0], window=key[1]))
 
     def horizon_length(self, l: int) -> int:
         """Number of controls planned at receding step ``l`` (shrinking or window m)."""
@@ -323,7 +340,30 @@ class Scenario:
         return self.replace(m0=m0, target=target, start=tuple(start), target_xy=tuple(tgt))
 
 
-_TERRAIN_CACHE: dict[str, Any] = {}
+_TERRAIN_CACHE: dict[Any, Any] = {}
+
+
+def _lonlat_geometry(sc) -> None:
+    """Convert ``start_lonlat``/``target_lonlat`` into ``start``/``target_xy`` (metres)."""
+    for name, xy_name in (("start_lonlat", "start"), ("target_lonlat", "target_xy")):
+        ll = getattr(sc, name)
+        if ll is None:
+            continue
+        ll = tuple(float(c) for c in as_array(name, ll, (2,)))
+        object.__setattr__(sc, name, ll)
+        if not isinstance(sc.terrain, (str, os.PathLike)):
+            raise ParameterError(f"{name} needs a terrain file; got {sc.terrain!r}")
+        from .geo import lonlat_to_terrain
+
+        xy = lonlat_to_terrain(os.fspath(sc.terrain), ll, name=name)
+        given = getattr(sc, xy_name)
+        if given is not None:
+            g = as_array(xy_name, given, (2,))
+            if not np.allclose(g, xy, rtol=0.0, atol=1e-3):
+                raise ParameterError(
+                    f"{xy_name} = {tuple(g.tolist())} m and {name} = {ll} (= {xy} m in the "
+                    f"terrain's local frame) disagree; give one of them")
+        object.__setattr__(sc, xy_name, xy)
 
 
 def _cached_terrain(key: str, loader):
@@ -385,7 +425,7 @@ def _toml_value(v) -> str:
 
 
 _FIELDS = {f.name for f in dataclasses.fields(Scenario)}
-_FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy")
+_FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy", "start_lonlat", "target_lonlat")
 
 
 def load_scenario(path=None, **overrides) -> Scenario:
@@ -434,13 +474,14 @@ def load_scenario(path=None, **overrides) -> Scenario:
     # a terrain file or a named gridded map (it has an extent): place start and target
     if sc.terrain not in terrain_names() or sc.terrain_model().extent is not None:
         given = {k for k in _FILE_GEOMETRY_KEYS if k in data}
-        if not ({"m0", "start"} & given and {"target", "target_xy"} & given):
+        if not ({"m0", "start", "start_lonlat"} & given
+                and {"target", "target_xy", "target_lonlat"} & given):
             placed = sc.placed_on(sc.terrain_model())
             # keep whatever was given explicitly
             keep = {}
-            if {"m0", "start"} & given:
+            if {"m0", "start", "start_lonlat"} & given:
                 keep.update(m0=sc.m0, start=sc.start)
-            if {"target", "target_xy"} & given:
+            if {"target", "target_xy", "target_lonlat"} & given:
                 keep.update(target=sc.target, target_xy=sc.target_xy)
             sc = placed.replace(**keep) if keep else placed
     return sc

@@ -32,17 +32,32 @@ for tests and examples.
     flipped so that ``y`` increases. ``*llcorner`` is the outer corner of the
     south-west cell, ``*llcenter`` its centre; grid nodes are cell centres.
     NODATA cells (holes) are refused with their count and position.
-``.tif`` / ``.tiff``
-    GeoTIFF through the optional ``tifffile`` package (``pip install
-    sqp_tan[geotiff]``); first band only. The georeferencing is read from the
+``.tif`` / ``.tiff`` and other GDAL rasters (``.img``, ``.vrt``, ``.hgt``, ...)
+    Read with rasterio and pyproj (``pip install sqp_tan[geo]``) by
+    :func:`sqp_tan.geo.load_raster`: any projected or geographic CRS is
+    transformed into a local east-north frame in metres (azimuthal equidistant,
+    centred on the file), voids are filled or refused by a documented policy,
+    and a ``window`` reads only part of a large tile; the result's ``georef``
+    records the CRS, the frame and the source. A raster whose units cannot be
+    established (no CRS) is refused unless ``units="m"``, ``crs=`` or, without
+    any georeferencing, ``cellsize=`` states them. An ``.asc`` with a ``.prj``
+    sidecar is read the same way.
+
+    **Fallback** without rasterio: GeoTIFF through ``tifffile``
+    (:func:`load_geotiff`, ``pip install sqp_tan[geotiff]``), first band only,
+    without CRS support. The georeferencing is read from the
     ``ModelPixelScale`` and ``ModelTiepoint`` tags (``PixelIsArea`` or
     ``PixelIsPoint``); without them pass ``cellsize=`` (and optionally
     ``origin=(x0, y0)``, the centre of the south-west pixel, default ``(0, 0)``).
-    **Limitation**: only north-up rasters in a projected CRS with metre units
-    are accepted; geographic (lon/lat) rasters, non-metre linear units and
-    rotated ``ModelTransformation`` rasters are refused: reproject first, e.g.
-    ``gdalwarp -t_srs EPSG:32616 in.tif out.tif``. The ``GDAL_NODATA`` tag and
-    NaN cells mark holes, which are refused.
+    Only north-up rasters in a projected CRS with metre units are accepted;
+    geographic (lon/lat) rasters, non-metre linear units and rotated
+    ``ModelTransformation`` rasters are refused. The ``GDAL_NODATA`` tag and NaN
+    cells mark holes, which are refused.
+
+**Units.** ``.npz`` grids are metres by definition. An ``.asc`` without
+``.prj`` is taken as metres unless its header reads like degrees (cells of at
+most 0.1 and coordinates within longitude/latitude ranges): that is refused
+unless ``units="m"`` states metres.
 """
 
 from __future__ import annotations
@@ -58,6 +73,7 @@ import numpy as np
 from ._validation import as_array
 from .dem import GridTerrain
 from .errors import ParameterError, ShapeError, TerrainError, TerrainFileError
+from .geo import DEFAULT_MAX_VOID_CELLS, RASTER_SUFFIXES, load_raster
 from .terrain import Terrain, named_terrain, register_terrain, terrain_names
 
 __all__ = [
@@ -74,7 +90,7 @@ __all__ = [
 ]
 
 #: File name endings understood by :func:`load_terrain` (case-insensitive).
-SUPPORTED_SUFFIXES = (".npz", ".asc", ".tif", ".tiff")
+SUPPORTED_SUFFIXES = (".npz", ".asc") + RASTER_SUFFIXES
 
 #: Mean Earth radius (IUGG, m) of the local equirectangular projections.
 EARTH_RADIUS_M = 6371008.8
@@ -86,7 +102,8 @@ class TerrainFileNotFoundError(TerrainFileError, FileNotFoundError):
 
 # ---------------------------------------------------------------------------- loading
 def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
-                 origin=None) -> Terrain:
+                 origin=None, window=None, crs=None, units=None, voids: str | None = None,
+                 max_void_cells: int = DEFAULT_MAX_VOID_CELLS) -> Terrain:
     """Load a named terrain or a terrain file.
 
     Parameters
@@ -103,12 +120,28 @@ def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
     origin : (float, float), optional
         GeoTIFF without georeferencing tags only: position (m) of the centre of
         the south-west pixel; default ``(0, 0)``.
+    window : (float, float, float, float), optional
+        Rasters read with rasterio only: ``(xmin, xmax, ymin, ymax)`` (m, local
+        frame) to read instead of the whole file (:func:`sqp_tan.geo.load_raster`).
+    crs : optional
+        Rasters read with rasterio only: the CRS to assume for a file without one.
+    units : {"m"}, optional
+        States that a grid without a CRS is in metres: needed for a raster with a
+        geotransform but no CRS, and for an ``.asc`` whose header looks like
+        degrees.
+    voids : {"fill", "refuse"}, optional
+        Void policy (:mod:`sqp_tan.geo`); default ``"fill"`` for rasters read
+        with rasterio. ``.npz``, ``.asc`` without ``.prj`` and the tifffile
+        fallback refuse voids.
+    max_void_cells : int
+        Largest void filled by ``voids="fill"``.
 
     Returns
     -------
     Terrain
         The terrain; files give a :class:`~sqp_tan.dem.GridTerrain` whose
-        ``source`` is the path.
+        ``source`` is the path (and, read with rasterio, whose ``georef`` is a
+        :class:`~sqp_tan.geo.GeoReference`).
 
     Raises
     ------
@@ -121,6 +154,8 @@ def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
     if isinstance(path_or_name, str) and path_or_name in terrain_names():
         if cellsize is not None or origin is not None:
             raise ParameterError("cellsize and origin apply only to GeoTIFF files")
+        if window is not None or crs is not None or units is not None or voids is not None:
+            raise ParameterError("window, crs, units and voids apply only to terrain files")
         ter = named_terrain(path_or_name)
         if isinstance(ter, GridTerrain):
             return ter if off_map == ter.off_map else ter.with_off_map(off_map)
@@ -139,20 +174,65 @@ def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
         what = f"unsupported terrain file type {path.suffix!r}" if suffix else "no file suffix"
         raise TerrainFileError(
             f"cannot load terrain {str(path)!r}: {what}; supported formats: "
-            ".npz (arrays x, y, z), .asc (ESRI ASCII grid), .tif/.tiff (GeoTIFF); "
+            ".npz (arrays x, y, z), .asc (ESRI ASCII grid), .tif/.tiff (GeoTIFF) and "
+            f"other GDAL rasters ({', '.join(RASTER_SUFFIXES[2:])}); "
             f"or a terrain name: {', '.join(terrain_names())}")
     if not path.is_file():
         raise TerrainFileNotFoundError(
             f"terrain file not found: {str(path)!r}"
             + (" (it is a directory)" if path.is_dir() else ""))
-    if suffix in (".tif", ".tiff"):
+    geo_kw = dict(window=window, crs=crs, units=units, voids=voids or "fill",
+                  max_void_cells=max_void_cells, off_map=off_map)
+    sidecar_prj = suffix == ".asc" and path.with_suffix(".prj").is_file()
+    if suffix in RASTER_SUFFIXES or sidecar_prj:
+        if _has_rasterio() or suffix not in (".tif", ".tiff"):
+            return load_raster(path, cellsize=cellsize, origin=origin, **geo_kw)
+        if window is not None or crs is not None or units is not None or voids == "fill":
+            raise ParameterError(
+                "window, crs, units and voids='fill' need rasterio and pyproj: "
+                "pip install sqp_tan[geo]")
         return load_geotiff(path, cellsize=cellsize, origin=origin, off_map=off_map)
+    if window is not None or crs is not None or voids == "fill":
+        raise ParameterError(
+            f"window, crs and voids='fill' apply to rasters read with rasterio; {path.name} "
+            "is a plain grid in metres (fill its voids before loading)")
     if cellsize is not None or origin is not None:
         raise ParameterError(
             f"cellsize and origin apply only to GeoTIFF files; {path.name} carries its own grid")
     if suffix == ".npz":
+        if units is not None:
+            raise ParameterError(f"units applies to rasters and .asc grids; {path.name} is "
+                                 "an .npz terrain, in metres by definition")
         return load_npz(path, off_map=off_map)
-    return load_asc(path, off_map=off_map)
+    ter = load_asc(path, off_map=off_map)
+    if units is None:
+        _refuse_degrees(path, ter)
+    elif units != "m":
+        raise ParameterError(f"units must be 'm' (metres) or None; got {units!r}")
+    return ter
+
+
+def _has_rasterio() -> bool:
+    try:
+        import pyproj  # noqa: F401
+        import rasterio  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _refuse_degrees(path, ter) -> None:
+    """Refuse an ``.asc`` without ``.prj`` whose header reads like longitude/latitude."""
+    x0, x1, y0, y1 = ter.extent
+    dx, dy = ter.spacing
+    if dx <= 0.1 and dy <= 0.1 and -180.0 <= x0 and x1 <= 180.0 and -90.0 <= y0 \
+            and y1 <= 90.0:
+        raise TerrainFileError(
+            f"{path}: the grid looks like longitude/latitude in degrees (cells {dx:.6g} x "
+            f"{dy:.6g}, x in [{x0:.6g}, {x1:.6g}], y in [{y0:.6g}, {y1:.6g}]) and there is no "
+            f"{path.with_suffix('.prj').name} giving its CRS, so its units cannot be "
+            "established: add the .prj (e.g. gdal_translate -a_srs EPSG:4326), or pass "
+            "units='m' if the coordinates really are metres")
 
 
 def _grid(path, x, y, z, off_map) -> GridTerrain:

@@ -11,6 +11,7 @@ from sqp_tan.terrain import DefaultTerrain, terrain_names
 from sqp_tan.terrain_io import (
     TerrainFileNotFoundError,
     jacksboro_terrain,
+    load_geotiff,
     load_terrain,
     save_terrain_asc,
     save_terrain_npz,
@@ -225,14 +226,14 @@ def test_geotiff_round_trip_with_georeferencing(tmp_path):
     tifffile.imwrite(path, z[::-1].astype(np.float32), extratags=[
         (33550, "d", 3, (20.0, 30.0, 0.0)), (33922, "d", 6, tie),
         (34735, "H", 16, _geokeys()), (42113, "s", 0, "-9999")])
-    ter = load_terrain(path)
+    ter = load_geotiff(path)                          # the tifffile fallback
     _assert_same_grid(ter, x, y, z.astype(np.float32).astype(np.float64))
     # PixelIsPoint: the tie point is the centre of the first pixel
     path2 = tmp_path / "point.TIFF"
     tifffile.imwrite(path2, z[::-1], extratags=[
         (33550, "d", 3, (20.0, 30.0, 0.0)), (33922, "d", 6, (0, 0, 0, x[0], y[-1], 0)),
         (34735, "H", 16, _geokeys(raster_type=2))])
-    _assert_same_grid(load_terrain(path2), x, y, z)
+    _assert_same_grid(load_geotiff(path2), x, y, z)
 
 
 def test_geotiff_without_tags_needs_cellsize(tmp_path):
@@ -241,11 +242,11 @@ def test_geotiff_without_tags_needs_cellsize(tmp_path):
     path = tmp_path / "plain.tif"
     tifffile.imwrite(path, z[::-1])
     with pytest.raises(TerrainFileError, match="no georeferencing tags.*pass cellsize="):
-        load_terrain(path)
-    ter = load_terrain(path, cellsize=25.0, origin=(x[0], y[0]))
+        load_geotiff(path)
+    ter = load_geotiff(path, cellsize=25.0, origin=(x[0], y[0]))
     _assert_same_grid(ter, x, y, z)
     with pytest.raises(ParameterError, match="cellsize must be > 0"):
-        load_terrain(path, cellsize=-1.0)
+        load_geotiff(path, cellsize=-1.0)
 
 
 def test_geotiff_refuses_geographic_and_holes(tmp_path):
@@ -256,25 +257,26 @@ def test_geotiff_refuses_geographic_and_holes(tmp_path):
         (33550, "d", 3, (0.001, 0.001, 0.0)), (33922, "d", 6, (0, 0, 0, -84.4, 36.7, 0)),
         (34735, "H", 16, _geokeys(model_type=2))])
     with pytest.raises(TerrainFileError, match="geographic.*projected CRS in metres"):
-        load_terrain(path)
+        load_geotiff(path)
     path = tmp_path / "feet.tif"
     tifffile.imwrite(path, z, extratags=[
         (33550, "d", 3, (1.0, 1.0, 0.0)), (33922, "d", 6, (0, 0, 0, 0, 0, 0)),
         (34735, "H", 16, _geokeys(unit=9002))])
     with pytest.raises(TerrainFileError, match="not metres"):
-        load_terrain(path)
+        load_geotiff(path)
     zh = z.copy()
     zh[0, 3] = -9999.0
     path = tmp_path / "holes.tif"
     tifffile.imwrite(path, zh, extratags=[(42113, "s", 0, "-9999")])
     with pytest.raises(TerrainFileError, match=r"1 of 35 pixels are NODATA.*row 0 .*column 3"):
-        load_terrain(path, cellsize=25.0)
+        load_geotiff(path, cellsize=25.0)
 
 
 def test_geotiff_without_tifffile_says_what_to_install(tmp_path, monkeypatch):
     path = tmp_path / "map.tif"
     path.write_bytes(b"II*\x00")
     monkeypatch.setitem(sys.modules, "tifffile", None)      # import fails
+    monkeypatch.setitem(sys.modules, "rasterio", None)
     with pytest.raises(TerrainFileError, match=r"pip install sqp_tan\[geotiff\]"):
         load_terrain(path)
 
