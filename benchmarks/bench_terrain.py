@@ -22,6 +22,21 @@ other jobs share the cores):
   requirement "order 2 at least 5x faster than RBS value + gradient".
 
 Construction (prefilter) times are printed too.
+
+**Large tiles** (``--tile SIZE``, needs the ``geo`` extra)::
+
+    python benchmarks/bench_terrain.py --tile 10000 [--cell 30] [--u-max 3.0] \
+        [--tile-path /tmp/tile.tif] [--out benchmarks/results/terrain_tile.md]
+
+writes a ``SIZE x SIZE`` float32 GeoTIFF (UTM zone 16N, ``--cell`` m pixels,
+tiled 512 x 512, a seeded synthetic terrain) unless ``--tile-path`` exists,
+then times, each in a fresh process (peak memory = the process's maximum
+resident set size): importing the packages alone; ``load_terrain`` of the
+window a default flight can reach (start and target 5 km either side of the
+tile centre, ``u_max`` from ``--u-max``, :func:`sqp_tan.geo.flight_window`),
+the whole pipeline to a ready terrain; and reading the whole tile's band with
+rasterio (the I/O alone, a lower bound on any whole-tile load: the full
+pipeline on the whole tile would need the spline of 10^8 nodes, several GB).
 """
 
 from __future__ import annotations
@@ -154,17 +169,155 @@ def report(stats, agree, t_grid, t_rbs, ter, n, repeats, cmd, load) -> str:
     return "\n".join(lines) + "\n"
 
 
+# ----------------------------------------------------------------------------- large tiles
+def write_tile(path: str, size: int, cell: float, seed: int) -> None:
+    """A ``size x size`` float32 GeoTIFF in UTM 16N of seeded random plane waves."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    rng = np.random.default_rng(seed)
+    nw = 8
+    lam = rng.uniform(800.0, 6000.0, nw)
+    ang = rng.uniform(0.0, 2 * np.pi, nw)
+    amp = rng.uniform(5.0, 40.0, nw)
+    phi = rng.uniform(0.0, 2 * np.pi, nw)
+    kx, ky = 2 * np.pi / lam * np.cos(ang), 2 * np.pi / lam * np.sin(ang)
+    e0, n0 = 500000.0 - 0.5 * size * cell, 4000000.0 + 0.5 * size * cell
+    x = (np.arange(size) + 0.5) * cell
+    with rasterio.open(path, "w", driver="GTiff", height=size, width=size, count=1,
+                       dtype="float32", crs="EPSG:32616",
+                       transform=from_origin(e0, n0, cell, cell), tiled=True,
+                       blockxsize=512, blockysize=512, nodata=-9999.0) as dst:
+        for r0 in range(0, size, 512):
+            r1 = min(size, r0 + 512)
+            y = -(np.arange(r0, r1) + 0.5)[:, None] * cell
+            z = np.full((r1 - r0, size), 400.0)
+            for k in range(nw):
+                z += amp[k] * np.cos(kx[k] * x[None, :] + ky[k] * y + phi[k])
+            from rasterio.windows import Window
+
+            dst.write(z.astype(np.float32), 1, window=Window(0, r0, size, r1 - r0))
+
+
+_CHILD = r"""
+import json, resource, sys, time
+sys.path.insert(0, {root!r})
+t0 = time.perf_counter()
+import numpy as np, rasterio, pyproj
+from sqp_tan import Scenario
+from sqp_tan.geo import flight_window, raster_frame
+from sqp_tan.terrain_io import load_terrain
+t_import = time.perf_counter() - t0
+mode, path, u_max = {mode!r}, {path!r}, {u_max!r}
+info = {{}}
+t0 = time.perf_counter()
+if mode == "window":
+    sc = Scenario(m0=(-5000.0, 0.0, 1500.0, 50.0, 0.0, 0.0),
+                  target=(5000.0, 0.0, 1500.0, 50.0, 0.0, 0.0), u_max=u_max)
+    w = flight_window(sc.m0, sc.P0, sc.target, sc.u_max, sc.T * sc.dt)
+    ter = load_terrain(path, window=w)
+    h = ter.height([[0.0, 0.0], [4000.0, -3000.0]])
+    info = dict(window_m=[round(v) for v in w], pixels_read=list(ter.georef.window[2:]),
+                nodes=list(ter.z.shape), h=[float(v) for v in h])
+elif mode == "whole":
+    with rasterio.open(path) as src:
+        z = src.read(1, out_dtype="float64")
+    info = dict(pixels_read=list(z.shape))
+elapsed = time.perf_counter() - t0
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+print(json.dumps(dict(mode=mode, seconds=elapsed, import_s=t_import, peak_rss_mb=rss, **info)))
+"""
+
+
+def tile_bench(size: int, cell: float, u_max: float, tile_path: str | None, seed: int):
+    import subprocess
+    import tempfile
+
+    root = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir))
+    tmpdir = None
+    if tile_path is None:
+        tmpdir = tempfile.mkdtemp(prefix="sqp_tan_tile_")
+        tile_path = os.path.join(tmpdir, f"tile_{size}.tif")
+    t_write = None
+    if not os.path.exists(tile_path):
+        t0 = time.perf_counter()
+        write_tile(tile_path, size, cell, seed)
+        t_write = time.perf_counter() - t0
+    rows = []
+    try:
+        for mode in ("import", "window", "whole"):
+            code = _CHILD.format(root=root, mode=mode, path=tile_path, u_max=u_max)
+            out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                 check=True)
+            rows.append(__import__("json").loads(out.stdout.strip().splitlines()[-1]))
+    finally:
+        if tmpdir is not None:
+            import shutil
+
+            shutil.rmtree(tmpdir, ignore_errors=True)
+    return rows, t_write
+
+
+def tile_report(rows, t_write, size, cell, u_max, cmd, load) -> str:
+    base = rows[0]["peak_rss_mb"]
+    lines = [
+        f"Command: `{cmd}`",
+        "",
+        f"Machine: {cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+        f"load average before/after {load[0]:.2f} / {os.getloadavg()[0]:.2f} (1 min; the "
+        "cores are shared with other jobs, so these are not quiet-machine numbers)",
+        "",
+        f"Tile: {size} x {size} float32 GeoTIFF, EPSG:32616, {cell:g} m pixels "
+        f"({size * cell / 1e3:g} km a side), tiled 512 x 512"
+        + (f", written in {t_write:.1f} s" if t_write is not None else "") + ". "
+        f"Flight: start and target 5 km either side of the centre, T = 20, dt = 10 s, "
+        f"u_max = {u_max:g} m/s^2, default prior; window = flight_window(...) "
+        "(prior 5 sigma, reachable set, 2 km margin). Each case in a fresh process; peak "
+        "memory is the maximum resident set size (the imports alone "
+        f"take {base:.0f} MB).",
+        "",
+        "| case | seconds | peak RSS MB | pixels read | notes |",
+        "|---|---:|---:|---|---|",
+    ]
+    for r in rows[1:]:
+        px = r.get("pixels_read")
+        note = ""
+        if r["mode"] == "window":
+            note = (f"ready terrain of {r['nodes'][1]} x {r['nodes'][0]} nodes in the local "
+                    f"frame; window (m) {r['window_m']}")
+        else:
+            note = "rasterio band read only (float64), no spline, no reprojection"
+        lines.append(f"| {r['mode']} | {r['seconds']:.2f} | {r['peak_rss_mb']:.0f} | "
+                     f"{px[0]} x {px[1]} | {note} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=10_000, help="number of points")
     p.add_argument("--repeats", type=int, default=300, help="timed repeats per case")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="also write the table (markdown) here")
+    p.add_argument("--tile", type=int, default=None, metavar="SIZE",
+                   help="run the large-tile benchmark on a SIZE x SIZE GeoTIFF instead")
+    p.add_argument("--cell", type=float, default=30.0, help="tile pixel size (m)")
+    p.add_argument("--u-max", type=float, default=3.0, dest="u_max",
+                   help="u_max of the flight whose window is read (m/s^2)")
+    p.add_argument("--tile-path", default=None,
+                   help="tile file to use (written there if missing; default a temp file)")
     args = p.parse_args(argv)
     load = os.getloadavg()
-    stats, agree, t_grid, t_rbs, ter = run(args.n, args.repeats, args.seed)
     cmd = "python benchmarks/bench_terrain.py " + " ".join(sys.argv[1:] if argv is None
                                                            else argv)
+    if args.tile is not None:
+        rows, t_write = tile_bench(args.tile, args.cell, args.u_max, args.tile_path, args.seed)
+        text = tile_report(rows, t_write, args.tile, args.cell, args.u_max, cmd.strip(), load)
+        print(text)
+        if args.out:
+            with open(args.out, "w") as fh:
+                fh.write("# Large-tile benchmark: windowed read vs whole tile\n\n" + text)
+        return
+    stats, agree, t_grid, t_rbs, ter = run(args.n, args.repeats, args.seed)
     text = report(stats, agree, t_grid, t_rbs, ter, args.n, args.repeats, cmd.strip(), load)
     print(text)
     if args.out:

@@ -22,7 +22,10 @@ keep their meaning whatever part of the tile is loaded; use
 **Resampling.** The heights are interpolated with the C2 bicubic spline of
 :class:`~sqp_tan.dem.GridTerrain` fitted on the raster's own grid (degrees or
 metres), at the nodes of a regular grid of the local frame: the node positions
-are transformed exactly by pyproj, the grid has the raster's native pixel size
+are transformed by pyproj (exactly on a lattice of nodes about 1 km apart and,
+between them, by a bicubic spline of that smooth map, checked against the exact
+transform on 20 rows of nodes to 1e-4 pixel, else every node exactly), the grid
+has the raster's native pixel size
 in metres at the centre, and covers the largest north-up rectangle inside the
 area read (no node outside the data).
 
@@ -75,6 +78,7 @@ __all__ = [
     "LocalFrame",
     "GeoReference",
     "load_raster",
+    "save_terrain_geotiff",
     "raster_frame",
     "fill_voids",
     "flight_window",
@@ -98,6 +102,8 @@ RASTER_SUFFIXES = (".tif", ".tiff", ".img", ".vrt", ".hgt", ".dem", ".bil", ".nc
 _WINDOW_PAD = 3
 # rows of the local grid resampled at once (bounds the scratch memory)
 _ROW_BLOCK = 256
+# spacing (m) of the lattice of nodes transformed exactly by pyproj when resampling
+_LATTICE_M = 1000.0
 
 
 def _require(path) -> tuple:
@@ -164,7 +170,8 @@ class LocalFrame:
         ndarray (2, ...)
             ``(x, y)``.
         """
-        x, y = self._transformer(False).transform(np.asarray(lon, float), np.asarray(lat, float))
+        lon, lat = np.broadcast_arrays(np.asarray(lon, float), np.asarray(lat, float))
+        x, y = self._transformer(False).transform(lon, lat)
         return np.array([x, y], dtype=np.float64)
 
     def to_lonlat(self, x, y) -> np.ndarray:
@@ -180,7 +187,8 @@ class LocalFrame:
         ndarray (2, ...)
             ``(lon, lat)``.
         """
-        lon, lat = self._transformer(True).transform(np.asarray(x, float), np.asarray(y, float))
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        lon, lat = self._transformer(True).transform(x, y)
         return np.array([lon, lat], dtype=np.float64)
 
     def to_dict(self) -> dict:
@@ -563,13 +571,102 @@ def _resample(X, Y, z, scrs, frame):
     xl = xmin + 0.5 * (xmax - xmin - (nx - 1) * dx) + dx * np.arange(nx)
     yl = ymin + 0.5 * (ymax - ymin - (ny - 1) * dy) + dy * np.arange(ny)
     src_ter = GridTerrain(X, Y, z)               # clamp: rounding at the footprint edge
+    to_source = _node_transform(back, xl, yl, tol=1e-4 * min(abs(X[1] - X[0]),
+                                                               abs(Y[1] - Y[0])))
     zl = np.empty((ny, nx))
     for lo in range(0, ny, _ROW_BLOCK):
         hi = min(ny, lo + _ROW_BLOCK)
-        XX, YY = np.meshgrid(xl, yl[lo:hi])
-        sxx, syy = back.transform(XX, YY)
-        zl[lo:hi] = src_ter.height(np.stack([sxx, syy], axis=-1))
+        zl[lo:hi] = src_ter.height(to_source(xl, yl[lo:hi]))
     return xl, yl, zl
+
+
+def _node_transform(back, xl, yl, tol: float):
+    """``(x (nx,), y (nb,)) -> (nb, nx, 2)`` source coordinates of a block of local nodes.
+
+    pyproj transforms a lattice of nodes about every ``_LATTICE_M`` metres
+    exactly; between them the (very smooth) map is interpolated by the
+    not-a-knot bicubic spline of :mod:`sqp_tan.dem`, evaluated separably on the
+    tensor grid of nodes. The interpolant is checked against the exact
+    transform at 2000 nodes off the lattice; if it is off by more than ``tol``
+    (source units) every node is transformed exactly.
+    """
+    from .dem import _BSPLINE_POWER, _prefilter
+
+    def exact(x, y):
+        XX, YY = np.meshgrid(x, y)
+        sx, sy = back.transform(XX, YY)
+        return np.stack([sx, sy], axis=-1)
+
+    mx = int(math.ceil((xl[-1] - xl[0]) / _LATTICE_M)) + 1
+    my = int(math.ceil((yl[-1] - yl[0]) / _LATTICE_M)) + 1
+    if xl.size * yl.size <= 16 * mx * my or mx < 4 or my < 4:
+        return exact
+    cx, cy = np.linspace(xl[0], xl[-1], mx), np.linspace(yl[0], yl[-1], my)
+    lattice = exact(cx, cy)                                   # (my, mx, 2)
+    coef = [_prefilter(lattice[..., k]) for k in (0, 1)]      # (my + 2, mx + 2) each
+
+    def weights(q, c):
+        u = (q - c[0]) / (c[1] - c[0])
+        i = np.clip(np.floor(u).astype(np.intp), 0, c.size - 2)
+        t = u - i
+        w = np.stack([np.ones_like(t), t, t * t, t**3], axis=-1) @ _BSPLINE_POWER
+        return i, w                                           # coefficients i .. i + 3
+
+    ix, wx = weights(xl, cx)
+
+    def interpolated(x, y):
+        if x is not xl:
+            return exact(x, y)
+        jy, wy = weights(np.asarray(y, float), cy)
+        out = np.empty((jy.size, xl.size, 2))
+        for k in (0, 1):
+            ty = sum(wy[:, a, None] * coef[k][jy + a] for a in range(4))   # (nb, mx + 2)
+            out[..., k] = sum(wx[None, :, b] * ty[:, ix + b] for b in range(4))
+        return out
+
+    rng = np.random.default_rng(0)
+    rows = np.sort(rng.choice(yl.size, size=min(yl.size, 20), replace=False))
+    err = np.abs(interpolated(xl, yl[rows]) - exact(xl, yl[rows])).max()
+    return interpolated if err <= tol else exact
+
+
+def save_terrain_geotiff(path, x, y, z, crs, *, nodata: float = -9999.0) -> None:
+    """Write a north-up single-band float64 GeoTIFF with its CRS (needs rasterio).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination.
+    x, y : array_like (nx,), (ny,)
+        Increasing, regularly spaced pixel-centre coordinates in the units of
+        ``crs`` (degrees of longitude and latitude for ``"EPSG:4326"``).
+    z : array_like (ny, nx)
+        Heights (m), ``z[j, i]`` at ``(x[i], y[j])``; NaN is written as ``nodata``.
+    crs : str
+        The CRS (``"EPSG:4326"``, ``"EPSG:32616"``, a WKT or PROJ string).
+    nodata : float
+        The nodata value.
+
+    Returns
+    -------
+    None
+    """
+    rasterio, _ = _require(path)
+    from affine import Affine
+
+    from ._validation import as_array
+
+    x = as_array("x", x, (None,))
+    y = as_array("y", y, (None,))
+    z = as_array("z", z, (y.size, x.size), finite=False)
+    if x.size < 2 or y.size < 2 or np.any(np.diff(x) <= 0) or np.any(np.diff(y) <= 0):
+        raise ParameterError("x and y must be increasing with at least 2 values each")
+    dx, dy = (x[-1] - x[0]) / (x.size - 1), (y[-1] - y[0]) / (y.size - 1)
+    t = Affine(dx, 0.0, x[0] - 0.5 * dx, 0.0, -dy, y[-1] + 0.5 * dy)
+    data = np.where(np.isfinite(z), z, nodata)[::-1]
+    with rasterio.open(path, "w", driver="GTiff", height=y.size, width=x.size, count=1,
+                       dtype="float64", crs=crs, transform=t, nodata=nodata) as dst:
+        dst.write(data, 1)
 
 
 # ----------------------------------------------------------------------------- flights

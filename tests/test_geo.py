@@ -284,3 +284,20 @@ def test_cli_lonlat_flight_records_the_frame_in_summary(tmp_path, capsys):
     assert "EPSG:32616" in cap and frame_caption(load_terrain("default")) == ""
     assert main(["run", "--start-lonlat", "200,1", "--out", str(out)]) == 2
     assert "LON must be in" in capsys.readouterr().err
+
+
+def test_save_terrain_geotiff_round_trip_with_a_void(tmp_path):
+    lon = LONC + D * np.arange(40)
+    lat = LATC + D * np.arange(30)
+    z = _h(*np.meshgrid(lon, lat))
+    z[12, 20] = np.nan
+    path = tmp_path / "w.tif"
+    geo.save_terrain_geotiff(path, lon, lat, z, "EPSG:4326")
+    with rasterio.open(path) as src:
+        assert src.crs.to_epsg() == 4326 and src.nodata == -9999.0
+        np.testing.assert_allclose(src.xy(0, 0), (lon[0], lat[-1]), rtol=0, atol=1e-12)
+    ter = load_terrain(path)
+    assert ter.georef.voids_filled == 1
+    pts = ter.georef.frame.to_local(lon[15:25], lat[10:15][:, None] + 0 * lon[15:25])
+    np.testing.assert_allclose(ter.height(np.moveaxis(pts, 0, -1)),
+                               _h(lon[15:25], lat[10:15][:, None]), rtol=0, atol=0.05)
