@@ -169,6 +169,11 @@ class GridTerrain(Terrain):
     source : str, optional
         Where the data came from (file path or map name); shown in ``repr`` and
         recorded in scenario summaries. Default ``"grid"``.
+    cell_table : bool, optional
+        Build the per-cell table of polynomial coefficients (128 bytes per cell,
+        10-20 % faster evaluation). Default: when it stays below 256 MB. A
+        terrain evaluated only once (e.g. for resampling) is built faster
+        without it.
 
     Attributes
     ----------
@@ -220,7 +225,8 @@ class GridTerrain(Terrain):
 
     georef = None
 
-    def __init__(self, x, y, z, *, off_map: str = "clamp", source: str | None = None) -> None:
+    def __init__(self, x, y, z, *, off_map: str = "clamp", source: str | None = None,
+                 cell_table: bool | None = None) -> None:
         if off_map not in OFF_MAP_POLICIES:
             raise ParameterError(
                 f"off_map must be one of {', '.join(map(repr, OFF_MAP_POLICIES))}; "
@@ -265,7 +271,9 @@ class GridTerrain(Terrain):
         px = _BSPLINE_POWER / (hx ** np.arange(4))[:, None]
         self._to_power = np.kron(py, px)
         ncells = (self._ny - 1) * (self._nx - 1)
-        if ncells * 16 * 8 <= _CELL_TABLE_MAX_BYTES:
+        if cell_table is None:
+            cell_table = ncells * 16 * 8 <= _CELL_TABLE_MAX_BYTES
+        if cell_table:
             # per-cell table of the 16 power-basis coefficients of every cell
             win = np.lib.stride_tricks.sliding_window_view(coef, (4, 4))
             self._table = win.reshape(ncells, 16) @ self._to_power.T

@@ -570,7 +570,8 @@ def _resample(X, Y, z, scrs, frame):
         raise TerrainFileError("the raster area read is too small for a terrain (< 4 x 4 nodes)")
     xl = xmin + 0.5 * (xmax - xmin - (nx - 1) * dx) + dx * np.arange(nx)
     yl = ymin + 0.5 * (ymax - ymin - (ny - 1) * dy) + dy * np.arange(ny)
-    src_ter = GridTerrain(X, Y, z)               # clamp: rounding at the footprint edge
+    # clamp: rounding at the footprint edge; evaluated once, so no per-cell table
+    src_ter = GridTerrain(X, Y, z, cell_table=False)
     to_source = _node_transform(back, xl, yl, tol=1e-4 * min(abs(X[1] - X[0]),
                                                                abs(Y[1] - Y[0])))
     zl = np.empty((ny, nx))
