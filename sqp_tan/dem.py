@@ -131,17 +131,32 @@ def _not_a_knot_matrix(n: int) -> tuple[np.ndarray, tuple[int, int]]:
     return ab, lu
 
 
+# Right-hand sides per banded solve: LAPACK's banded solve with thousands of
+# right-hand sides at once is up to 40x slower than the same work in blocks
+# (measured on a 2500 x 2500 grid: 32 s at once, 0.8 s in blocks of 512); each
+# column is solved independently, so the result does not depend on the block.
+_RHS_BLOCK = 512
+
+
+def _solve_columns(lu, ab, rhs: np.ndarray) -> np.ndarray:
+    out = np.empty_like(rhs)
+    for lo in range(0, rhs.shape[1], _RHS_BLOCK):
+        out[:, lo:lo + _RHS_BLOCK] = solve_banded(lu, ab, rhs[:, lo:lo + _RHS_BLOCK],
+                                                  check_finite=False)
+    return out
+
+
 def _prefilter(z: np.ndarray) -> np.ndarray:
     """B-spline coefficients ``(ny + 2, nx + 2)`` interpolating ``z`` (ny, nx)."""
     ny, nx = z.shape
     ab, lu = _not_a_knot_matrix(ny)
     rhs = np.zeros((ny + 2, nx))
     rhs[1:-1] = z
-    cy = solve_banded(lu, ab, rhs, check_finite=False)          # (ny + 2, nx)
+    cy = _solve_columns(lu, ab, rhs)                            # (ny + 2, nx)
     ab, lu = _not_a_knot_matrix(nx)
     rhs = np.zeros((nx + 2, ny + 2))
     rhs[1:-1] = cy.T
-    return np.ascontiguousarray(solve_banded(lu, ab, rhs, check_finite=False).T)
+    return np.ascontiguousarray(_solve_columns(lu, ab, rhs).T)
 
 
 class GridTerrain(Terrain):

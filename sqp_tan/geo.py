@@ -51,7 +51,10 @@ refuses non-finite heights.
 frame) reads only the pixels covering that rectangle (plus a few for the
 spline). :func:`flight_window` gives the rectangle a flight can reach: the
 start, the target, the prior spread and the reachable set of the dynamics
-with ``|u| <= u_max`` over ``T dt``, plus a margin.
+with ``|u| <= u_max`` over ``T dt``, plus a margin. A scenario reads its
+terrain through that window once its start and target are placed
+(:func:`terrain_window`); give them (in metres or lon/lat) for a large tile,
+since placing them from the map's extent reads the whole file first.
 
 >>> import numpy as np
 >>> fr = LocalFrame(lon0=-84.25, lat0=36.30)

@@ -282,6 +282,10 @@ def test_cli_lonlat_flight_records_the_frame_in_summary(tmp_path, capsys):
     cap = frame_caption(load_terrain(path))
     assert f"lon {rec['frame']['lon0']:.5f}, lat {rec['frame']['lat0']:.5f}" in cap
     assert "EPSG:32616" in cap and frame_caption(load_terrain("default")) == ""
+    # the information map of the campaign: its terrain, start, target and flown paths
+    png = tmp_path / "map.png"
+    assert main(["infomap", "--campaign", str(out), "--out", str(png)]) == 0
+    assert png.stat().st_size > 1000
     assert main(["run", "--start-lonlat", "200,1", "--out", str(out)]) == 2
     assert "LON must be in" in capsys.readouterr().err
 
