@@ -210,7 +210,7 @@ from sqp_tan.terrain_io import load_terrain
 t_import = time.perf_counter() - t0
 mode, path, u_max = {mode!r}, {path!r}, {u_max!r}
 info = {{}}
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 if mode == "window":
     sc = Scenario(m0=(-5000.0, 0.0, 1500.0, 50.0, 0.0, 0.0),
                   target=(5000.0, 0.0, 1500.0, 50.0, 0.0, 0.0), u_max=u_max)
@@ -223,9 +223,10 @@ elif mode == "whole":
     with rasterio.open(path) as src:
         z = src.read(1, out_dtype="float64")
     info = dict(pixels_read=list(z.shape))
-elapsed = time.perf_counter() - t0
+elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-print(json.dumps(dict(mode=mode, seconds=elapsed, import_s=t_import, peak_rss_mb=rss, **info)))
+print(json.dumps(dict(mode=mode, seconds=elapsed, cpu_s=cpu, import_s=t_import,
+                 peak_rss_mb=rss, **info)))
 """
 
 
@@ -276,8 +277,8 @@ def tile_report(rows, t_write, size, cell, u_max, cmd, load) -> str:
         "memory is the maximum resident set size (the imports alone "
         f"take {base:.0f} MB).",
         "",
-        "| case | seconds | peak RSS MB | pixels read | notes |",
-        "|---|---:|---:|---|---|",
+        "| case | wall s | CPU s | peak RSS MB | pixels read | notes |",
+        "|---|---:|---:|---:|---|---|",
     ]
     for r in rows[1:]:
         px = r.get("pixels_read")
@@ -287,7 +288,8 @@ def tile_report(rows, t_write, size, cell, u_max, cmd, load) -> str:
                     f"frame; window (m) {r['window_m']}")
         else:
             note = "rasterio band read only (float64), no spline, no reprojection"
-        lines.append(f"| {r['mode']} | {r['seconds']:.2f} | {r['peak_rss_mb']:.0f} | "
+        lines.append(f"| {r['mode']} | {r['seconds']:.2f} | {r['cpu_s']:.2f} | "
+                     f"{r['peak_rss_mb']:.0f} | "
                      f"{px[0]} x {px[1]} | {note} |")
     return "\n".join(lines) + "\n"
 

@@ -447,7 +447,11 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
                 "e.g. gdalwarp in.tif out.tif")
         georeferenced = src.crs is not None or not t.is_identity
         scrs = _source_crs(src, crs, path)
-        if not georeferenced and crs is None:
+        if not georeferenced and crs is not None:
+            raise TerrainFileError(
+                f"{path}: no geotransform, so crs= alone cannot place its pixels; pass "
+                "cellsize= (m) and optionally origin= instead")
+        if not georeferenced:
             if cellsize is None:
                 raise TerrainFileError(
                     f"{path}: no georeferencing (no CRS, no geotransform); pass cellsize= (m) "

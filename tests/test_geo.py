@@ -134,6 +134,8 @@ def test_tiff_without_any_georeferencing_needs_cellsize(tmp_path):
         dst.write(z, 1)
     with pytest.raises(TerrainFileError, match="no georeferencing.*cellsize="):
         load_terrain(path)
+    with pytest.raises(TerrainFileError, match="crs= alone cannot place"):
+        load_terrain(path, crs="EPSG:32616")
     ter = load_terrain(path, cellsize=25.0, origin=(100.0, 200.0))
     np.testing.assert_allclose(ter.x, 100.0 + 25.0 * np.arange(5))
     np.testing.assert_allclose(ter.z, z[::-1])
