@@ -386,9 +386,25 @@ def raster_frame(path, *, crs=None) -> LocalFrame | None:
     LocalFrame or None
         ``None`` for a raster without a CRS.
     """
-    with _open(path) as src:
-        c = _source_crs(src, crs, path)
-        return None if c is None else _frame_of(src, c)
+    p = Path(os.fspath(path))
+    try:
+        st = p.stat()
+    except OSError:
+        st = None
+    key = (str(p.resolve()), None if st is None else (st.st_mtime_ns, st.st_size),
+           None if crs is None else str(crs))
+    if st is None or key not in _FRAMES:
+        with _open(path) as src:
+            c = _source_crs(src, crs, path)
+            frame = None if c is None else _frame_of(src, c)
+        if st is None:
+            return frame
+        _FRAMES[key] = frame
+    return _FRAMES[key]
+
+
+# raster frames by (path, (mtime, size), crs): Scenario validation asks for them often
+_FRAMES: dict = {}
 
 
 # ----------------------------------------------------------------------------- reading

@@ -295,10 +295,16 @@ class Scenario:
 
     # ------------------------------------------------------------------ I/O
     def to_dict(self) -> dict[str, Any]:
-        """Plain-Python dict of every field (lists for arrays), as in ``summary.json``."""
+        """Plain-Python dict of every field (lists for arrays), as in ``summary.json``.
+
+        ``start_lonlat``/``target_lonlat`` appear only when set (so the scenario
+        hash of a metric scenario is what it was before they existed).
+        """
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name in _OPTIONAL_KEYS:
+                continue
             if isinstance(v, np.ndarray):
                 v = v.tolist()
             elif isinstance(v, tuple):
@@ -341,6 +347,8 @@ class Scenario:
 
 
 _TERRAIN_CACHE: dict[Any, Any] = {}
+#: fields left out of :meth:`Scenario.to_dict` while unset
+_OPTIONAL_KEYS = ("start_lonlat", "target_lonlat")
 
 
 def _lonlat_geometry(sc) -> None:
