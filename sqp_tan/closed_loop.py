@@ -73,6 +73,7 @@ from .errors import (
     ParameterError,
     SolverWarning,
 )
+from .geo import georef_record
 from .measurement import Altimeter
 from .policies import (
     Plan,
@@ -598,6 +599,7 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
         measurement_noise=np.asarray(truth.measurement_noise, float),
         target=np.asarray(sc.target, float).copy(), snapshot_steps=snap_steps,
         snapshot_particles=snap_p, snapshot_weights=snap_w, events=events,
-        scenario={**sc.to_dict(), "terrain_source": str(getattr(ter, "source", sc.terrain))},
+        scenario={**sc.to_dict(), "terrain_source": str(getattr(ter, "source", sc.terrain)),
+                  **georef_record(ter)},
     )
 

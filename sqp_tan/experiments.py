@@ -47,7 +47,6 @@ from .closed_loop import (
     policy_names,
     run_closed_loop,
     scenario_hash,
-    scenario_terrain,
 )
 from .errors import ParameterError, SqpTanWarning
 
@@ -57,7 +56,6 @@ __all__ = [
     "run_seed",
     "run_file_name",
     "summarize",
-    "terrain_record",
     "write_json_atomic",
     "load_runs",
     "DEFAULT_POLICIES",
@@ -238,7 +236,6 @@ def run_campaign(sc, policies: Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_ou
             bar.close()
     all_files = [f for p in policies for f in files[p]]
     summary = summarize(all_files)
-    summary["scenario"]["terrain_georef"] = terrain_record(sc)
     write_json_atomic(out / "summary.json", summary)
     return CampaignResult(summary=summary, out=out, run_files=files, computed=computed,
                           reused=reused)
@@ -389,27 +386,6 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
         __version__ = "unknown"
     summary["sqp_tan_version"] = __version__
     return _clean(summary)
-
-
-def terrain_record(sc) -> dict:
-    """Where the scenario's terrain came from, for ``summary.json``.
-
-    Parameters
-    ----------
-    sc : Scenario
-
-    Returns
-    -------
-    dict
-        ``{"source": ...}`` plus, for a raster read with rasterio, the CRS, the
-        local frame (projection and origin lon/lat), the window read and the
-        voids filled (:meth:`sqp_tan.geo.GeoReference.to_dict`).
-    """
-    ter = scenario_terrain(sc)
-    georef = getattr(ter, "georef", None)
-    if georef is not None:
-        return georef.to_dict()
-    return {"source": str(getattr(ter, "source", sc.terrain)), "crs": None, "frame": None}
 
 
 def write_json_atomic(path, data) -> Path:

@@ -87,6 +87,7 @@ __all__ = [
     "flight_window",
     "terrain_window",
     "lonlat_to_terrain",
+    "georef_record",
     "VOID_POLICIES",
     "DEFAULT_MAX_VOID_CELLS",
     "RASTER_SUFFIXES",
@@ -739,6 +740,25 @@ def flight_window(m0, P0, target, u_max: float, horizon_s: float, *, nsigma: flo
                  float(target[i]))
         out += [float(lo - margin), float(hi + margin)]
     return out[0], out[1], out[2], out[3]
+
+
+def georef_record(terrain) -> dict:
+    """``{"terrain_georef": ...}`` for a geo-referenced terrain, else ``{}``.
+
+    Run records (and so ``summary.json``'s ``scenario`` section) carry it: the
+    CRS, the local frame (projection and origin lon/lat), the source, the
+    window read and the voids filled (:meth:`GeoReference.to_dict`).
+
+    Parameters
+    ----------
+    terrain : Terrain
+
+    Returns
+    -------
+    dict
+    """
+    georef = getattr(terrain, "georef", None)
+    return {} if georef is None else {"terrain_georef": georef.to_dict()}
 
 
 def _is_raster_file(terrain: str) -> bool:
