@@ -10,7 +10,8 @@ programming (CVXPY with OSQP or Clarabel).
 The layers, in the order data flows through them:
 
 * models: :mod:`~sqp_tan.dynamics`, :mod:`~sqp_tan.terrain`, :mod:`~sqp_tan.dem`,
-  :mod:`~sqp_tan.terrain_io`, :mod:`~sqp_tan.measurement`;
+  :mod:`~sqp_tan.terrain_io`, :mod:`~sqp_tan.geo` (geo-referenced rasters),
+  :mod:`~sqp_tan.infomap` (the information map), :mod:`~sqp_tan.measurement`;
 * estimation: :mod:`~sqp_tan.filter`, :mod:`~sqp_tan.resampling`,
   :mod:`~sqp_tan.fisher` (PCRB and its control derivatives), :mod:`~sqp_tan.kalman`;
 * control: :mod:`~sqp_tan.problem` (``ParticleOCP``), :mod:`~sqp_tan.scp`
@@ -39,8 +40,9 @@ from ._version import __version__
 # ``import sqp_tan`` and ``sqp-tan --help`` stay fast: CVXPY, Matplotlib, CasADi and
 # Dask are imported only by the modules that need them, when they are first used.
 _MODULES = (
-    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
-    "kalman", "loop_parts", "measurement", "pcrb", "planning_set", "plots", "policies",
+    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher", "geo",
+    "infomap", "kalman", "loop_parts", "measurement", "pcrb", "planning_set", "plots",
+    "policies",
     "problem",
     "qp_osqp", "resampling",
     "run_record", "scenario", "scp", "subproblem", "terrain", "terrain_io",
@@ -61,6 +63,7 @@ _NAMES = {
     "filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
     "fisher": ("FisherInformation", "fisher_hessian", "fisher_information"),
     "pcrb": ("PCRBTracker", "monte_carlo_pcrb"),
+    "infomap": ("InformationMap", "information_map"),
     "kalman": ("kalman_filter",),
     "measurement": ("Altimeter",),
     "problem": ("FisherCost", "ParticleOCP", "register_fisher_cost"),
@@ -76,6 +79,7 @@ __all__ = [
     "register_dynamics",
     "Terrain", "DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "GridTerrain",
     "load_terrain", "save_terrain_npz", "save_terrain_asc", "Altimeter",
+    "information_map", "InformationMap",
     # estimation
     "ParticleFilter", "FilterOptions", "UpdateInfo", "effective_sample_size",
     "register_resampler", "fisher_information", "fisher_hessian", "FisherInformation",
@@ -92,8 +96,9 @@ __all__ = [
     "OffMapError", "UnknownNameError", "FilterCollapseError", "SolverFailure",
     "SqpTanWarning", "MeasurementWarning", "FilterWarning", "SolverWarning",
     # modules
-    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
-    "kalman", "loop_parts", "measurement", "pcrb", "planning_set", "policies", "problem",
+    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher", "geo",
+    "infomap", "kalman", "loop_parts", "measurement", "pcrb", "planning_set", "policies",
+    "problem",
     "qp_osqp", "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region", "analysis",
 ]

@@ -79,6 +79,7 @@ import numpy as np
 
 from ._validation import as_generator, positive, positive_int
 from .errors import ParameterError, SolverWarning
+from .geo import georef_record
 from .loop_parts import MeasurementGate, Recorder, World, choose_control, plan_is_finite
 from .measurement import Altimeter
 from .policies import Plan, PlanRequest, make_planner
@@ -509,7 +510,8 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
         provenance=run_provenance(sc, options),
         wall_time=time.perf_counter() - t_run, x_true=world.x, truth=truth,
         target=np.asarray(sc.target, float).copy(),
-        scenario={**sc.to_dict(), "terrain_source": str(getattr(ter, "source", sc.terrain))})
+        scenario={**sc.to_dict(), "terrain_source": str(getattr(ter, "source", sc.terrain)),
+                  **georef_record(ter)})
 
 
 def _streams(sc, rng, truth, filter_rng, controller_rng):

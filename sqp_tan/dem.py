@@ -131,17 +131,32 @@ def _not_a_knot_matrix(n: int) -> tuple[np.ndarray, tuple[int, int]]:
     return ab, lu
 
 
+# Right-hand sides per banded solve: LAPACK's banded solve with thousands of
+# right-hand sides at once is up to 40x slower than the same work in blocks
+# (measured on a 2500 x 2500 grid: 32 s at once, 0.8 s in blocks of 512); each
+# column is solved independently, so the result does not depend on the block.
+_RHS_BLOCK = 512
+
+
+def _solve_columns(lu, ab, rhs: np.ndarray) -> np.ndarray:
+    out = np.empty_like(rhs)
+    for lo in range(0, rhs.shape[1], _RHS_BLOCK):
+        out[:, lo:lo + _RHS_BLOCK] = solve_banded(lu, ab, rhs[:, lo:lo + _RHS_BLOCK],
+                                                  check_finite=False)
+    return out
+
+
 def _prefilter(z: np.ndarray) -> np.ndarray:
     """B-spline coefficients ``(ny + 2, nx + 2)`` interpolating ``z`` (ny, nx)."""
     ny, nx = z.shape
     ab, lu = _not_a_knot_matrix(ny)
     rhs = np.zeros((ny + 2, nx))
     rhs[1:-1] = z
-    cy = solve_banded(lu, ab, rhs, check_finite=False)          # (ny + 2, nx)
+    cy = _solve_columns(lu, ab, rhs)                            # (ny + 2, nx)
     ab, lu = _not_a_knot_matrix(nx)
     rhs = np.zeros((nx + 2, ny + 2))
     rhs[1:-1] = cy.T
-    return np.ascontiguousarray(solve_banded(lu, ab, rhs, check_finite=False).T)
+    return np.ascontiguousarray(_solve_columns(lu, ab, rhs).T)
 
 
 class GridTerrain(Terrain):
@@ -169,6 +184,11 @@ class GridTerrain(Terrain):
     source : str, optional
         Where the data came from (file path or map name); shown in ``repr`` and
         recorded in scenario summaries. Default ``"grid"``.
+    cell_table : bool, optional
+        Build the per-cell table of polynomial coefficients (128 bytes per cell,
+        10-20 % faster evaluation). Default: when it stays below 256 MB. A
+        terrain evaluated only once (e.g. for resampling) is built faster
+        without it.
 
     Attributes
     ----------
@@ -182,6 +202,10 @@ class GridTerrain(Terrain):
         The off-map policy.
     source : str
         Origin of the data.
+    georef : GeoReference or None
+        For rasters read with :func:`sqp_tan.geo.load_raster`: the CRS, the local
+        frame and the window read (:class:`sqp_tan.geo.GeoReference`); ``None``
+        otherwise.
 
     Raises
     ------
@@ -214,7 +238,10 @@ class GridTerrain(Terrain):
     A point with a NaN coordinate gives NaN results under every policy.
     """
 
-    def __init__(self, x, y, z, *, off_map: str = "clamp", source: str | None = None) -> None:
+    georef = None
+
+    def __init__(self, x, y, z, *, off_map: str = "clamp", source: str | None = None,
+                 cell_table: bool | None = None) -> None:
         if off_map not in OFF_MAP_POLICIES:
             raise ParameterError(
                 f"off_map must be one of {', '.join(map(repr, OFF_MAP_POLICIES))}; "
@@ -259,7 +286,9 @@ class GridTerrain(Terrain):
         px = _BSPLINE_POWER / (hx ** np.arange(4))[:, None]
         self._to_power = np.kron(py, px)
         ncells = (self._ny - 1) * (self._nx - 1)
-        if ncells * 16 * 8 <= _CELL_TABLE_MAX_BYTES:
+        if cell_table is None:
+            cell_table = ncells * 16 * 8 <= _CELL_TABLE_MAX_BYTES
+        if cell_table:
             # per-cell table of the 16 power-basis coefficients of every cell
             win = np.lib.stride_tricks.sliding_window_view(coef, (4, 4))
             self._table = win.reshape(ncells, 16) @ self._to_power.T
