@@ -467,6 +467,19 @@ _STATUS = {
 }
 
 
+def _options(options: dict) -> SCPOptions:
+    """``options=SCPOptions(...)`` or the keyword fields, never both."""
+    given = options.pop("options", None)
+    if given is None:
+        return SCPOptions(**options)
+    if options:
+        raise TypeError("pass either options= or keyword options, not both; got options= "
+                        f"and {', '.join(sorted(options))}")
+    if not isinstance(given, SCPOptions):
+        raise TypeError(f"options must be an SCPOptions; got {type(given).__name__}")
+    return given
+
+
 def solve_scp(ocp, u0=None, **options) -> SCPResult:
     """Solve ``P_CF^l`` by trust-region SCP.
 
@@ -489,9 +502,7 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
         solver did not fail (a start that hit the iteration cap but reached a lower
         cost beats a converged one; every accepted step lowered the true cost).
     """
-    opts = options.pop("options", None) or SCPOptions(**options)
-    if options and isinstance(opts, SCPOptions) and "options" in options:  # pragma: no cover
-        raise TypeError("pass either options= or keyword options, not both")
+    opts = _options(options)
     t0 = time.perf_counter()
     reset_solver_state()
     if u0 is None:

@@ -33,9 +33,10 @@ def test_end_to_end_scp_and_scipy(ocp, tmp_path):
     assert [r["method"] for r in rows] == BASE
     for r in rows:
         assert np.isfinite(r["cost"]) and r["success"], r
-        assert r["ratio"] >= 1.0 and r["time_s"] > 0
-        assert r["repeats"] == 2
-    assert min(r["ratio"] for r in rows) == 1.0
+        assert r["time_s"] > 0 and r["repeats"] == 2
+        # every method improves on the straight start, and the ratios are to the best
+        assert r["cost"] <= ocp.cost(ocp.straight_guidance()) * (1 + 1e-12)
+        np.testing.assert_allclose(r["ratio"] * r["best_cost"], r["cost"], rtol=1e-12)
     # SCP reaches the best cost of the group closely
     scp = [r for r in rows if r["family"] == "scp"]
     assert max(r["rel_gap"] for r in scp) < 1e-6

@@ -285,7 +285,9 @@ def test_tempering_prevents_degeneracy_and_is_counted():
     info = pf.update(0.0)
     assert info.tempering_stages >= 2
     assert info.ess_untempered < 20
-    assert info.ess_after >= 0.1 * 2000 * 0.999 or info.tempering_stages == 11
+    # the stages stopped before the cap, so the last stage met the tempering target
+    assert info.tempering_stages < pf.options.max_stages - 1
+    assert info.ess_after >= pf.options.tempering_ess * 2000 * 0.999
     assert not info.collapse_detected
     assert pf.diagnostics["tempered_updates"] == 1
     assert pf.diagnostics["tempering_stages"] == info.tempering_stages

@@ -90,7 +90,11 @@ def test_residual_deterministic_part(name):
         np.testing.assert_array_equal(idx[: floor.sum()], np.repeat(np.arange(4), floor))
         counts = np.bincount(idx, minlength=4)
         assert np.all(counts >= floor)
-        assert np.all(counts <= floor + 1) or name == "residual"  # multinomial remainder
+        # the remainder (n - floor.sum() = 2 draws) goes systematically (at most one
+        # per particle) or multinomially (up to all of it on one particle)
+        extra = 1 if name == "residual_systematic" else n - floor.sum()
+        assert np.all(counts <= floor + extra)
+        assert counts.sum() == n
     # N w integral: no randomness at all
     idx = get_resampler(name)(w, np.random.default_rng(0), n_out=20)
     np.testing.assert_array_equal(np.bincount(idx, minlength=4), [9, 7, 3, 1])

@@ -251,6 +251,18 @@ def test_bad_options(kw, exc, match):
         SCPOptions(**kw)
 
 
+def test_solve_scp_options_or_keywords_not_both(make_ocp):
+    from sqp_tan.scp import SCPOptions
+
+    ocp = make_ocp()
+    with pytest.raises(TypeError, match="not both; got options= and max_iter"):
+        solve_scp(ocp, options=SCPOptions(), max_iter=3)
+    with pytest.raises(TypeError, match="options must be an SCPOptions; got dict"):
+        solve_scp(ocp, options={"max_iter": 3})
+    res = solve_scp(ocp, options=SCPOptions(max_iter=1))
+    assert res.nit <= 1
+
+
 def test_solve_scp_rejects_unknown_keyword(make_ocp):
     with pytest.raises(TypeError):
         solve_scp(make_ocp(), None, max_iters=3)
