@@ -40,9 +40,9 @@ from ._version import __version__
 # ``import sqp_tan`` and ``sqp-tan --help`` stay fast: CVXPY, Matplotlib, CasADi and
 # Dask are imported only by the modules that need them, when they are first used.
 _MODULES = (
-    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher", "geo",
-    "infomap", "kalman", "loop_parts", "measurement", "pcrb", "planning_set", "plots",
-    "policies",
+    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
+    "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement", "pcrb",
+    "planning_set", "plots", "policies", "registry",
     "problem",
     "qp_osqp", "resampling",
     "run_record", "scenario", "scp", "subproblem", "terrain", "terrain_io",
@@ -62,6 +62,7 @@ _NAMES = {
     "analysis": ("open_campaign",),
     "filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
     "fisher": ("FisherInformation", "fisher_hessian", "fisher_information"),
+    "fisher_models": ("FisherModel", "register_fisher_model"),
     "pcrb": ("PCRBTracker", "monte_carlo_pcrb"),
     "infomap": ("InformationMap", "information_map"),
     "kalman": ("kalman_filter",),
@@ -86,7 +87,8 @@ __all__ = [
     "PCRBTracker", "monte_carlo_pcrb",
     "kalman_filter",
     # control
-    "ParticleOCP", "FisherCost", "register_fisher_cost", "solve_scp", "SCPOptions",
+    "ParticleOCP", "FisherCost", "register_fisher_cost", "FisherModel",
+    "register_fisher_model", "solve_scp", "SCPOptions",
     "SCPResult", "TrustRegionOptions", "update_radius",
     # studies
     "Scenario", "load_scenario", "run_closed_loop", "ClosedLoopOptions", "RunResult",
@@ -96,9 +98,9 @@ __all__ = [
     "OffMapError", "UnknownNameError", "FilterCollapseError", "SolverFailure",
     "SqpTanWarning", "MeasurementWarning", "FilterWarning", "SolverWarning",
     # modules
-    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher", "geo",
-    "infomap", "kalman", "loop_parts", "measurement", "pcrb", "planning_set", "policies",
-    "problem",
+    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
+    "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement", "pcrb",
+    "planning_set", "policies", "registry", "problem",
     "qp_osqp", "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region", "analysis",
 ]

@@ -126,7 +126,8 @@ def _nonneg_float(text: str) -> float:
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sqp-tan`` (subcommand ``run``; room for more)."""
-    from .scenario import FISHER_MODELS, Scenario
+    from .fisher_models import fisher_model_names
+    from .scenario import Scenario
 
     d = Scenario.default()
     parser = argparse.ArgumentParser(
@@ -200,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="convex solver of the SCP subproblems: osqp or clarabel through "
                         "CVXPY, or osqp-raw (OSQP called directly: the same QPs and "
                         f"iterates, less overhead) [{d.solver}]")
-    c.add_argument("--fisher-model", choices=FISHER_MODELS, dest="fisher_model",
+    c.add_argument("--fisher-model", choices=fisher_model_names(), dest="fisher_model",
                    help=f"SCP model of the Fisher term [{d.fisher_model}]")
     e = run.add_argument_group("execution and output")
     e.add_argument("--jobs", type=_jobs, default=1, metavar="J",

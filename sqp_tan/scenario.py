@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ._names import FISHER_MODELS, RAW_SOLVERS
+from ._names import RAW_SOLVERS
 from ._validation import (
     MAX_POSITION,
     MAX_SPEED,
@@ -47,11 +47,11 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "FISHER_MODELS", "HORIZONS"]
+__all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS"]
 
 # FISHER_COSTS: the registry of Fisher-cost variants (sqp_tan.problem), so a cost
-# added with register_fisher_cost can be chosen by name; FISHER_MODELS: the SCP
-# models of the Fisher term (sqp_tan.scp).
+# added with register_fisher_cost can be chosen by name; the SCP models of the Fisher
+# term have their registry in sqp_tan.fisher_models.
 #: horizon modes: "shrinking" (the paper's closed-loop class, CL) or an int m
 #: (the paper's m-measurement-feedback class, m-MF)
 HORIZONS = ("shrinking",)
@@ -255,7 +255,9 @@ class Scenario:
                 f"fisher_weights must be >= 0 with at least one > 0; got {w.tolist()}")
         s(self, "fisher_weights", _frozen(w))
         _choice("fisher_cost", self.fisher_cost, sorted(FISHER_COSTS))
-        _choice("fisher_model", self.fisher_model, FISHER_MODELS)
+        from .fisher_models import fisher_model_names
+
+        _choice("fisher_model", self.fisher_model, fisher_model_names())
         _choice("dynamics", self.dynamics, dynamics_names())
         if not isinstance(self.solver, str) or not self.solver:
             raise ParameterError(f"solver must be a solver name; got {short(self.solver)}")

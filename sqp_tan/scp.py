@@ -8,7 +8,7 @@ Around a nominal control sequence ``u_bar`` the true cost
   terminal states (exact for linear dynamics);
 * the Fisher term ``beta sum_k psi(s_k)`` with ``s_k ~ s_bar_k + g_k^T du``
   (``s = tr(diag(w) J)`` for the paper's cost), modelled by name
-  (:data:`FISHER_MODELS`):
+  (:data:`~sqp_tan.fisher_models.FISHER_MODELS`, :mod:`sqp_tan.fisher_models`):
 
   - ``linear``: ``psi + psi' g^T du`` (a QP);
   - ``gauss-newton``: ``+ psi''/2 (g^T du)^2``, a convex rank-one term per step
@@ -63,20 +63,11 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from ._names import FISHER_MODELS
+from ._names import RAW_SOLVERS
 from ._validation import as_array, positive, positive_int, short
 from .errors import ParameterError, ShapeError, SolverFailure, SolverWarning, UnknownNameError
-from .subproblem import (
-    RAW_SOLVERS,
-    ConvexModel,
-    ConvexSubproblem,
-    _bfgs_update,
-    _fisher_grad,
-    _gn_matrix,
-    _sr1_update,
-    get_subproblem,
-    reset_solver_state,
-)
+from .fisher_models import FISHER_MODELS, get_fisher_model
+from .subproblem import get_subproblem, reset_solver_state
 from .trust_region import (
     TrustRegionOptions,
     projected_gradient,
@@ -85,9 +76,7 @@ from .trust_region import (
 )
 
 __all__ = [
-    "FISHER_MODELS",
     "SOLVERS",
-    "RAW_SOLVERS",
     "TrustRegionOptions",
     "SCPOptions",
     "IterationRecord",
@@ -96,10 +85,6 @@ __all__ = [
     "stopping_reason",
     "projected_gradient",
     "solve_scp",
-    "reset_solver_state",
-    "ConvexSubproblem",
-    "ConvexModel",
-    "get_subproblem",
 ]
 
 #: solver name -> default options passed to CVXPY (any installed CVXPY solver works too)
@@ -122,7 +107,7 @@ class SCPOptions:
         ``"osqp"``, ``"clarabel"`` or any installed CVXPY solver name, or
         ``"osqp-raw"``: OSQP called directly, bypassing CVXPY (:mod:`sqp_tan.qp_osqp`).
     fisher_model : str
-        One of :data:`FISHER_MODELS`.
+        A registered Fisher model (:func:`~sqp_tan.fisher_models.fisher_model_names`).
     max_iter : int
         Iteration cap (one subproblem solve per iteration).
     tol_grad : float
@@ -167,12 +152,11 @@ class SCPOptions:
             raise UnknownNameError(
                 f"solver {self.solver!r} is not installed; installed CVXPY solvers: "
                 f"{', '.join(s.lower() for s in cp.installed_solvers())}")
-        if self.fisher_model not in FISHER_MODELS:
-            raise UnknownNameError(
-                f"unknown fisher_model {self.fisher_model!r}; valid: {', '.join(FISHER_MODELS)}")
-        if self.fisher_model == "inv-pos" and self.solver in ("osqp", "osqp-raw"):
+        model = FISHER_MODELS.get(self.fisher_model)  # UnknownNameError listing the names
+        if model.socp and self.solver in ("osqp", "osqp-raw"):
             raise ParameterError(
-                "fisher_model 'inv-pos' is an SOCP; OSQP solves QPs only: use solver='clarabel'")
+                f"fisher_model {self.fisher_model!r} is an SOCP; OSQP solves QPs only: use "
+                "solver='clarabel'")
         positive_int("max_iter", self.max_iter)
         positive("tol_grad", self.tol_grad, allow_zero=True)
         positive("tol_pred", self.tol_pred, allow_zero=True)
@@ -351,18 +335,12 @@ def _run(ocp, u0, opts: SCPOptions):
     radius = min(tr.radius0 if tr.radius0 is not None else 0.5 * sig, radius_max)
     solver_opts = dict(SOLVERS.get(opts.solver, {}))
     solver_opts.update(opts.solver_options)
-    model = opts.fisher_model if ocp.beta > 0 else "linear"
+    model = get_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear")
     u = ocp.clip(u0)
     t0 = time.perf_counter()
     ev = ocp.evaluate(u, derivatives=True)
-    lin_s = time.perf_counter() - t0
-    times = dict(linearize_s=lin_s, cvxpy_s=0.0, solver_s=0.0)
-    if model == "exact":
-        B = ocp.fisher_hessian(u)
-        lin_s = time.perf_counter() - t0
-        times["linearize_s"] = lin_s
-    else:
-        B = _gn_matrix(ocp, ev) if model in ("hessian", "bfgs") else None
+    state = model.start(ocp, u, ev)
+    times = dict(linearize_s=time.perf_counter() - t0, cvxpy_s=0.0, solver_s=0.0)
     history = []
     failures = 0
     p = 3 * ocp.n
@@ -377,7 +355,7 @@ def _run(ocp, u0, opts: SCPOptions):
     reason = "converged: stationary" if pgrad(u, ev) <= gtol(ev) else None
     while reason is None:
         it += 1
-        m = ConvexModel(ocp, ev, model, B)
+        m = model.build(ocp, ev, state)
         sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver)
         ubar = u.ravel()
         lo = np.maximum(-sig - ubar, -radius) / sig
@@ -428,22 +406,12 @@ def _run(ocp, u0, opts: SCPOptions):
         rho = actual / pred if np.isfinite(f_new) else -np.inf
         accepted = bool(np.isfinite(f_new) and rho > tr.rho0)
         new_radius = update_radius(rho, radius, hit, tr, radius_max, step)
-        if model == "hessian" and np.isfinite(f_new):
-            # SR1 learns from every trial point, accepted or not
-            B = _sr1_update(B, u_new.ravel() - u.ravel(),
-                            _fisher_grad(ocp, ev_new) - _fisher_grad(ocp, ev))
+        if np.isfinite(f_new):
+            state = model.after_trial(state, ocp, (u, ev), (u_new, ev_new), accepted)
+            lin_s = time.perf_counter() - t1
+        cost_before = ev.cost
         if accepted:
-            if model == "bfgs":
-                B = _bfgs_update(B, u_new.ravel() - u.ravel(),
-                                 _fisher_grad(ocp, ev_new) - _fisher_grad(ocp, ev))
-            cost_before = ev.cost
             u, ev = u_new, ev_new
-            if model == "exact":
-                t1 = time.perf_counter()
-                B = ocp.fisher_hessian(u)
-                lin_s += time.perf_counter() - t1
-        else:
-            cost_before = ev.cost
         times["linearize_s"] += lin_s
         history.append(IterationRecord(it, cost_before, float(f_new), float(pred),
                                        float(actual), float(rho), new_radius, step, accepted,

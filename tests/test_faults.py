@@ -21,6 +21,7 @@ import pytest
 import sqp_tan.closed_loop as cl
 import sqp_tan.qp_osqp as qp_osqp
 import sqp_tan.scp as scp
+import sqp_tan.subproblem as subproblem
 from sqp_tan.closed_loop import ClosedLoopOptions, draw_truth, run_closed_loop, run_streams
 from sqp_tan.errors import SolverWarning
 from sqp_tan.experiments import run_campaign
@@ -32,7 +33,7 @@ from sqp_tan.terrain_io import save_terrain_npz
 
 POLICIES = ("fisher", "straight")
 #: the subproblem classes behind the solver names: CVXPY (DPP problem) and raw OSQP
-BACKENDS = {"osqp": scp.ConvexSubproblem, "osqp-raw": qp_osqp.RawOSQPSubproblem}
+BACKENDS = {"osqp": subproblem.ConvexSubproblem, "osqp-raw": qp_osqp.RawOSQPSubproblem}
 SCP_CASES = [(p, b) for b in BACKENDS for p in POLICIES]
 
 
@@ -143,7 +144,7 @@ def test_nan_subproblem_solution_is_never_applied(policy, solver, monkeypatch):
 
 
 def test_nan_subproblem_solution_is_not_reported_as_converged(monkeypatch):
-    monkeypatch.setattr(scp.ConvexSubproblem, "solve",
+    monkeypatch.setattr(subproblem.ConvexSubproblem, "solve",
                         lambda self, v, s, o: (np.full(self.p, np.nan), "optimal", 0.0, 0.0))
     sc = tiny(solver="osqp")
     r = fly(sc, "straight")
@@ -284,7 +285,7 @@ def test_campaign_survives_faults_and_summary_counts_them(tmp_path, monkeypatch)
         eta[1] = np.nan
         return dataclasses.replace(t, measurement_noise=eta)
 
-    monkeypatch.setattr(scp.ConvexSubproblem, "solve", failing)
+    monkeypatch.setattr(subproblem.ConvexSubproblem, "solve", failing)
     monkeypatch.setattr(cl, "draw_truth", nan_at_1)
     sc = tiny(runs=2, solver="osqp")
     with warnings.catch_warnings():

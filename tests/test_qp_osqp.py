@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from sqp_tan.qp_osqp import RawOSQPSubproblem
-from sqp_tan.scp import ConvexSubproblem, solve_scp
+from sqp_tan.scp import solve_scp
+from sqp_tan.subproblem import ConvexSubproblem
 
 
 @pytest.mark.parametrize("model", ["linear", "gauss-newton", "hessian"])

@@ -9,14 +9,13 @@ from scipy.optimize import lsq_linear, minimize
 
 from sqp_tan.errors import ParameterError, SolverFailure, SolverWarning, UnknownNameError
 from sqp_tan.scp import (
-    ConvexSubproblem,
     SCPOptions,
     TrustRegionOptions,
-    get_subproblem,
     solve_scp,
     stopping_reason,
     update_radius,
 )
+from sqp_tan.subproblem import ConvexSubproblem, get_subproblem
 
 SOLVERS = ["osqp", "clarabel"]
 
@@ -316,7 +315,7 @@ def test_cvxpy_solver_error_is_caught(make_ocp, monkeypatch):
 
 
 def test_nonfinite_model_values_count_as_consecutive_failures(make_ocp, monkeypatch):
-    from sqp_tan.subproblem import ConvexModel
+    from sqp_tan.fisher_models import ConvexModel
 
     ocp = make_ocp(beta=1e-3, seed=12)
     monkeypatch.setattr(ConvexModel, "value",
