@@ -11,7 +11,9 @@ The layers, in the order data flows through them:
 
 * models: :mod:`~sqp_tan.dynamics`, :mod:`~sqp_tan.terrain`, :mod:`~sqp_tan.dem`,
   :mod:`~sqp_tan.terrain_io`, :mod:`~sqp_tan.measurement`;
-* estimation: :mod:`~sqp_tan.filter`, :mod:`~sqp_tan.resampling`,
+* estimation: :mod:`~sqp_tan.filter`, :mod:`~sqp_tan.mpf`,
+  :mod:`~sqp_tan.estimators` (registry, :func:`~sqp_tan.estimators.estimate`),
+  :mod:`~sqp_tan.resampling`,
   :mod:`~sqp_tan.fisher` (PCRB and its control derivatives), :mod:`~sqp_tan.kalman`;
 * control: :mod:`~sqp_tan.problem` (``ParticleOCP``), :mod:`~sqp_tan.scp`
   (``solve_scp``) with :mod:`~sqp_tan.trust_region`, :mod:`~sqp_tan.subproblem` and
@@ -37,11 +39,13 @@ from . import (
     dem,
     dynamics,
     errors,
+    estimators,
     experiments,
     filter,
     fisher,
     kalman,
     measurement,
+    mpf,
     policies,
     problem,
     qp_osqp,
@@ -78,11 +82,20 @@ from .errors import (
     TerrainFileError,
     UnknownNameError,
 )
+from .estimators import (
+    EstimateResult,
+    Estimator,
+    estimate,
+    estimator_names,
+    get_estimator,
+    register_estimator,
+)
 from .experiments import CampaignResult, run_campaign, summarize
 from .filter import FilterOptions, ParticleFilter, UpdateInfo
 from .fisher import FisherInformation, PCRBTracker, fisher_hessian, fisher_information
 from .kalman import kalman_filter
 from .measurement import Altimeter
+from .mpf import MarginalizedParticleFilter
 from .problem import FisherCost, ParticleOCP, register_fisher_cost
 from .resampling import effective_sample_size, register_resampler
 from .scenario import Scenario, load_scenario
@@ -101,7 +114,8 @@ __all__ = [
     # estimation
     "ParticleFilter", "FilterOptions", "UpdateInfo", "effective_sample_size",
     "register_resampler", "fisher_information", "fisher_hessian", "FisherInformation",
-    "PCRBTracker",
+    "PCRBTracker", "MarginalizedParticleFilter", "Estimator", "register_estimator",
+    "get_estimator", "estimator_names", "estimate", "EstimateResult",
     "kalman_filter",
     # control
     "ParticleOCP", "FisherCost", "register_fisher_cost", "solve_scp", "SCPOptions",
@@ -114,7 +128,7 @@ __all__ = [
     "OffMapError", "UnknownNameError", "FilterCollapseError", "SolverFailure",
     "SqpTanWarning", "MeasurementWarning", "FilterWarning", "SolverWarning",
     # modules
-    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
-    "kalman", "measurement", "policies", "problem", "qp_osqp", "resampling", "run_record",
+    "closed_loop", "dem", "dynamics", "errors", "estimators", "experiments", "filter", "fisher",
+    "kalman", "measurement", "mpf", "policies", "problem", "qp_osqp", "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region",
 ]

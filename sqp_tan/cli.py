@@ -142,6 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
     c = run.add_argument_group("controller and filter")
     c.add_argument("--particles", type=_pos_int, metavar="N",
                    help=f"particles of the filter [{d.N}]")
+    from .estimators import estimator_names
+
+    c.add_argument("--estimator", choices=estimator_names(),
+                   help="state estimator: pf (regularised particle filter) or mpf "
+                        "(marginalised particle filter, linear dynamics only) "
+                        f"[{d.estimator}]")
     c.add_argument("--ns", type=_pos_int, metavar="NS",
                    help=f"most likely particles used by the controller (<= N) [{d.Ns}]")
     c.add_argument("--alpha", type=_pos_float, metavar="A",
@@ -209,7 +215,8 @@ def _scenario(args):
     overrides = dict(runs=args.runs, seed=args.seed, T=args.T, dt=args.dt, N=args.particles,
                      Ns=args.ns, alpha=args.alpha, beta=args.beta, gamma=args.gamma,
                      terrain=args.terrain, start=args.start, target_xy=args.target,
-                     solver=args.solver, fisher_model=args.fisher_model, R=args.R)
+                     solver=args.solver, fisher_model=args.fisher_model, R=args.R,
+                     estimator=args.estimator)
     sc = load_scenario(args.config, **overrides)
     ter = scenario_terrain(sc)
     if sc.terrain in terrain_names() and getattr(ter, "extent", None) is not None:

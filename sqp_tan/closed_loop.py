@@ -343,15 +343,10 @@ def _snapshot_steps(T: int, n: int) -> np.ndarray:
 
 
 def _default_filter_factory(sc):
-    from .filter import FilterOptions, ParticleFilter
+    """``make(dynamics, measurement, rng)``: the scenario's estimator, from the registry."""
+    from .estimators import estimator_factory
 
-    opts = FilterOptions(resampling=sc.resampling, ess_threshold=sc.ess_threshold,
-                         regularize=sc.regularize)
-
-    def make(dynamics, measurement, rng):
-        return ParticleFilter(dynamics, measurement, sc.N, rng, opts)
-
-    return make
+    return estimator_factory(sc)
 
 
 # ----------------------------------------------------------------------------- the loop

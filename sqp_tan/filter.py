@@ -54,6 +54,10 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ._validation import as_array, as_generator, covariance, positive_int
+from ._weights import ess_of as _ess_of
+from ._weights import floor_cov, normalized_log_weights, spread_collapsed
+from ._weights import logsumexp as _logsumexp
+from ._weights import sqrt_psd as _sqrt_psd
 from .errors import (
     FilterCollapseError,
     FilterWarning,
@@ -259,29 +263,13 @@ class UpdateInfo:
     jitter_floor_applied: bool = False
     """Whether :attr:`FilterOptions.jitter_floor` raised the jitter covariance."""
 
+    mean: np.ndarray | None = None
+    """Weighted mean ``(nx,)`` of the posterior *before* any final resampling
+    (``None`` if not reported, e.g. when skipped)."""
 
-def _logsumexp(a: np.ndarray) -> float:
-    m = a.max()
-    if not np.isfinite(m):
-        return float(m)
-    return float(m + np.log(np.exp(a - m).sum()))
-
-
-def _ess_of(lw: np.ndarray) -> float:
-    m = lw.max()
-    w = np.exp(lw - m)
-    s = w.sum()
-    return float(s * s / np.dot(w, w))
-
-
-def _sqrt_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
-    """Factor ``L`` (n, r) with ``L L^T = C`` after clipping negative eigenvalues."""
-    C = 0.5 * (C + C.T)
-    lam, V = np.linalg.eigh(C)
-    keep = lam > rtol * max(float(lam.max()), 0.0)
-    if not keep.any():
-        return np.zeros((C.shape[0], 0))
-    return V[:, keep] * np.sqrt(lam[keep])
+    cov: np.ndarray | None = None
+    """Weighted covariance ``(nx, nx)`` of the posterior before any final
+    resampling (``None`` if not reported)."""
 
 
 class ParticleFilter:
@@ -386,16 +374,7 @@ class ParticleFilter:
         m = x.shape[0]
         if m < 1:
             raise ShapeError("particles must hold at least one particle")
-        if log_weights is None:
-            lw = np.full(m, -math.log(m))
-        else:
-            lw = as_array("log_weights", log_weights, (m,), finite=False)
-            if np.isnan(lw).any() or np.isposinf(lw).any():
-                raise ParameterError("log_weights must not contain NaN or +inf")
-            s = _logsumexp(lw)
-            if not np.isfinite(s):
-                raise ParameterError("every log-weight is -inf: no particle has weight")
-            lw = lw - s
+        lw = normalized_log_weights(log_weights, m)
         self.n_particles = m
         self._set(x, lw)
 
@@ -700,10 +679,7 @@ class ParticleFilter:
         return np.sqrt(np.clip(w @ (d * d), 0.0, None))
 
     def _spread_collapsed(self, C, scale) -> bool:
-        ok = scale > 0
-        C = C[np.ix_(ok, ok)] / np.outer(scale[ok], scale[ok])
-        lam = np.linalg.eigvalsh(C)
-        return bool(np.sqrt(max(lam.min(), 0.0)) < self.options.collapse_spread)
+        return spread_collapsed(C, scale, self.options.collapse_spread)
 
     def _resample_move(self, x: np.ndarray, lw: np.ndarray, scale: np.ndarray,
                        w: np.ndarray | None = None, post=None) -> tuple[np.ndarray, bool]:
@@ -733,19 +709,7 @@ class ParticleFilter:
 
     def _floor_cov(self, C: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, bool]:
         """Raise the eigenvalues of ``C``, scaled by ``scale``, to ``jitter_floor^2``."""
-        f2 = self.options.jitter_floor ** 2
-        ok = scale > 0
-        if f2 == 0 or not ok.any():
-            return C, False
-        s = scale[ok]
-        sub = C[np.ix_(ok, ok)] / np.outer(s, s)
-        lam, V = np.linalg.eigh(0.5 * (sub + sub.T))
-        if lam.min() >= f2:
-            return C, False
-        sub = (V * np.maximum(lam, f2)) @ V.T
-        out = C.copy()
-        out[np.ix_(ok, ok)] = sub * np.outer(s, s)
-        return out, True
+        return floor_cov(C, scale, self.options.jitter_floor)
 
     def __repr__(self) -> str:
         return (f"ParticleFilter(n_particles={self.n_particles}, "

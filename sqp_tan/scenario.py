@@ -134,6 +134,10 @@ class Scenario:
         Iteration cap of each SCP solve.
     seeded_starts : bool
         Also start the first SCP solve from detours to either side of the straight line.
+    estimator : str
+        State estimator, a name of :func:`~sqp_tan.estimators.estimator_names`:
+        ``"pf"`` (the regularised particle filter) or ``"mpf"`` (the marginalised
+        particle filter, linear dynamics only).
     """
 
     dt: float = _DT
@@ -167,6 +171,7 @@ class Scenario:
     regularize: bool = True
     scp_max_iter: int = 30
     seeded_starts: bool = True
+    estimator: str = "pf"
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -238,6 +243,14 @@ class Scenario:
         s(self, "regularize", _bool("regularize", self.regularize))
         s(self, "seeded_starts", _bool("seeded_starts", self.seeded_starts))
         s(self, "scp_max_iter", positive_int("scp_max_iter", self.scp_max_iter))
+        from .estimators import get_estimator
+
+        get_estimator(self.estimator)  # UnknownNameError listing the valid names
+        if self.estimator == "mpf" and not bool(getattr(self.dynamics_model(), "is_linear",
+                                                        False)):
+            raise ParameterError(
+                f"estimator 'mpf' needs linear dynamics; dynamics {self.dynamics!r} is not "
+                "linear: use estimator 'pf'")
 
     # ------------------------------------------------------------------ presets
     @classmethod

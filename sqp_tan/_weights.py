@@ -1,0 +1,77 @@
+"""Log-weight and covariance helpers shared by the particle filters (internal)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._validation import as_array
+from .errors import ParameterError
+
+
+def logsumexp(a: np.ndarray) -> float:
+    """``log sum exp(a)``, stable; ``-inf`` if every entry is ``-inf``."""
+    m = a.max()
+    if not np.isfinite(m):
+        return float(m)
+    return float(m + np.log(np.exp(a - m).sum()))
+
+
+def ess_of(lw: np.ndarray) -> float:
+    """Effective sample size ``(sum w)^2 / sum w^2`` of unnormalised log-weights."""
+    m = lw.max()
+    w = np.exp(lw - m)
+    s = w.sum()
+    return float(s * s / np.dot(w, w))
+
+
+def sqrt_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
+    """Factor ``L`` (n, r) with ``L L^T = C`` after clipping negative eigenvalues."""
+    C = 0.5 * (C + C.T)
+    lam, V = np.linalg.eigh(C)
+    keep = lam > rtol * max(float(lam.max()), 0.0)
+    if not keep.any():
+        return np.zeros((C.shape[0], 0))
+    return V[:, keep] * np.sqrt(lam[keep])
+
+
+def normalized_log_weights(log_weights, m: int) -> np.ndarray:
+    """Checked log-weights ``(m,)`` (default equal) shifted so that ``logsumexp = 0``."""
+    if log_weights is None:
+        return np.full(m, -math.log(m))
+    lw = as_array("log_weights", log_weights, (m,), finite=False)
+    if np.isnan(lw).any() or np.isposinf(lw).any():
+        raise ParameterError("log_weights must not contain NaN or +inf")
+    s = logsumexp(lw)
+    if not np.isfinite(s):
+        raise ParameterError("every log-weight is -inf: no particle has weight")
+    return lw - s
+
+
+def spread_collapsed(C: np.ndarray, scale: np.ndarray, threshold: float) -> bool:
+    """Whether the smallest standard deviation of ``C``, in units of ``scale``, is below
+    ``threshold`` (components with zero scale are ignored)."""
+    ok = scale > 0
+    C = C[np.ix_(ok, ok)] / np.outer(scale[ok], scale[ok])
+    lam = np.linalg.eigvalsh(C)
+    return bool(np.sqrt(max(lam.min(), 0.0)) < threshold)
+
+
+def floor_cov(C: np.ndarray, scale: np.ndarray, floor: float) -> tuple[np.ndarray, bool]:
+    """Raise the eigenvalues of ``C``, in units of ``scale``, to ``floor^2``.
+
+    Returns the (possibly) raised matrix and whether the floor was applied.
+    """
+    f2 = floor ** 2
+    ok = scale > 0
+    if f2 == 0 or not ok.any():
+        return C, False
+    s = scale[ok]
+    sub = C[np.ix_(ok, ok)] / np.outer(s, s)
+    lam, V = np.linalg.eigh(0.5 * (sub + sub.T))
+    if lam.min() >= f2:
+        return C, False
+    out = C.copy()
+    out[np.ix_(ok, ok)] = ((V * np.maximum(lam, f2)) @ V.T) * np.outer(s, s)
+    return out, True

@@ -1,0 +1,470 @@
+"""State estimators behind one protocol, a registry of them, and :func:`estimate`.
+
+An estimator follows :class:`Estimator`: ``initialize(m0, P0)``, ``predict(u)``,
+``update(z) -> UpdateInfo``, ``mean()``, ``cov()``, ``planning_set(ns, rng)``
+and the read-only properties ``particles``, ``weights``, ``ess``,
+``n_particles``, ``diagnostics``, ``last_info``. Two are registered:
+
+* ``"pf"``: the regularised particle filter
+  (:class:`~sqp_tan.filter.ParticleFilter`, the default);
+* ``"mpf"``: the marginalised particle filter
+  (:class:`~sqp_tan.mpf.MarginalizedParticleFilter`), linear dynamics only.
+
+:func:`make_estimator` builds the scenario's estimator (``Scenario.estimator``,
+TOML key ``estimator``, CLI ``--estimator``), and :func:`estimate` runs one on
+a given flight (controls and altimeter readings), with the measurement gating
+and recovery rules of the closed loop.
+
+>>> estimator_names()
+['mpf', 'pf']
+>>> import numpy as np
+>>> from sqp_tan import Scenario
+>>> sc = Scenario.default(T=3, N=500)
+>>> res = estimate(sc, np.zeros((3, 3)), [1400.0, 1400.0, np.nan], estimator="mpf", rng=0)
+>>> res.mean.shape, res.cov.shape, res.ess.shape, res.events["measurement_skipped"]
+((4, 6), (4, 6, 6), (4,), 1)
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from ._validation import as_array, as_generator, positive_int
+from .errors import FilterCollapseError, MeasurementWarning, ParameterError, UnknownNameError
+from .filter import FilterOptions, ParticleFilter, UpdateInfo
+from .measurement import Altimeter
+
+__all__ = [
+    "Estimator",
+    "ESTIMATORS",
+    "register_estimator",
+    "get_estimator",
+    "estimator_names",
+    "make_estimator",
+    "estimator_factory",
+    "filter_options",
+    "MeasurementGate",
+    "EstimateResult",
+    "estimate",
+    "ESTIMATE_EVENTS",
+]
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """What the closed loop and :func:`estimate` need from a state estimator."""
+
+    n_particles: int
+    last_info: UpdateInfo | None
+
+    def initialize(self, m0, P0) -> None:
+        """Reset to the prior ``N(m0, P0)``."""
+
+    def predict(self, u) -> None:
+        """Time update with the control ``u`` (3,)."""
+
+    def update(self, z) -> UpdateInfo:
+        """Measurement update (a non-finite ``z`` is skipped)."""
+
+    def mean(self) -> np.ndarray:
+        """State estimate, shape ``(6,)``."""
+
+    def cov(self) -> np.ndarray:
+        """Covariance of the estimate, shape ``(6, 6)``."""
+
+    def planning_set(self, ns: int, rng) -> tuple[np.ndarray, np.ndarray]:
+        """The ``(ns, 6)`` particles and ``(ns,)`` weights the planner optimises over."""
+
+    @property
+    def particles(self) -> np.ndarray:
+        """Particles ``(N, 6)``."""
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Normalised weights ``(N,)``."""
+
+    @property
+    def ess(self) -> float:
+        """Effective sample size of the current weights."""
+
+    @property
+    def diagnostics(self) -> dict[str, int]:
+        """Counters since construction."""
+
+
+#: ``factory(dynamics, measurement, n_particles, rng, options) -> Estimator``
+EstimatorFactory = Callable[..., Any]
+
+#: registry ``name -> factory`` (see :func:`register_estimator`)
+ESTIMATORS: dict[str, EstimatorFactory] = {}
+
+
+def register_estimator(name: str):
+    """Decorator registering ``factory(dynamics, measurement, n_particles, rng, options)``.
+
+    ``options`` is a :class:`~sqp_tan.filter.FilterOptions`. The name can then be
+    given as ``Scenario(estimator=name)``, the TOML key ``estimator`` or
+    ``--estimator``. A factory should refuse, with a
+    :class:`~sqp_tan.errors.ParameterError`, models it cannot estimate.
+
+    Parameters
+    ----------
+    name : str
+        Registry key.
+
+    Returns
+    -------
+    callable
+        The decorator; it returns the factory unchanged.
+
+    Examples
+    --------
+    >>> @register_estimator("pf-every-step")
+    ... def _pf_every_step(dynamics, measurement, n, rng, options):
+    ...     return ParticleFilter(dynamics, measurement, n, rng, FilterOptions(ess_threshold=1.0))
+    >>> "pf-every-step" in estimator_names()
+    True
+    >>> del ESTIMATORS["pf-every-step"]
+    """
+    if not isinstance(name, str) or not name:
+        raise ParameterError(f"an estimator name must be a non-empty string; got {name!r}")
+
+    def deco(factory):
+        ESTIMATORS[name] = factory
+        return factory
+
+    return deco
+
+
+def get_estimator(name: str) -> EstimatorFactory:
+    """The factory registered under ``name``.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    callable
+
+    Raises
+    ------
+    UnknownNameError
+        Listing the registered names.
+    """
+    try:
+        return ESTIMATORS[name]
+    except (KeyError, TypeError):
+        raise UnknownNameError(
+            f"unknown estimator {name!r}; valid names: {', '.join(estimator_names())}"
+        ) from None
+
+
+def estimator_names() -> list[str]:
+    """Registered estimator names, sorted.
+
+    Returns
+    -------
+    list of str
+    """
+    return sorted(ESTIMATORS)
+
+
+@register_estimator("pf")
+def _make_pf(dynamics, measurement, n_particles, rng, options):
+    return ParticleFilter(dynamics, measurement, n_particles, rng, options)
+
+
+@register_estimator("mpf")
+def _make_mpf(dynamics, measurement, n_particles, rng, options):
+    from .mpf import MarginalizedParticleFilter
+
+    return MarginalizedParticleFilter(dynamics, measurement, n_particles, rng, options)
+
+
+def filter_options(sc) -> FilterOptions:
+    """The :class:`~sqp_tan.filter.FilterOptions` of a scenario.
+
+    Parameters
+    ----------
+    sc : Scenario
+
+    Returns
+    -------
+    FilterOptions
+    """
+    return FilterOptions(resampling=sc.resampling, ess_threshold=sc.ess_threshold,
+                         regularize=sc.regularize)
+
+
+def make_estimator(sc, dynamics, measurement, rng, *, name: str | None = None,
+                   n_particles: int | None = None):
+    """The scenario's estimator (``sc.estimator``, ``sc.N`` particles, its filter options).
+
+    Parameters
+    ----------
+    sc : Scenario
+    dynamics : Dynamics
+    measurement : Altimeter
+    rng : numpy.random.Generator
+        The estimator's generator.
+    name : str, optional
+        Overrides ``sc.estimator``.
+    n_particles : int, optional
+        Overrides ``sc.N``.
+
+    Returns
+    -------
+    Estimator
+    """
+    name = getattr(sc, "estimator", "pf") if name is None else name
+    n = sc.N if n_particles is None else positive_int("n_particles", n_particles)
+    return get_estimator(name)(dynamics, measurement, n, rng, filter_options(sc))
+
+
+def estimator_factory(sc) -> Callable[..., Any]:
+    """``make(dynamics, measurement, rng) -> Estimator`` for the closed loop.
+
+    Parameters
+    ----------
+    sc : Scenario
+
+    Returns
+    -------
+    callable
+    """
+    get_estimator(getattr(sc, "estimator", "pf"))  # fail early on an unknown name
+
+    def make(dynamics, measurement, rng):
+        return make_estimator(sc, dynamics, measurement, rng)
+
+    return make
+
+
+# ----------------------------------------------------------------------------- gating
+#: the estimator events counted by :class:`MeasurementGate` (names of the closed loop's)
+ESTIMATE_EVENTS = (
+    "filter_resampled", "filter_tempered", "filter_collapse_detected",
+    "filter_collapse_error", "measurement_skipped", "measurement_outlier",
+    "filter_reinitialized",
+)
+
+
+class MeasurementGate:
+    """The closed loop's measurement rules around an estimator's ``update``.
+
+    A non-finite reading is skipped by the estimator; an outlier that no
+    particle explains (``min_i |z - h(x_i)| > outlier_sigma sqrt(R)``) and a
+    :class:`~sqp_tan.errors.FilterCollapseError` are rejected; after
+    ``reinit_after`` consecutive rejections the estimator is re-initialised
+    around its mean with covariance ``reinit_inflation P + reinit_prior P0``
+    (see :class:`~sqp_tan.closed_loop.ClosedLoopOptions`).
+
+    Parameters
+    ----------
+    estimator : Estimator
+    measurement : Altimeter
+    P0 : array_like (6, 6)
+        Prior covariance (the re-initialisation adds a share of it).
+    options : ClosedLoopOptions
+    events : dict
+        Counters, incremented in place (keys :data:`ESTIMATE_EVENTS`).
+    """
+
+    def __init__(self, estimator, measurement: Altimeter, P0, options, events: dict) -> None:
+        self.est = estimator
+        self.meas = measurement
+        self.P0 = np.asarray(P0, dtype=np.float64)
+        self.options = options
+        self.events = events
+        for key in ESTIMATE_EVENTS:
+            events.setdefault(key, 0)
+        self.rejected = 0
+        self._sd = float(np.sqrt(measurement.R))
+
+    def _reject(self) -> None:
+        self.rejected += 1
+        opt = self.options
+        if opt.reinit_after and self.rejected >= opt.reinit_after:
+            m = self.est.mean()
+            P = opt.reinit_inflation * self.est.cov() + opt.reinit_prior * self.P0
+            self.est.initialize(m, 0.5 * (P + P.T))
+            self.events["filter_reinitialized"] += 1
+            self.rejected = 0
+
+    def __call__(self, z: float) -> UpdateInfo | None:
+        """Process one reading; returns the estimator's info, or ``None`` if rejected.
+
+        Parameters
+        ----------
+        z : float
+            The altimeter reading (NaN: a dropout).
+
+        Returns
+        -------
+        UpdateInfo or None
+        """
+        ev = self.events
+        if np.isfinite(z) and np.isfinite(self.options.outlier_sigma):
+            with np.errstate(invalid="ignore", over="ignore"):
+                miss = np.abs(z - self.meas.predict(self.est.particles))
+            miss = miss[np.isfinite(miss)]
+            if miss.size and float(miss.min()) > self.options.outlier_sigma * self._sd:
+                ev["measurement_outlier"] += 1
+                self._reject()
+                return None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", MeasurementWarning)
+                info = self.est.update(z)
+        except FilterCollapseError:
+            ev["filter_collapse_error"] += 1
+            self._reject()
+            return None
+        ev["filter_resampled"] += int(info.resampled)
+        ev["filter_tempered"] += int(info.tempering_stages > 0)
+        ev["filter_collapse_detected"] += int(info.collapse_detected)
+        ev["measurement_skipped"] += int(info.skipped)
+        if not info.skipped:
+            self.rejected = 0
+        return info
+
+
+# ----------------------------------------------------------------------------- estimate
+@dataclass(frozen=True)
+class EstimateResult:
+    """The estimates of :func:`estimate` at k = 0..T (k = 0: before the first control).
+
+    Attributes
+    ----------
+    mean : numpy.ndarray (T+1, 6)
+        State estimate after the update at step k (``estimator.mean()``).
+    cov : numpy.ndarray (T+1, 6, 6)
+        Its covariance (``estimator.cov()``).
+    ess : numpy.ndarray (T+1,)
+        ESS after the update at step k, before any resampling (the ESS of the
+        current weights when the reading was skipped or rejected).
+    step_time : numpy.ndarray (T+1,)
+        Wall time (s) of step k: the update at k = 0, predict + update after.
+    events : dict
+        Counts of :data:`ESTIMATE_EVENTS`.
+    estimator : str
+        Registry name of the estimator.
+    n_particles : int
+    diagnostics : dict
+        The estimator's own counters at the end.
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    ess: np.ndarray
+    step_time: np.ndarray
+    events: dict
+    estimator: str
+    n_particles: int
+    diagnostics: dict
+
+
+def estimate(scenario, controls, measurements, *, estimator: str | None = None,
+             n_particles: int | None = None, rng, z0: float | None = None,
+             options=None) -> EstimateResult:
+    """Run an estimator on a fixed flight: given controls and altimeter readings.
+
+    The same per-step code as the closed loop: the estimator from the registry
+    (:func:`make_estimator`) initialised at ``N(m0, P0)``, then for k = 1..T
+    ``predict(controls[k-1])`` and the reading ``measurements[k-1]`` through
+    the closed loop's gate (:class:`MeasurementGate`: dropouts, outliers,
+    collapse errors, re-initialisation).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Dynamics, terrain, ``R``, prior and filter settings.
+    controls : array_like (T, 3)
+        The applied accelerations, finite.
+    measurements : array_like (T,)
+        ``measurements[k]`` is the altimeter reading after control ``k``; NaN is
+        a dropout.
+    estimator : str, optional
+        Registry name (:func:`estimator_names`); default ``scenario.estimator``.
+    n_particles : int, optional
+        Default ``scenario.N``.
+    rng : numpy.random.Generator, int or numpy.random.SeedSequence
+        A generator is used as the estimator's stream. A seed (int or
+        SeedSequence) is the seed of a closed-loop run: the estimator gets that
+        run's filter stream (:func:`~sqp_tan.closed_loop.run_streams`), so a
+        recorded closed-loop run is reproduced.
+    z0 : float, optional
+        A reading before the first control (the closed loop's ``Z_0``).
+    options : ClosedLoopOptions, optional
+        The gate's settings (outlier threshold, re-initialisation).
+
+    Returns
+    -------
+    EstimateResult
+
+    Raises
+    ------
+    ShapeError
+        ``controls`` not ``(T, 3)`` with ``T >= 1`` or not finite, ``measurements``
+        not ``(T,)``, a non-scalar ``z0``.
+    UnknownNameError
+        Unknown estimator name.
+    ParameterError
+        An estimator that refuses the scenario's model (e.g. ``"mpf"`` with drag).
+    """
+    from .closed_loop import ClosedLoopOptions, run_streams
+    from .errors import ShapeError
+
+    u = as_array("controls", controls, (None, 3))
+    T = u.shape[0]
+    if T < 1:
+        raise ShapeError("controls must hold at least one control (shape (T, 3), T >= 1)")
+    zs = as_array("measurements", measurements, None, finite=False)
+    if zs.shape != (T,):
+        raise ShapeError(
+            f"measurements must have shape (T,) = ({T},), one reading after each of the "
+            f"{T} controls (NaN for a dropout; a reading before the first control goes in "
+            f"z0); got shape {zs.shape}")
+    if z0 is not None:
+        z0 = float(as_array("z0", z0, (), finite=False))
+    if isinstance(rng, (int, np.integer, np.random.SeedSequence)) and not isinstance(rng, bool):
+        rng = run_streams(rng)[1]
+    rng = as_generator(rng)
+    name = getattr(scenario, "estimator", "pf") if estimator is None else estimator
+    options = options or ClosedLoopOptions()
+    dyn = scenario.dynamics_model()
+    meas = Altimeter(scenario.terrain_model(), scenario.R)
+    est = make_estimator(scenario, dyn, meas, rng, name=name, n_particles=n_particles)
+    events = dict.fromkeys(ESTIMATE_EVENTS, 0)
+    gate = MeasurementGate(est, meas, scenario.P0, options, events)
+
+    mean = np.empty((T + 1, 6))
+    cov = np.empty((T + 1, 6, 6))
+    ess = np.empty(T + 1)
+    times = np.empty(T + 1)
+
+    def step(k, z):
+        info = gate(z) if z is not None else None
+        ess[k] = float(est.ess) if info is None or info.skipped else float(info.ess_after)
+        mean[k] = est.mean()
+        cov[k] = est.cov()
+
+    t0 = time.perf_counter()
+    est.initialize(np.asarray(scenario.m0), np.asarray(scenario.P0))
+    step(0, z0)
+    times[0] = time.perf_counter() - t0
+    for k in range(1, T + 1):
+        t0 = time.perf_counter()
+        est.predict(u[k - 1])
+        step(k, float(zs[k - 1]))
+        times[k] = time.perf_counter() - t0
+    return EstimateResult(mean=mean, cov=cov, ess=ess, step_time=times, events=events,
+                          estimator=name, n_particles=int(est.n_particles),
+                          diagnostics=dict(est.diagnostics))

@@ -1,0 +1,686 @@
+"""Marginalised (Rao-Blackwellised) particle filter for terrain-aided navigation.
+
+After Schön, Gustafsson & Nordlund, "Marginalized particle filters for mixed
+linear/nonlinear state-space models", IEEE Trans. Signal Processing 53(7), 2005
+(below "SGN05"), whose example is terrain-aided navigation.
+
+The state is split into the *nonlinear* part ``xn = (x1, x2)`` (horizontal
+position, sampled: ``N`` particles ``xn_i``) and the *linear* part
+``xl = (x3, v1, v2, v3)``, carried for every particle by a Kalman filter
+``xl | xn_{0:k}^i, z_{0:k} ~ N(m_i, P)``. With the linear double integrator
+``x' = F x + B u + xi`` and the altimeter ``z = x3 - h_map(x1, x2) + eta`` the
+model has the mixed linear/nonlinear form of SGN05, eq. (1):
+
+* ``xn' = fn(xn) + An xl + wn``, ``fn(xn) = Fnn xn + Bn u``, ``An = Fnl``;
+* ``xl' = fl(xn) + Al xl + wl``, ``fl(xn) = Fln xn + Bl u``, ``Al = Fll``;
+* ``z = h(xn) + C xl + eta``, ``h(xn) = -h_map(xn)``, ``C = (1, 0, 0, 0)``;
+
+with ``(wn, wl) ~ N(0, Q)``, ``Q`` partitioned into ``Qn, Qnl, Ql`` (the noise of
+the two parts is correlated; the default ``Q`` is even singular). Because ``An``,
+``C``, ``Q`` and ``R`` do not depend on the particle, the Riccati recursion of
+``P`` is the same for every particle: one ``4 x 4`` recursion per step and an
+``(N, 4)`` array of conditional means.
+
+One cycle (SGN05, Algorithm 1, with the correlated-noise form of its section
+II-B):
+
+1. **measurement update** (:meth:`MarginalizedParticleFilter.update`): weights
+   ``w_i *= N(z; h(xn_i) + C m_i, C P C^T + R)`` (log-weights), Kalman update of
+   every ``m_i`` and of the shared ``P``; then resampling of the pairs
+   ``(xn_i, m_i)`` when the ESS falls below ``ess_threshold * N``;
+2. **time update** (:meth:`MarginalizedParticleFilter.predict`): sample
+   ``xn_i' ~ N(fn(xn_i) + An m_i, An P An^T + Qn)`` (the bootstrap proposal of
+   the marginal model: the weights do not change), then use the sampled
+   transition ``zeta_i = xn_i' - fn(xn_i) = An xl + wn`` as a second measurement
+   of the linear part (SGN05 eq. (24)): condition ``xl`` on ``zeta_i``, and
+   propagate it with the decorrelated dynamics ``xl' = (Al - D An) xl + fl(xn)
+   + D zeta + w``, ``D = Qln Qn^+``, ``w ~ N(0, Ql - D Qnl)``.
+
+The guards of :class:`~sqp_tan.filter.ParticleFilter` are kept, with the same
+:class:`~sqp_tan.filter.FilterOptions`:
+
+* a non-finite measurement is skipped (prediction only) with a
+  :class:`~sqp_tan.errors.MeasurementWarning`;
+* if the likelihood is zero or not finite for every particle,
+  :class:`~sqp_tan.errors.FilterCollapseError` is raised and the filter is left
+  unchanged;
+* **progressive correction**: the likelihood of the linear-Gaussian part raised
+  to a power ``phi`` is a Gaussian likelihood with variance ``R / phi`` (times
+  a constant), so staged updates with ``R / phi_s``, ``sum phi_s = 1``, apply
+  exactly the information of one update; each ``phi_s`` is chosen by bisection
+  to keep ``stage_ess`` of the ESS, with resampling and regularisation between
+  stages;
+* **regularisation** of the sampled part after every resampling: Liu & West
+  shrinkage and Gaussian jitter ``delta ~ N(0, h^2 C_n)`` of ``xn`` (``C_n``
+  the weighted covariance of ``xn``, floored by ``jitter_floor``; Silverman's
+  bandwidth in ``d = 2`` dimensions), and the conditional means moved along
+  with it by their regression on ``xn``, ``m_i += G (xn_i^new - xn_i)``,
+  ``G = C_mn C_n^{-1}``: the weighted mean and covariance of the pairs
+  ``(xn_i, m_i)`` are then kept exactly (in expectation), cross terms included;
+* collapse detection (ESS below ``collapse_ess * N`` or the posterior spread of
+  the full 6-D covariance below ``collapse_spread`` of the spread before the
+  update), counted, with one :class:`~sqp_tan.errors.FilterWarning`.
+
+Dynamics that are not linear (``is_linear`` false, e.g.
+:class:`~sqp_tan.dynamics.DragDoubleIntegrator`, or a model whose ``step`` does
+not match its ``F`` and ``B``) are refused with a
+:class:`~sqp_tan.errors.ParameterError`: the marginalisation would be wrong.
+
+The state estimate is the mixture moments: ``mean = sum_i w_i (xn_i, m_i)``;
+``cov`` = the weighted covariance of the pairs ``(xn_i, m_i)`` plus ``P`` in the
+linear block. :attr:`MarginalizedParticleFilter.particles` are the pairs
+``(xn_i, m_i)`` (6-D); :meth:`MarginalizedParticleFilter.planning_set` draws the
+linear part from each particle's conditional Gaussian.
+
+>>> import numpy as np
+>>> from sqp_tan import DoubleIntegrator, acceleration_noise_cov, Altimeter, DefaultTerrain
+>>> dyn = DoubleIntegrator(10.0, acceleration_noise_cov(10.0, 0.03))
+>>> meas = Altimeter(DefaultTerrain(), R=100.0)
+>>> f = MarginalizedParticleFilter(dyn, meas, 1000, np.random.default_rng(1))
+>>> f.initialize([0, 0, 1500, 50, 0, 0], np.diag([300.0, 300, 20, 2, 2, 0.5]) ** 2)
+>>> info = f.update(1400.0)
+>>> f.predict(np.zeros(3))
+>>> f.particles.shape, f.mean().shape, f.cov().shape, f.linear_cov.shape
+((1000, 6), (6,), (6, 6), (4, 4))
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from ._validation import as_array, as_generator, covariance, positive_int
+from ._weights import ess_of as _ess_of
+from ._weights import floor_cov, normalized_log_weights, spread_collapsed
+from ._weights import logsumexp as _logsumexp
+from ._weights import sqrt_psd as _sqrt_psd
+from .errors import (
+    FilterCollapseError,
+    FilterWarning,
+    MeasurementWarning,
+    ParameterError,
+    ShapeError,
+)
+from .filter import FilterOptions, UpdateInfo, silverman_bandwidth
+from .measurement import Altimeter
+from .resampling import get_resampler
+
+__all__ = ["MarginalizedParticleFilter", "NONLINEAR", "LINEAR"]
+
+#: state indices of the sampled (nonlinear) part: horizontal position
+NONLINEAR = (0, 1)
+#: state indices of the Kalman (linear) part: altitude and velocity
+LINEAR = (2, 3, 4, 5)
+
+_N = list(NONLINEAR)
+_L = list(LINEAR)
+_LOG2PI = math.log(2.0 * math.pi)
+
+
+def _pinv_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
+    return np.linalg.pinv(0.5 * (C + C.T), rcond=rtol, hermitian=True)
+
+
+def _check_linear(dynamics) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, B)`` of linear dynamics, or a ParameterError saying why not."""
+    name = type(dynamics).__name__
+    if not bool(getattr(dynamics, "is_linear", False)):
+        raise ParameterError(
+            f"the marginalised particle filter needs dynamics that are linear in the "
+            f"altitude and velocity (x3, v1, v2, v3); {name} is not (is_linear is false). "
+            "Use the regularised particle filter (estimator 'pf') for this model.")
+    F = getattr(dynamics, "F", None)
+    B = getattr(dynamics, "B", None)
+    try:
+        F = as_array("dynamics.F", F, (6, 6))
+        B = as_array("dynamics.B", B, (6, 3))
+    except ShapeError as exc:
+        raise ParameterError(
+            f"the marginalised particle filter needs linear dynamics with matrices F (6, 6) "
+            f"and B (6, 3); {name}: {exc}") from exc
+    # the model must really be x' = F x + B u: probe step() at fixed points
+    xs = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [1e3, -2e3, 1.5e3, 50.0, -20.0, 3.0],
+                   [-7e2, 3e2, 9e2, -30.0, 40.0, -5.0]])
+    us = np.array([[0.0, 0.0, 0.0], [1.0, -2.0, 0.5], [-3.0, 0.25, 2.0]])
+    for x, u in zip(xs, us, strict=True):
+        got = np.asarray(dynamics.step(x, u), dtype=np.float64)
+        want = F @ x + B @ u
+        if got.shape != (6,) or not np.allclose(got, want, rtol=1e-9, atol=1e-9):
+            raise ParameterError(
+                f"{name}.step(x, u) differs from F x + B u although is_linear is true; the "
+                "marginalised particle filter would be wrong. Use the estimator 'pf'.")
+    return F, B
+
+
+class MarginalizedParticleFilter:
+    """Marginalised particle filter: ``(x1, x2)`` sampled, ``(x3, v)`` by Kalman filters.
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        Linear model ``x' = F x + B u + xi`` (``is_linear`` true, attributes
+        ``F``, ``B``, ``Q``), e.g. :class:`~sqp_tan.dynamics.DoubleIntegrator`.
+        Anything else raises :class:`~sqp_tan.errors.ParameterError`.
+    measurement : Altimeter
+        Height above ground ``z = x3 - h_map(x1, x2) + eta``.
+    n_particles : int
+        Number of particles ``N`` >= 1.
+    rng : numpy.random.Generator
+        The only source of randomness (an int seed is accepted too).
+    options : FilterOptions
+        Resampling, regularisation, tempering and collapse settings (see the
+        module docstring for what they mean here).
+
+    Attributes
+    ----------
+    rng : numpy.random.Generator
+    options : FilterOptions
+    n_particles : int
+    last_info : UpdateInfo or None
+        What the latest :meth:`update` did.
+    """
+
+    nx = 6
+    nu = 3
+
+    def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
+                 options: FilterOptions | None = None) -> None:
+        F, B = _check_linear(dynamics)
+        if not isinstance(measurement, Altimeter):
+            raise ParameterError(
+                "the marginalised particle filter needs the altimeter model "
+                f"z = x3 - h_map(x1, x2) + eta (sqp_tan.Altimeter); got "
+                f"{type(measurement).__name__}")
+        self.dynamics = dynamics
+        self.measurement = measurement
+        self.n_particles = positive_int("n_particles", n_particles)
+        self.rng = as_generator(rng)
+        if options is None:
+            options = FilterOptions()
+        if not isinstance(options, FilterOptions):
+            raise TypeError(f"options must be a FilterOptions; got {type(options).__name__}")
+        self.options = options
+        self._resample = get_resampler(options.resampling)
+        Q = covariance("dynamics.Q", dynamics.Q, 6)
+        self._Fnn, self._An = F[np.ix_(_N, _N)], F[np.ix_(_N, _L)]
+        self._Fln, self._Al = F[np.ix_(_L, _N)], F[np.ix_(_L, _L)]
+        self._Bn, self._Bl = B[_N], B[_L]
+        Qn, Qnl, Ql = Q[np.ix_(_N, _N)], Q[np.ix_(_N, _L)], Q[np.ix_(_L, _L)]
+        self._Qn = Qn
+        D = Qnl.T @ _pinv_psd(Qn)                    # Qln Qn^+ (4, 2)
+        self._D = D
+        self._Abar = self._Al - D @ self._An
+        Qbar = Ql - D @ Qnl
+        self._Qbar = 0.5 * (Qbar + Qbar.T)
+        self._R = float(measurement.R)
+        self._xn: np.ndarray | None = None
+        self._ml: np.ndarray | None = None
+        self._P: np.ndarray | None = None
+        self._lw: np.ndarray | None = None
+        self._w: np.ndarray | None = None
+        self._ess: float | None = None
+        self._warned_collapse = False
+        self.last_info: UpdateInfo | None = None
+        self._diag = {"updates": 0, "skipped": 0, "resamples": 0, "tempered_updates": 0,
+                      "tempering_stages": 0, "collapses": 0, "jitter_floor_applied": 0}
+
+    # ------------------------------------------------------------------ state
+    def initialize(self, m0, P0) -> None:
+        """Draw ``xn_i ~ N(m0_n, P0_nn)``; set ``m_i``, ``P`` to the conditional prior.
+
+        ``m_i = m0_l + P0_ln P0_nn^+ (xn_i - m0_n)``, ``P = P0_ll - P0_ln P0_nn^+ P0_nl``;
+        equal weights.
+
+        Parameters
+        ----------
+        m0 : array_like (6,)
+            Prior mean.
+        P0 : array_like (6, 6)
+            Prior covariance, symmetric positive semi-definite.
+
+        Raises
+        ------
+        ShapeError
+            Wrong shapes or non-finite values.
+        ParameterError
+            ``P0`` not symmetric positive semi-definite.
+        """
+        m0 = as_array("m0", m0, (6,))
+        P0 = covariance("P0", P0, 6)
+        Pnn = P0[np.ix_(_N, _N)]
+        G = P0[np.ix_(_L, _N)] @ _pinv_psd(Pnn)
+        L = _sqrt_psd(Pnn)
+        n = self.n_particles
+        xn = m0[_N] + self.rng.standard_normal((n, L.shape[1])) @ L.T
+        ml = m0[_L] + (xn - m0[_N]) @ G.T
+        P = P0[np.ix_(_L, _L)] - G @ P0[np.ix_(_N, _L)]
+        self._set(xn, ml, 0.5 * (P + P.T), np.full(n, -math.log(n)))
+
+    def set_particles(self, particles, log_weights=None, linear_cov=None) -> None:
+        """Replace the cloud: ``particles[:, :2]`` are ``xn_i``, ``particles[:, 2:]`` the ``m_i``.
+
+        Parameters
+        ----------
+        particles : array_like (M, 6)
+            New pairs ``(xn_i, m_i)``; ``M`` becomes :attr:`n_particles`.
+        log_weights : array_like (M,), optional
+            Log-weights up to a constant (``-inf`` allowed, not all); default equal.
+        linear_cov : array_like (4, 4), optional
+            The shared conditional covariance ``P``; default the current one
+            (zero if the filter was never initialised).
+
+        Raises
+        ------
+        ShapeError
+            Wrong shapes or non-finite values.
+        ParameterError
+            Log-weights with NaN or ``+inf``, or all ``-inf``; ``linear_cov`` not PSD.
+        """
+        x = as_array("particles", particles, (None, 6))
+        m = x.shape[0]
+        if m < 1:
+            raise ShapeError("particles must hold at least one particle")
+        lw = normalized_log_weights(log_weights, m)
+        if linear_cov is not None:
+            P = covariance("linear_cov", linear_cov, 4)
+        elif self._P is not None:
+            P = self._P.copy()
+        else:
+            P = np.zeros((4, 4))
+        self.n_particles = m
+        self._set(x[:, _N].copy(), x[:, _L].copy(), P, lw)
+
+    def _set(self, xn, ml, P, lw, w=None) -> None:
+        self._xn, self._ml, self._P = xn, ml, P
+        self._lw = lw
+        self._w = np.exp(lw) if w is None else w
+        self._lw.flags.writeable = False
+        self._w.flags.writeable = False
+        self._ess = None
+
+    def _require(self) -> None:
+        if self._xn is None:
+            raise RuntimeError("the filter has no particles: call initialize(m0, P0) "
+                               "or set_particles(...) first")
+
+    @property
+    def particles(self) -> np.ndarray:
+        """The pairs ``(xn_i, m_i)``, shape ``(N, 6)`` (a new read-only array)."""
+        self._require()
+        x = np.empty((self._xn.shape[0], 6))
+        x[:, _N] = self._xn
+        x[:, _L] = self._ml
+        x.flags.writeable = False
+        return x
+
+    @property
+    def linear_cov(self) -> np.ndarray:
+        """The shared conditional covariance ``P`` of ``(x3, v1, v2, v3)``, (4, 4), a copy."""
+        self._require()
+        return self._P.copy()
+
+    @property
+    def log_weights(self) -> np.ndarray:
+        """Normalised log-weights (``logsumexp = 0``), shape ``(N,)``, read-only."""
+        self._require()
+        return self._lw
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Normalised weights (sum 1), shape ``(N,)``, read-only."""
+        self._require()
+        return self._w
+
+    @property
+    def ess(self) -> float:
+        """Effective sample size ``1 / sum w_i^2`` of the current weights."""
+        self._require()
+        if self._ess is None:
+            self._ess = float(1.0 / np.dot(self._w, self._w))
+        return self._ess
+
+    @property
+    def diagnostics(self) -> dict[str, int]:
+        """Counters since construction (a copy), the keys of
+        :attr:`sqp_tan.filter.ParticleFilter.diagnostics`."""
+        return dict(self._diag)
+
+    # -------------------------------------------------------------- estimates
+    def _moments(self, xn, ml, P, w) -> tuple[np.ndarray, np.ndarray]:
+        x = np.empty((xn.shape[0], 6))
+        x[:, _N] = xn
+        x[:, _L] = ml
+        m = w @ x
+        dT = (x - m).T
+        C = (dT * w) @ dT.T
+        C[np.ix_(_L, _L)] += P
+        return m, 0.5 * (C + C.T)
+
+    def mean(self) -> np.ndarray:
+        """Mixture mean ``sum_i w_i (xn_i, m_i)``, shape ``(6,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        self._require()
+        m = np.empty(6)
+        m[_N] = self._w @ self._xn
+        m[_L] = self._w @ self._ml
+        return m
+
+    def cov(self) -> np.ndarray:
+        """Mixture covariance, shape ``(6, 6)``: the weighted covariance of the
+        pairs ``(xn_i, m_i)`` plus ``P`` in the linear block.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        self._require()
+        return self._moments(self._xn, self._ml, self._P, self._w)[1]
+
+    def _top(self, ns: int) -> np.ndarray:
+        self._require()
+        ns = positive_int("ns", ns)
+        n = self.n_particles
+        if ns > n:
+            raise ParameterError(f"ns must be <= the number of particles {n}; got {ns}")
+        lw = self._lw
+        idx = np.arange(n) if ns == n else np.argpartition(-lw, ns - 1)[:ns]
+        return idx[np.argsort(-lw[idx], kind="stable")]
+
+    def _top_weights(self, idx: np.ndarray) -> np.ndarray:
+        sel = self._lw[idx]
+        w = np.exp(sel - _logsumexp(sel))
+        return w / w.sum()
+
+    def most_likely(self, ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ``ns`` pairs ``(xn_i, m_i)`` of largest weight, weights renormalised.
+
+        Parameters
+        ----------
+        ns : int
+            Number of particles, ``1 <= ns <= N``.
+
+        Returns
+        -------
+        particles : numpy.ndarray (ns, 6)
+            Copies, by decreasing weight.
+        weights : numpy.ndarray (ns,)
+            Their weights divided by their sum.
+
+        Raises
+        ------
+        ParameterError
+            If ``ns`` is not an integer in ``[1, N]``.
+        """
+        idx = self._top(ns)
+        return self.particles[idx], self._top_weights(idx)
+
+    def planning_set(self, ns: int, rng) -> tuple[np.ndarray, np.ndarray]:
+        """Full 6-D particles for the planner.
+
+        Rule: the ``ns`` particles of largest weight (as :meth:`most_likely`,
+        weights renormalised); for each, the horizontal position ``xn_i`` and a
+        draw of the linear part from its conditional Gaussian,
+        ``xl_i ~ N(m_i, P)``, with ``rng``. Over the draws the set has the
+        mixture's moments restricted to those particles, so the planner sees the
+        altitude and velocity uncertainty that :meth:`most_likely` (the means
+        only) would hide.
+
+        Parameters
+        ----------
+        ns : int
+            Number of particles, ``1 <= ns <= N``.
+        rng : numpy.random.Generator
+            Source of the draws (the filter's own generator is not touched).
+
+        Returns
+        -------
+        particles : numpy.ndarray (ns, 6)
+        weights : numpy.ndarray (ns,)
+
+        Raises
+        ------
+        ParameterError
+            If ``ns`` is not an integer in ``[1, N]``.
+        """
+        rng = as_generator(rng)
+        idx = self._top(ns)
+        L = _sqrt_psd(self._P)
+        x = np.empty((idx.size, 6))
+        x[:, _N] = self._xn[idx]
+        x[:, _L] = self._ml[idx] + rng.standard_normal((idx.size, L.shape[1])) @ L.T
+        return x, self._top_weights(idx)
+
+    # ------------------------------------------------------------- prediction
+    def predict(self, u) -> None:
+        """Time update: sample ``xn'`` and condition the linear part on the transition.
+
+        See step 2 of the module docstring (SGN05, eqs. (22)-(24) with correlated
+        noise).
+
+        Parameters
+        ----------
+        u : array_like (3,)
+            Control (acceleration) applied over the step.
+
+        Raises
+        ------
+        ShapeError
+            If ``u`` has the wrong shape or is not finite.
+        """
+        self._require()
+        u = as_array("u", u, (self.nu,))
+        xn, ml, P = self._xn, self._ml, self._P
+        An = self._An
+        fn = xn @ self._Fnn.T + self._Bn @ u
+        Nn = An @ P @ An.T + self._Qn                  # covariance of xn' given xn, z
+        Ln = _sqrt_psd(Nn)
+        xn_new = fn + ml @ An.T
+        if Ln.shape[1]:
+            xn_new = xn_new + self.rng.standard_normal((xn.shape[0], Ln.shape[1])) @ Ln.T
+        zeta = xn_new - fn                             # = An xl + wn: a measurement of xl
+        M = P @ An.T @ _pinv_psd(Nn)                   # Kalman gain of that measurement
+        ml_c = ml + (zeta - ml @ An.T) @ M.T
+        IMA = np.eye(4) - M @ An
+        P_c = IMA @ P @ IMA.T + M @ self._Qn @ M.T     # Joseph form
+        ml_new = ml_c @ self._Abar.T + xn @ self._Fln.T + self._Bl @ u + zeta @ self._D.T
+        P_new = self._Abar @ P_c @ self._Abar.T + self._Qbar
+        self._xn, self._ml, self._P = xn_new, ml_new, 0.5 * (P_new + P_new.T)
+
+    # ----------------------------------------------------------------- update
+    def _residual(self, z: float, xn: np.ndarray, ml: np.ndarray) -> np.ndarray:
+        """``z - h(xn) - C m`` per particle; non-finite where the map gives no height."""
+        with np.errstate(invalid="ignore"):
+            h = np.asarray(self.measurement.terrain.height(xn), dtype=np.float64)
+            return z - (ml[:, 0] - h)
+
+    def _loglik(self, r: np.ndarray, P00: float, phi: float) -> np.ndarray:
+        """``log p(z | xn_i)^phi`` of the marginal model (R/phi variance form)."""
+        R = self._R
+        S = P00 + R / phi
+        const = -0.5 * phi * (_LOG2PI + math.log(R)) + 0.5 * (_LOG2PI + math.log(R / phi))
+        with np.errstate(over="ignore", invalid="ignore"):
+            ll = const - 0.5 * (r * r / S + _LOG2PI + math.log(S))
+        return np.where(np.isfinite(ll), ll, -np.inf)
+
+    def _kalman(self, r, ml, P, phi):
+        """Kalman update of every ``m_i`` and of ``P`` with noise variance ``R / phi``."""
+        ok = np.isfinite(r)  # particles off the map have weight 0; keep their means finite
+        S = P[0, 0] + self._R / phi
+        K = P[:, 0] / S
+        ml = ml + np.where(ok, r, 0.0)[:, None] * K
+        P = P - S * np.outer(K, K)
+        return ml, 0.5 * (P + P.T)
+
+    def update(self, z) -> UpdateInfo:
+        """Weight the particles by the measurement ``z``, update the Kalman means and ``P``.
+
+        Parameters
+        ----------
+        z : float
+            Height above ground (m). NaN or inf: no update, a
+            :class:`~sqp_tan.errors.MeasurementWarning`, ``skipped=True``.
+
+        Returns
+        -------
+        UpdateInfo
+            With ``mean`` and ``cov``: the mixture moments of the posterior
+            before any final resampling.
+
+        Raises
+        ------
+        FilterCollapseError
+            If the likelihood is zero or not finite for every particle; the filter
+            is then unchanged.
+        ShapeError
+            If ``z`` is not a scalar.
+        """
+        self._require()
+        try:
+            z_arr = np.asarray(z, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"z must be a scalar measurement (a number); got {z!r}") from exc
+        if z_arr.size != 1:
+            raise ShapeError(f"z must be a scalar measurement; got shape {z_arr.shape}")
+        zf = float(z_arr.reshape(()))
+        ess0 = self.ess
+        if not math.isfinite(zf):
+            warnings.warn(f"measurement z={zf!r} is not finite: update skipped "
+                          "(prediction only)", MeasurementWarning, stacklevel=2)
+            self._diag["skipped"] += 1
+            info = UpdateInfo(ess0, ess0, False, 0, False, True, 0.0, ess0)
+            self.last_info = info
+            return info
+
+        opt = self.options
+        n = self.n_particles
+        xn, ml, P = self._xn, self._ml, self._P
+        lw = self._lw
+        r = self._residual(zf, xn, ml)
+        ll_full = self._loglik(r, P[0, 0], 1.0)
+        if not np.isfinite(ll_full).any():
+            raise FilterCollapseError(
+                f"the likelihood of z={zf!r} is zero or not finite for all {n} particles; "
+                "the filter is unchanged. Check the measurement (outlier?) and that the "
+                "cloud lies on the map, or re-initialise.")
+        ess_full = _ess_of(lw + ll_full)
+
+        prior = self._moments(xn, ml, P, self._w)
+        prior_scale = np.sqrt(np.clip(np.diag(prior[1]), 0.0, None))
+        stages, log_ev, floor_used, remaining = 0, 0.0, False, 1.0
+        if opt.tempering and opt.regularize and ess_full < opt.tempering_ess * n:
+            while stages < opt.max_stages - 1:
+                if _ess_of(lw + self._loglik(r, P[0, 0], remaining)) >= opt.tempering_ess * n:
+                    break  # the rest can be applied in one step
+                phi = self._bisect_phi(lw, r, P[0, 0], remaining, opt.stage_ess * _ess_of(lw))
+                lw_s = lw + self._loglik(r, P[0, 0], phi)
+                s = _logsumexp(lw_s)
+                log_ev += s
+                ml, P = self._kalman(r, ml, P, phi)
+                xn, ml, flo = self._resample_move(xn, ml, P, lw_s - s, prior_scale)
+                floor_used |= flo
+                lw = np.full(n, -math.log(n))
+                remaining -= phi
+                stages += 1
+                r = self._residual(zf, xn, ml)
+        lw_post = lw + self._loglik(r, P[0, 0], remaining)
+        s = _logsumexp(lw_post)
+        if not np.isfinite(s):  # only possible after a stage moved the cloud off the map
+            raise FilterCollapseError(
+                f"the likelihood of z={zf!r} is zero for every particle after "
+                f"{stages} tempering stages; the filter is unchanged.")
+        log_ev += s
+        lw_post = lw_post - s
+        ml, P = self._kalman(r, ml, P, remaining)
+        w_post = np.exp(lw_post)
+        ess_after = float(1.0 / np.dot(w_post, w_post))
+        post_mean, post_cov = self._moments(xn, ml, P, w_post)
+
+        collapse = False
+        resample_now = opt.ess_threshold >= 1.0 or ess_after < opt.ess_threshold * n
+        if resample_now:
+            collapse = ess_after < opt.collapse_ess * n
+            if not collapse and opt.collapse_spread > 0:
+                collapse = spread_collapsed(post_cov, prior_scale, opt.collapse_spread)
+            xn, ml, flo = self._resample_move(xn, ml, P, lw_post, prior_scale, w_post)
+            floor_used |= flo
+            lw_post = np.full(n, -math.log(n))
+            w_post = None
+
+        self._set(xn, ml, P, lw_post, w_post)
+        d = self._diag
+        d["updates"] += 1
+        d["resamples"] += stages + int(resample_now)
+        if stages:
+            d["tempered_updates"] += 1
+            d["tempering_stages"] += stages
+        d["jitter_floor_applied"] += int(floor_used)
+        if collapse:
+            d["collapses"] += 1
+            if not self._warned_collapse:
+                self._warned_collapse = True
+                warnings.warn(
+                    f"marginalised particle filter degeneracy detected (ESS {ess_after:.1f} "
+                    f"of {n} after the update, {stages} tempering stages); further detections "
+                    "are only counted in diagnostics['collapses']; consider more particles.",
+                    FilterWarning, stacklevel=2)
+        info = UpdateInfo(ess0, ess_after, bool(resample_now), stages, bool(collapse), False,
+                          float(log_ev), ess_full if stages else ess_after, bool(floor_used),
+                          mean=post_mean, cov=post_cov)
+        self.last_info = info
+        return info
+
+    # --------------------------------------------------------------- helpers
+    def _bisect_phi(self, lw, r, P00, hi, target) -> float:
+        """Largest ``phi`` in ``(0, hi]`` with ``ESS(lw + ll_phi) >= target`` (bisection)."""
+        lo_p, hi_p = 0.0, hi
+        for _ in range(20):
+            mid = 0.5 * (lo_p + hi_p)
+            if _ess_of(lw + self._loglik(r, P00, mid)) >= target:
+                lo_p = mid
+            else:
+                hi_p = mid
+        return max(lo_p, 1e-6 * hi)
+
+    def _resample_move(self, xn, ml, P, lw, scale, w=None):
+        """Resample the pairs by the normalised ``lw``, then regularise ``xn``.
+
+        The jitter ``delta ~ N(0, h^2 C_n)`` of ``xn`` (after Liu & West
+        shrinkage) moves each conditional mean by ``G (xn_new - xn_old)``,
+        ``G = C_mn C_n^+`` its regression on ``xn``: this keeps the weighted mean
+        and the full covariance of the pairs (see the module docstring).
+        """
+        opt = self.options
+        n = xn.shape[0]
+        if w is None:
+            w = np.exp(lw)
+        w = w / w.sum()
+        idx = self._resample(w, self.rng, n)
+        xr, mr = np.take(xn, idx, axis=0), np.take(ml, idx, axis=0)
+        if not opt.regularize:
+            return xr, mr, False
+        mu_n, mu_l = w @ xn, w @ ml
+        dn, dl = xn - mu_n, ml - mu_l
+        Cn = (dn.T * w) @ dn
+        Cln = (dl.T * w) @ dn
+        Cn_j, floored = floor_cov(0.5 * (Cn + Cn.T), scale[_N], opt.jitter_floor)
+        G = Cln @ _pinv_psd(Cn)
+        h = opt.bandwidth_scale * silverman_bandwidth(n, 2)
+        new = xr
+        if opt.shrinkage and h < 1.0:
+            a = math.sqrt(1.0 - h * h)
+            new = a * xr + (1.0 - a) * mu_n
+        L = _sqrt_psd(Cn_j)
+        if L.shape[1]:
+            new = new + self.rng.standard_normal((n, L.shape[1])) @ (h * L).T
+        mr = mr + (new - xr) @ G.T
+        return new, mr, floored
+
+    def __repr__(self) -> str:
+        return (f"MarginalizedParticleFilter(n_particles={self.n_particles}, "
+                f"resampling={self.options.resampling!r})")
