@@ -120,7 +120,10 @@ _LOG2PI = math.log(2.0 * math.pi)
 
 
 def _pinv_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
-    return np.linalg.pinv(0.5 * (C + C.T), rcond=rtol, hermitian=True)
+    """Pseudo-inverse of a small PSD matrix (eigenvalues below ``rtol * max`` dropped)."""
+    lam, V = np.linalg.eigh(0.5 * (C + C.T))
+    keep = lam > rtol * max(float(lam.max()), 0.0)
+    return (V[:, keep] / lam[keep]) @ V[:, keep].T
 
 
 def _check_linear(dynamics) -> tuple[np.ndarray, np.ndarray]:
@@ -207,6 +210,7 @@ class MarginalizedParticleFilter:
         self._Fnn, self._An = F[np.ix_(_N, _N)], F[np.ix_(_N, _L)]
         self._Fln, self._Al = F[np.ix_(_L, _N)], F[np.ix_(_L, _L)]
         self._Bn, self._Bl = B[_N], B[_L]
+        self._Fnn_eye = bool(np.array_equal(self._Fnn, np.eye(2)))
         Qn, Qnl, Ql = Q[np.ix_(_N, _N)], Q[np.ix_(_N, _L)], Q[np.ix_(_L, _L)]
         self._Qn = Qn
         D = Qnl.T @ _pinv_psd(Qn)                    # Qln Qn^+ (4, 2)
@@ -216,6 +220,7 @@ class MarginalizedParticleFilter:
         self._Qbar = 0.5 * (Qbar + Qbar.T)
         self._R = float(measurement.R)
         self._xn: np.ndarray | None = None
+        self._cov: np.ndarray | None = None
         self._ml: np.ndarray | None = None
         self._P: np.ndarray | None = None
         self._lw: np.ndarray | None = None
@@ -299,6 +304,7 @@ class MarginalizedParticleFilter:
         self._lw.flags.writeable = False
         self._w.flags.writeable = False
         self._ess = None
+        self._cov = None  # mixture covariance, computed on demand
 
     def _require(self) -> None:
         if self._xn is None:
@@ -358,6 +364,16 @@ class MarginalizedParticleFilter:
         C[np.ix_(_L, _L)] += P
         return m, 0.5 * (C + C.T)
 
+    @staticmethod
+    def _scale(xn, ml, P, w) -> np.ndarray:
+        """Standard deviations ``(6,)`` of the mixture (the diagonal of its covariance)."""
+        var = np.empty(6)
+        d = xn - w @ xn
+        var[_N] = w @ (d * d)
+        d = ml - w @ ml
+        var[_L] = w @ (d * d) + np.diag(P)
+        return np.sqrt(np.clip(var, 0.0, None))
+
     def mean(self) -> np.ndarray:
         """Mixture mean ``sum_i w_i (xn_i, m_i)``, shape ``(6,)``.
 
@@ -380,7 +396,9 @@ class MarginalizedParticleFilter:
         numpy.ndarray
         """
         self._require()
-        return self._moments(self._xn, self._ml, self._P, self._w)[1]
+        if self._cov is None:
+            self._cov = self._moments(self._xn, self._ml, self._P, self._w)[1]
+        return self._cov.copy()
 
     def _top(self, ns: int) -> np.ndarray:
         self._require()
@@ -476,21 +494,32 @@ class MarginalizedParticleFilter:
         self._require()
         u = as_array("u", u, (self.nu,))
         xn, ml, P = self._xn, self._ml, self._P
-        An = self._An
-        fn = xn @ self._Fnn.T + self._Bn @ u
-        Nn = An @ P @ An.T + self._Qn                  # covariance of xn' given xn, z
-        Ln = _sqrt_psd(Nn)
-        xn_new = fn + ml @ An.T
-        if Ln.shape[1]:
-            xn_new = xn_new + self.rng.standard_normal((xn.shape[0], Ln.shape[1])) @ Ln.T
-        zeta = xn_new - fn                             # = An xl + wn: a measurement of xl
-        M = P @ An.T @ _pinv_psd(Nn)                   # Kalman gain of that measurement
-        ml_c = ml + (zeta - ml @ An.T) @ M.T
+        An, Qn = self._An, self._Qn
+        Nn = An @ P @ An.T + Qn                        # covariance of xn' given xn, z
+        Ln = _sqrt_psd(Nn)                             # (2, r)
+        M = P @ An.T @ _pinv_psd(Nn)                   # gain of the measurement zeta of xl
         IMA = np.eye(4) - M @ An
-        P_c = IMA @ P @ IMA.T + M @ self._Qn @ M.T     # Joseph form
-        ml_new = ml_c @ self._Abar.T + xn @ self._Fln.T + self._Bl @ u + zeta @ self._D.T
+        P_c = IMA @ P @ IMA.T + M @ Qn @ M.T           # Joseph form
         P_new = self._Abar @ P_c @ self._Abar.T + self._Qbar
+        # zeta = xn' - fn(xn) = An m + Ln eps;  m' = Abar (m + M (zeta - An m)) + D zeta + fl
+        #      = m G1^T + zeta G2^T + fl,  G1 = Abar (I - M An),  G2 = Abar M + D;
+        # both from one product [m, eps] @ K (4 + r, 6)
+        G1 = self._Abar @ IMA
+        G2 = self._Abar @ M + self._D
+        K = np.zeros((4 + Ln.shape[1], 6))
+        K[:4, :2] = An.T
+        K[:4, 2:] = G1.T + An.T @ G2.T
+        K[4:, :2] = Ln.T
+        K[4:, 2:] = Ln.T @ G2.T
+        eps = self.rng.standard_normal((xn.shape[0], Ln.shape[1]))
+        out = np.hstack([ml, eps]) @ K
+        xn_new = out[:, :2] + self._Bn @ u
+        xn_new += xn if self._Fnn_eye else xn @ self._Fnn.T
+        ml_new = out[:, 2:] + self._Bl @ u
+        if np.any(self._Fln):
+            ml_new += xn @ self._Fln.T
         self._xn, self._ml, self._P = xn_new, ml_new, 0.5 * (P_new + P_new.T)
+        self._cov = None
 
     # ----------------------------------------------------------------- update
     def _residual(self, z: float, xn: np.ndarray, ml: np.ndarray) -> np.ndarray:
@@ -570,8 +599,7 @@ class MarginalizedParticleFilter:
                 "cloud lies on the map, or re-initialise.")
         ess_full = _ess_of(lw + ll_full)
 
-        prior = self._moments(xn, ml, P, self._w)
-        prior_scale = np.sqrt(np.clip(np.diag(prior[1]), 0.0, None))
+        prior_scale = self._scale(xn, ml, P, self._w)
         stages, log_ev, floor_used, remaining = 0, 0.0, False, 1.0
         if opt.tempering and opt.regularize and ess_full < opt.tempering_ess * n:
             while stages < opt.max_stages - 1:
@@ -600,6 +628,8 @@ class MarginalizedParticleFilter:
         w_post = np.exp(lw_post)
         ess_after = float(1.0 / np.dot(w_post, w_post))
         post_mean, post_cov = self._moments(xn, ml, P, w_post)
+        post_mean.flags.writeable = False
+        post_cov.flags.writeable = False
 
         collapse = False
         resample_now = opt.ess_threshold >= 1.0 or ess_after < opt.ess_threshold * n
@@ -613,6 +643,8 @@ class MarginalizedParticleFilter:
             w_post = None
 
         self._set(xn, ml, P, lw_post, w_post)
+        if not resample_now:
+            self._cov = post_cov
         d = self._diag
         d["updates"] += 1
         d["resamples"] += stages + int(resample_now)
