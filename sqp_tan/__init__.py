@@ -12,7 +12,9 @@ The layers, in the order data flows through them:
 * models: :mod:`~sqp_tan.dynamics`, :mod:`~sqp_tan.terrain`, :mod:`~sqp_tan.dem`,
   :mod:`~sqp_tan.terrain_io`, :mod:`~sqp_tan.geo` (geo-referenced rasters),
   :mod:`~sqp_tan.infomap` (the information map), :mod:`~sqp_tan.measurement`;
-* estimation: :mod:`~sqp_tan.filter`, :mod:`~sqp_tan.resampling`,
+* estimation: :mod:`~sqp_tan.filter`, :mod:`~sqp_tan.mpf`,
+  :mod:`~sqp_tan.estimators` (registry, :func:`~sqp_tan.estimators.estimate`),
+  :mod:`~sqp_tan.resampling`,
   :mod:`~sqp_tan.fisher` (PCRB and its control derivatives), :mod:`~sqp_tan.kalman`;
 * control: :mod:`~sqp_tan.problem` (``ParticleOCP``), :mod:`~sqp_tan.scp`
   (``solve_scp``) with :mod:`~sqp_tan.trust_region`, :mod:`~sqp_tan.subproblem` and
@@ -40,9 +42,9 @@ from ._version import __version__
 # ``import sqp_tan`` and ``sqp-tan --help`` stay fast: CVXPY, Matplotlib, CasADi and
 # Dask are imported only by the modules that need them, when they are first used.
 _MODULES = (
-    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
-    "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement", "pcrb",
-    "planning_set", "plots", "policies", "registry",
+    "closed_loop", "dem", "dynamics", "errors", "estimators", "experiments", "filter",
+    "fisher", "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement",
+    "mpf", "pcrb", "planning_set", "plots", "policies", "registry",
     "problem",
     "qp_osqp", "resampling",
     "run_record", "scenario", "scp", "subproblem", "terrain", "terrain_io",
@@ -61,6 +63,9 @@ _NAMES = {
     "experiments": ("CampaignResult", "run_campaign", "summarize"),
     "analysis": ("open_campaign",),
     "filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
+    "estimators": ("EstimateResult", "Estimator", "estimate", "estimator_names",
+                   "get_estimator", "register_estimator"),
+    "mpf": ("MarginalizedParticleFilter",),
     "fisher": ("FisherInformation", "fisher_hessian", "fisher_information"),
     "fisher_models": ("FisherModel", "register_fisher_model"),
     "pcrb": ("PCRBTracker", "monte_carlo_pcrb"),
@@ -84,7 +89,8 @@ __all__ = [
     # estimation
     "ParticleFilter", "FilterOptions", "UpdateInfo", "effective_sample_size",
     "register_resampler", "fisher_information", "fisher_hessian", "FisherInformation",
-    "PCRBTracker", "monte_carlo_pcrb",
+    "PCRBTracker", "monte_carlo_pcrb", "MarginalizedParticleFilter", "Estimator",
+    "register_estimator", "get_estimator", "estimator_names", "estimate", "EstimateResult",
     "kalman_filter",
     # control
     "ParticleOCP", "FisherCost", "register_fisher_cost", "FisherModel",
@@ -98,9 +104,9 @@ __all__ = [
     "OffMapError", "UnknownNameError", "FilterCollapseError", "SolverFailure",
     "SqpTanWarning", "MeasurementWarning", "FilterWarning", "SolverWarning",
     # modules
-    "closed_loop", "dem", "dynamics", "errors", "experiments", "filter", "fisher",
-    "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement", "pcrb",
-    "planning_set", "policies", "registry", "problem",
+    "closed_loop", "dem", "dynamics", "errors", "estimators", "experiments", "filter",
+    "fisher", "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement",
+    "mpf", "pcrb", "planning_set", "policies", "registry", "problem",
     "qp_osqp", "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region", "analysis",
 ]
