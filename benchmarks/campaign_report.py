@@ -33,6 +33,7 @@ def build_scenario(args) -> Scenario:
     over = dict(beta=args.beta, runs=args.runs, terrain=args.terrain, R=args.R, N=args.N,
                 Ns=args.Ns, seed=args.seed, fisher_model=args.fisher_model,
                 planning_set=args.planning_set, receding_window=args.receding_window,
+                estimator=args.estimator,
                 horizon=(None if args.horizon is None else
                          args.horizon if args.horizon == "shrinking" else int(args.horizon)))
     over = {k: v for k, v in over.items() if v is not None}
@@ -62,7 +63,7 @@ def section(label: str, sc: Scenario, summary: dict, wall: float, cmd: str, figs
              f"Ns={sc.Ns}, runs={sc.runs} per policy, alpha={sc.alpha:g}, beta={sc.beta:g}, "
              f"gamma={sc.gamma:g}, R={sc.R:g} m^2, solver {sc.solver}, Fisher model "
              f"{sc.fisher_model}, seed {sc.seed}, planning set {sc.planning_set}, horizon "
-             f"{sc.horizon}.", "",
+             f"{sc.horizon}, estimator {sc.estimator}.", "",
              f"Wall time of the whole campaign (both policies): **{wall:.1f} s**.", "",
              "| policy | RMSE_h time-avg (m) | RMSE_h final (m) | target miss mean / median (m) "
              "| NEES/2 pooled mean (1) | NEES/2 median of run medians (ln 2 = 0.69) "
@@ -104,6 +105,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int)
     ap.add_argument("--fisher-model", dest="fisher_model")
     ap.add_argument("--planning-set", dest="planning_set")
+    ap.add_argument("--estimator", help="registered estimator (pf, mpf)")
     ap.add_argument("--horizon", help="'shrinking' (CL) or the m of m-MF")
     ap.add_argument("--receding-window", dest="receding_window", type=int)
     ap.add_argument("--jobs", type=int, default=2)
