@@ -1,9 +1,10 @@
 """The ``sqp-tan`` command line (also ``python -m sqp_tan``).
 
 ``sqp-tan run`` flies a paired Monte Carlo campaign of the ``fisher`` and
-``straight`` policies (DESIGN.md section 4) and writes ``summary.json``, PNG
-figures and one ``.npz`` per run into ``--out``. With no options it runs the
-embedded default scenario (:meth:`Scenario.default`) in well under a minute.
+``straight`` policies and writes ``summary.json``, PNG figures and one ``.npz``
+per run into ``--out``; docs/contracts.md documents every flag, key and file.
+With no options it runs the embedded default scenario (:meth:`Scenario.default`)
+in well under a minute.
 
 Exit codes: 0 success, 1 a failure during the campaign, 2 bad input (a clear
 message on stderr, no traceback), 130 interrupted (finished runs are kept; run
@@ -161,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=_nonneg_int, metavar="S",
                    help=f"root seed of every random draw (integer >= 0) [{d.seed}]")
     g.add_argument("--config", metavar="PATH",
-                   help="TOML scenario file (keys of DESIGN.md section 4, SI units); "
+                   help="TOML scenario file (keys of docs/contracts.md, SI units); "
                         "command-line options override it")
     m = run.add_argument_group("model")
     m.add_argument("--T", type=_pos_int, metavar="T",

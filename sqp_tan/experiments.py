@@ -625,7 +625,7 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
     -------
     dict
         ``{"scenario": {...}, "policies": {name: {...}}, "comparison": {...}}``
-        with the keys of DESIGN.md section 4 and extras: ``rmse.horizontal``,
+        with the keys listed in docs/contracts.md: ``rmse.horizontal``,
         final and time-averaged horizontal RMSE, NEES (pooled mean per step and
         per-run medians, robust to a collapsed run), event counts, ``health``
         (the share of steps where the filter collapsed or rejected the

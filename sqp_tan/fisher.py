@@ -7,7 +7,7 @@ noise, in the information form that needs no ``Q^{-1}`` (``Q`` may be singular):
     H(X)   = (-dh/dx1, -dh/dx2, 1, 0, 0, 0)
 
 For nonlinear dynamics ``F`` is the expectation-weighted Jacobian
-``E[df/dx]`` (DESIGN.md section 2). Inside the controller the expectations are
+``E[df/dx]`` (docs/theory.md). Inside the controller the expectations are
 weighted sums over the ``N_s`` most likely particles, each propagated under the
 candidate controls with *fixed* noise samples, so ``J_k`` is a deterministic,
 differentiable function of the controls. The derivative is propagated forward

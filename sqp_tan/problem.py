@@ -351,7 +351,7 @@ class ParticleOCP:
         return ev
 
     def cost(self, u) -> float:
-        """True cost ``C(u)`` of a control sequence ``u (n, 3)`` (DESIGN.md section 4)."""
+        """True cost ``C(u)`` of a control sequence ``u (n, 3)`` (docs/contracts.md)."""
         return self.evaluate(u, derivatives=False).cost
 
     def gradient(self, u) -> np.ndarray:

@@ -3,8 +3,8 @@
 A :class:`Scenario` holds the model (time step, horizon, noise, prior, terrain),
 the costs (``alpha``, ``beta``, ``gamma``, Fisher weights) and the algorithm
 settings (particles, solver, Fisher model, horizon mode). It is validated on
-construction, and read from / written to TOML with the key names of
-DESIGN.md section 4 (SI units).
+construction, and read from / written to TOML with the key names listed in
+docs/contracts.md (SI units).
 
 >>> sc = Scenario.default()
 >>> sc.T, sc.dt, sc.N
@@ -681,7 +681,7 @@ def load_scenario(path=None, **overrides) -> Scenario:
     Parameters
     ----------
     path : str or path-like, optional
-        TOML file with the keys of :class:`Scenario` (DESIGN.md section 4). ``None``
+        TOML file with the keys of :class:`Scenario` (docs/contracts.md). ``None``
         starts from :meth:`Scenario.default`.
     **overrides
         Field values that win over the file (``None`` values are ignored, so a

@@ -6,8 +6,8 @@ Two fixed, known flights, each flown 20 times with seeded truths and noises:
   (0, 0) over the hills at (5000, 3500) and back towards (10000, 0), R = 10^2;
 * the roughest 10-km east-west strip of the Jacksboro DEM
   (``load_terrain("jacksboro")``, RMS slope 0.40 along the strip), R = 7^2, where
-  DESIGN.md reports that a filter without collapse prevention occasionally ends
-  with one surviving particle.
+  a filter without collapse prevention occasionally ends with one surviving
+  particle.
 
 NEES here is the *horizontal* normalised estimation error squared divided by its
 dimension, ``e^T P_xy^{-1} e / 2`` with ``e`` the error of the weighted mean in
@@ -133,7 +133,8 @@ def test_nees_consistent_on_default_map(default_map_runs):
 
 
 def test_plain_sir_is_overconfident_on_default_map(default_map_runs):
-    # DESIGN.md: plain SIR locks onto a wrong velocity over the hills, NEES 10-20+.
+    # Plain SIR (no collapse prevention) locks onto a wrong velocity over the hills,
+    # NEES 10-20+.
     # Robust here (pooled NEES max 100-8000 on each of 5 seed sets of 20 runs), so asserted
     # loosely: beyond the consistent band at some step.
     assert default_map_runs["plain_sir"]["nees"].mean(axis=0).max() > 2.0
