@@ -201,8 +201,6 @@ def test_every_summary_key_is_documented(campaign):
 
 
 # ----------------------------------------------------------------------------- citations
-#: files the lead edits in parallel; drop an entry once its citation is gone
-_PENDING = {"docs/results.md"}
 _SUFFIXES = {".py", ".md", ".rst", ".toml", ".txt", ".cfg", ".ipynb", ".json"}
 
 
@@ -217,7 +215,7 @@ def test_nothing_cites_files_outside_the_repository():
     hits = []
     for p in files:
         rel = p.relative_to(ROOT).as_posix()
-        if rel in _PENDING or not p.is_file():
+        if not p.is_file():
             continue
         for n, line in enumerate(p.read_text(encoding="utf-8", errors="replace").splitlines()):
             if needle.search(line):
