@@ -408,8 +408,8 @@ def _table(summary: dict) -> str:
             f"{_fmt(p['time_s']['total'], '.1f'):>8}")
     lines.append("RMSE_h: horizontal position RMSE over runs (m), time-averaged and at k = T; "
                  "miss: 3-D distance of the true final position to the target (m); "
-                 "NEES: horizontal, /2 (1 = consistent), pooled mean and median of run "
-                 "medians.")
+                 "NEES: horizontal, /2, pooled mean (1 when consistent) and median of run "
+                 "medians (ln 2 = 0.69 when consistent).")
     if "comparison" in summary:
         cmp_ = summary["comparison"]
         lines.append(f"fisher/straight: RMSE_h avg x{_fmt(cmp_['rmse_horizontal_time_avg'], '.2f')}"
