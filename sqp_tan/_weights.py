@@ -75,3 +75,39 @@ def floor_cov(C: np.ndarray, scale: np.ndarray, floor: float) -> tuple[np.ndarra
     out = C.copy()
     out[np.ix_(ok, ok)] = ((V * np.maximum(lam, f2)) @ V.T) * np.outer(s, s)
     return out, True
+
+
+class WeightedCloud:
+    """The read-only weight views both particle filters expose.
+
+    A subclass keeps normalised log-weights ``_lw``, weights ``_w``, a cached
+    ``_ess`` (``None`` when stale), counters ``_diag`` and a ``_require()`` check.
+    """
+
+    @property
+    def log_weights(self) -> np.ndarray:
+        """Normalised log-weights (``logsumexp = 0``), shape ``(N,)``, read-only."""
+        self._require()
+        return self._lw
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Normalised weights (sum 1), shape ``(N,)``, read-only."""
+        self._require()
+        return self._w
+
+    @property
+    def ess(self) -> float:
+        """Effective sample size ``1 / sum w_i^2`` of the current weights."""
+        self._require()
+        if self._ess is None:
+            self._ess = float(1.0 / np.dot(self._w, self._w))
+        return self._ess
+
+    @property
+    def diagnostics(self) -> dict[str, int]:
+        """Counters since construction (a copy): ``updates`` (non-skipped),
+        ``skipped``, ``resamples`` (including those between tempering stages),
+        ``tempered_updates``, ``tempering_stages`` (total), ``collapses``
+        (detections) and ``jitter_floor_applied``."""
+        return dict(self._diag)

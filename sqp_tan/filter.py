@@ -54,8 +54,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ._validation import as_array, as_generator, covariance, positive_int
+from ._weights import WeightedCloud, floor_cov, normalized_log_weights, spread_collapsed
 from ._weights import ess_of as _ess_of
-from ._weights import floor_cov, normalized_log_weights, spread_collapsed
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
 from .errors import (
@@ -271,7 +271,7 @@ class UpdateInfo:
     """Weighted covariance of the same cloud (the estimate's covariance)."""
 
 
-class ParticleFilter:
+class ParticleFilter(WeightedCloud):
     """Regularised particle filter on log-weights, with progressive correction.
 
     Parameters
@@ -397,38 +397,6 @@ class ParticleFilter:
         v = self._x.view()
         v.flags.writeable = False
         return v
-
-    @property
-    def log_weights(self) -> np.ndarray:
-        """Normalised log-weights (``logsumexp = 0``), shape ``(N,)``, read-only."""
-        self._require()
-        return self._lw
-
-    @property
-    def weights(self) -> np.ndarray:
-        """Normalised weights (sum 1), shape ``(N,)``, read-only."""
-        self._require()
-        return self._w
-
-    @property
-    def ess(self) -> float:
-        """Effective sample size ``1 / sum w_i^2`` of the current weights."""
-        self._require()
-        if self._ess is None:
-            w = self._w
-            self._ess = float(1.0 / np.dot(w, w))
-        return self._ess
-
-    @property
-    def diagnostics(self) -> dict[str, int]:
-        """Counters since construction (a copy).
-
-        Keys: ``updates`` (non-skipped), ``skipped``, ``resamples`` (including
-        those between tempering stages), ``tempered_updates``,
-        ``tempering_stages`` (total), ``collapses`` (detections), and
-        ``jitter_floor_applied``.
-        """
-        return dict(self._diag)
 
     # -------------------------------------------------------------- estimates
     def mean(self) -> np.ndarray:

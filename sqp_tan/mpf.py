@@ -92,8 +92,8 @@ import warnings
 import numpy as np
 
 from ._validation import as_array, as_generator, covariance, positive_int
+from ._weights import WeightedCloud, floor_cov, normalized_log_weights, spread_collapsed
 from ._weights import ess_of as _ess_of
-from ._weights import floor_cov, normalized_log_weights, spread_collapsed
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
 from .errors import (
@@ -157,7 +157,7 @@ def _check_linear(dynamics) -> tuple[np.ndarray, np.ndarray]:
     return F, B
 
 
-class MarginalizedParticleFilter:
+class MarginalizedParticleFilter(WeightedCloud):
     """Marginalised particle filter: ``(x1, x2)`` sampled, ``(x3, v)`` by Kalman filters.
 
     Parameters
@@ -326,32 +326,6 @@ class MarginalizedParticleFilter:
         """The shared conditional covariance ``P`` of ``(x3, v1, v2, v3)``, (4, 4), a copy."""
         self._require()
         return self._P.copy()
-
-    @property
-    def log_weights(self) -> np.ndarray:
-        """Normalised log-weights (``logsumexp = 0``), shape ``(N,)``, read-only."""
-        self._require()
-        return self._lw
-
-    @property
-    def weights(self) -> np.ndarray:
-        """Normalised weights (sum 1), shape ``(N,)``, read-only."""
-        self._require()
-        return self._w
-
-    @property
-    def ess(self) -> float:
-        """Effective sample size ``1 / sum w_i^2`` of the current weights."""
-        self._require()
-        if self._ess is None:
-            self._ess = float(1.0 / np.dot(self._w, self._w))
-        return self._ess
-
-    @property
-    def diagnostics(self) -> dict[str, int]:
-        """Counters since construction (a copy), the keys of
-        :attr:`sqp_tan.filter.ParticleFilter.diagnostics`."""
-        return dict(self._diag)
 
     # -------------------------------------------------------------- estimates
     def _moments(self, xn, ml, P, w) -> tuple[np.ndarray, np.ndarray]:
