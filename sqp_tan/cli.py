@@ -154,7 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_RUN_FILES + "\n\n" + _EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     g = run.add_argument_group("campaign")
-    g.add_argument("--policy", choices=("fisher", "straight", "both"), default="both",
+    from .policies import policy_names
+
+    g.add_argument("--policy", choices=(*policy_names(), "both"), default="both",
                    help="policy to fly: fisher (beta > 0), straight (beta = 0) or both "
                         "[both]")
     g.add_argument("--runs", type=_pos_int, metavar="K",
@@ -204,7 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"default horizontal weights; 0 = straight) [{d.beta:g}]")
     c.add_argument("--gamma", type=_pos_float, metavar="G",
                    help=f"terminal weight of gamma |x_T - target|^2 (1/m^2) [{d.gamma:g}]")
-    c.add_argument("--solver", choices=("osqp", "clarabel", "osqp-raw"), type=str.lower,
+    from .solvers import solver_names
+
+    c.add_argument("--solver", choices=solver_names(), type=str.lower,
                    help="convex solver of the SCP subproblems: osqp or clarabel through "
                         "CVXPY, or osqp-raw (OSQP called directly: the same QPs and "
                         f"iterates, less overhead) [{d.solver}]")

@@ -22,13 +22,13 @@ array([ 500.,    0., 1000.,   50.])
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ._validation import as_array, covariance, positive
 from .errors import ParameterError, ShapeError
+from .registry import Registry
 
 __all__ = [
     "Dynamics",
@@ -269,7 +269,7 @@ class DragDoubleIntegrator(_Base):
 
 
 #: dynamics registry: name -> factory(scenario) -> Dynamics (``Scenario.dynamics``)
-DYNAMICS: dict[str, Callable[[Any], Dynamics]] = {}
+DYNAMICS = Registry("dynamics")
 
 
 def register_dynamics(name: str):
@@ -288,19 +288,12 @@ def register_dynamics(name: str):
     True
     >>> del DYNAMICS["slow-integrator"]
     """
-    if not isinstance(name, str) or not name:
-        raise ParameterError(f"a dynamics name must be a non-empty string; got {name!r}")
-
-    def deco(factory):
-        DYNAMICS[name] = factory
-        return factory
-
-    return deco
+    return DYNAMICS.register(name)
 
 
 def dynamics_names() -> list[str]:
     """Names accepted by ``Scenario(dynamics=...)``."""
-    return sorted(DYNAMICS)
+    return DYNAMICS.names()
 
 
 register_dynamics("double-integrator")(lambda sc: DoubleIntegrator(sc.dt, sc.Q))

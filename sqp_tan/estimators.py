@@ -35,10 +35,10 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ._validation import as_array, as_generator, positive_int
-from .errors import ParameterError, UnknownNameError
 from .filter import FilterOptions, ParticleFilter, UpdateInfo
 from .loop_parts import MeasurementGate, Recorder
 from .measurement import Altimeter
+from .registry import Registry
 
 __all__ = [
     "Estimator",
@@ -103,7 +103,7 @@ class Estimator(Protocol):
 EstimatorFactory = Callable[..., Any]
 
 #: registry ``name -> factory`` (see :func:`register_estimator`)
-ESTIMATORS: dict[str, EstimatorFactory] = {}
+ESTIMATORS = Registry("estimator")
 
 
 def register_estimator(name: str):
@@ -133,14 +133,7 @@ def register_estimator(name: str):
     True
     >>> del ESTIMATORS["pf-every-step"]
     """
-    if not isinstance(name, str) or not name:
-        raise ParameterError(f"an estimator name must be a non-empty string; got {name!r}")
-
-    def deco(factory):
-        ESTIMATORS[name] = factory
-        return factory
-
-    return deco
+    return ESTIMATORS.register(name)
 
 
 def get_estimator(name: str) -> EstimatorFactory:
@@ -159,12 +152,7 @@ def get_estimator(name: str) -> EstimatorFactory:
     UnknownNameError
         Listing the registered names.
     """
-    try:
-        return ESTIMATORS[name]
-    except (KeyError, TypeError):
-        raise UnknownNameError(
-            f"unknown estimator {name!r}; valid names: {', '.join(estimator_names())}"
-        ) from None
+    return ESTIMATORS.get(name)
 
 
 def estimator_names() -> list[str]:
@@ -174,7 +162,7 @@ def estimator_names() -> list[str]:
     -------
     list of str
     """
-    return sorted(ESTIMATORS)
+    return ESTIMATORS.names()
 
 
 @register_estimator("pf")

@@ -36,7 +36,8 @@ from collections.abc import Callable
 import numpy as np
 
 from ._validation import positive_int
-from .errors import ParameterError, UnknownNameError
+from .errors import ParameterError
+from .registry import Registry
 
 __all__ = [
     "PLANNING_SETS",
@@ -50,7 +51,7 @@ __all__ = [
 _PHI = (math.sqrt(5.0) - 1.0) / 2.0  # fractional part of the golden ratio
 
 #: Registry ``name -> rule(log_weights, ns, rng) -> (indices, weights)``.
-PLANNING_SETS: dict[str, Callable] = {}
+PLANNING_SETS = Registry("planning_set")
 
 
 def register_planning_set(name: str):
@@ -60,25 +61,17 @@ def register_planning_set(name: str):
     with normalised log-weights and weights summing to 1.
     """
 
-    def deco(fn):
-        PLANNING_SETS[name] = fn
-        return fn
-
-    return deco
+    return PLANNING_SETS.register(name)
 
 
 def planning_set_names() -> list[str]:
     """Sorted names of the registered planning-set rules."""
-    return sorted(PLANNING_SETS)
+    return PLANNING_SETS.names()
 
 
 def get_planning_set(name: str) -> Callable:
     """The rule registered under ``name``; unknown names list the valid ones."""
-    try:
-        return PLANNING_SETS[name]
-    except (KeyError, TypeError):
-        raise UnknownNameError(
-            f"unknown planning_set {name!r}; valid: {', '.join(planning_set_names())}") from None
+    return PLANNING_SETS.get(name)
 
 
 def _tie_keys(idx: np.ndarray, offset: float) -> np.ndarray:

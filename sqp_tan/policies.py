@@ -13,14 +13,13 @@ registered by name, ``"fisher"`` (the scenario's beta) and ``"straight"``
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from .errors import UnknownNameError
 from .measurement import Altimeter
+from .registry import Registry
 
 __all__ = ["PlanRequest", "Plan", "Planner", "SCPPlanner", "register_policy",
            "policy_names", "make_planner"]
@@ -169,7 +168,8 @@ def _solver_events(history) -> dict:
     return out
 
 
-_POLICIES: dict[str, Callable[[Any], Planner]] = {}
+#: Registry ``name -> factory(scenario) -> Planner`` of the policies.
+POLICIES = Registry("policy")
 
 
 def register_policy(name: str):
@@ -180,29 +180,20 @@ def register_policy(name: str):
     ...     return SCPPlanner(sc, beta=10 * sc.beta, name="my-policy")
     >>> "my-policy" in policy_names()
     True
-    >>> del _POLICIES["my-policy"]
+    >>> del POLICIES["my-policy"]
     """
 
-    def deco(factory):
-        _POLICIES[name] = factory
-        return factory
-
-    return deco
+    return POLICIES.register(name)
 
 
 def policy_names() -> list[str]:
     """Names accepted by :func:`make_planner` (and ``sqp-tan run --policy``)."""
-    return sorted(_POLICIES)
+    return POLICIES.names()
 
 
 def make_planner(name: str, sc) -> Planner:
     """The planner of policy ``name`` for scenario ``sc``; unknown names list the valid ones."""
-    try:
-        factory = _POLICIES[name]
-    except KeyError:
-        raise UnknownNameError(
-            f"unknown policy {name!r}; valid policies: {', '.join(policy_names())}") from None
-    return factory(sc)
+    return POLICIES.get(name)(sc)
 
 
 @register_policy("fisher")

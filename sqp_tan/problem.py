@@ -44,7 +44,7 @@ from ._validation import (
     positive,
     positive_int,
 )
-from .errors import ParameterError, ShapeError, UnknownNameError
+from .errors import ParameterError, ShapeError
 from .fisher import (
     FisherInformation,
     fisher_hessian,
@@ -52,6 +52,7 @@ from .fisher import (
     propagate_particles,
 )
 from .measurement import Altimeter
+from .registry import Registry
 
 __all__ = [
     "FisherCost",
@@ -91,24 +92,20 @@ class FisherCost:
     description: str = ""
 
 
-FISHER_COSTS: dict[str, FisherCost] = {}
+#: Registry ``name -> FisherCost`` of the Fisher-cost variants.
+FISHER_COSTS = Registry("Fisher cost")
 
 
 def register_fisher_cost(cost: FisherCost) -> FisherCost:
     """Add a :class:`FisherCost` to the registry under ``cost.name``."""
     if not isinstance(cost, FisherCost):
         raise TypeError("register_fisher_cost expects a FisherCost")
-    FISHER_COSTS[cost.name] = cost
-    return cost
+    return FISHER_COSTS.register(cost.name, cost)
 
 
 def get_fisher_cost(name: str) -> FisherCost:
     """Look up a Fisher-cost variant; unknown names list the valid ones."""
-    try:
-        return FISHER_COSTS[name]
-    except KeyError:
-        raise UnknownNameError(
-            f"unknown Fisher cost {name!r}; valid: {', '.join(sorted(FISHER_COSTS))}") from None
+    return FISHER_COSTS.get(name)
 
 
 def _trace(J, w):

@@ -34,7 +34,8 @@ from collections.abc import Callable
 import numpy as np
 
 from ._validation import as_generator, positive_int
-from .errors import ParameterError, UnknownNameError
+from .errors import ParameterError
+from .registry import Registry
 
 __all__ = [
     "RESAMPLERS",
@@ -52,7 +53,7 @@ __all__ = [
 Resampler = Callable[..., np.ndarray]
 
 #: Registry ``name -> scheme`` of the resampling schemes (see :func:`register_resampler`).
-RESAMPLERS: dict[str, Resampler] = {}
+RESAMPLERS = Registry("resampling scheme")
 
 # Relative tolerance on ``sum(weights) == 1``.
 _SUM_TOL = 1e-8
@@ -81,14 +82,7 @@ def register_resampler(name: str):
     True
     >>> del RESAMPLERS["first_only"]
     """
-    if not isinstance(name, str) or not name:
-        raise ParameterError(f"a resampler name must be a non-empty string; got {name!r}")
-
-    def deco(fn: Resampler) -> Resampler:
-        RESAMPLERS[name] = fn
-        return fn
-
-    return deco
+    return RESAMPLERS.register(name)
 
 
 def resampler_names() -> list[str]:
@@ -98,7 +92,7 @@ def resampler_names() -> list[str]:
     -------
     list of str
     """
-    return sorted(RESAMPLERS)
+    return RESAMPLERS.names()
 
 
 def get_resampler(name: str) -> Resampler:
@@ -119,12 +113,7 @@ def get_resampler(name: str) -> Resampler:
     UnknownNameError
         If ``name`` is not registered; the message lists the valid names.
     """
-    try:
-        return RESAMPLERS[name]
-    except (KeyError, TypeError):
-        raise UnknownNameError(
-            f"unknown resampling scheme {name!r}; valid names: {', '.join(resampler_names())}"
-        ) from None
+    return RESAMPLERS.get(name)
 
 
 def effective_sample_size(log_weights) -> float:

@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from ._names import RAW_SOLVERS
 from ._validation import (
     MAX_POSITION,
     MAX_SPEED,
@@ -593,26 +592,6 @@ def _cov(name: str, value, *, allow_singular: bool = True) -> np.ndarray:
     return covariance(name, P, 6, allow_singular=allow_singular)
 
 
-#: solvers that solve QPs only (no second-order cones)
-_QP_ONLY = ("osqp", "osqp-raw")
-
-
-#: solvers installed with the package (core dependencies) -> the module CVXPY imports
-_BUNDLED_SOLVERS = {"osqp": "osqp", "clarabel": "clarabel"}
-
-
-def _bundled_solver_present(solver: str) -> bool:
-    """Whether ``solver`` is a core-dependency solver whose module is installed.
-
-    Checked without importing CVXPY (which takes seconds), so that building a
-    scenario, and ``sqp-tan --help``, stay fast.
-    """
-    import importlib.util
-
-    module = _BUNDLED_SOLVERS.get(solver)
-    return module is not None and importlib.util.find_spec(module) is not None
-
-
 def _check_solver(solver: str, fisher_model: str) -> None:
     """Refuse, at construction, a solver the SCP would refuse at every step.
 
@@ -620,18 +599,10 @@ def _check_solver(solver: str, fisher_model: str) -> None:
     every planner call raise inside a campaign, and every run would silently fly
     on fallbacks.
     """
-    if solver not in RAW_SOLVERS and not _bundled_solver_present(solver):
-        import cvxpy as cp
+    from .fisher_models import FISHER_MODELS
+    from .solvers import check_solver
 
-        installed = [n.lower() for n in cp.installed_solvers()]
-        if solver not in installed:
-            raise UnknownNameError(
-                f"solver {short(solver)} is not installed; installed CVXPY solvers: "
-                f"{', '.join(installed)} (or {', '.join(RAW_SOLVERS)})")
-    if fisher_model == "inv-pos" and solver in _QP_ONLY:
-        raise ParameterError(
-            f"fisher_model 'inv-pos' is an SOCP and solver {solver!r} solves QPs only: "
-            "use solver='clarabel' or another fisher_model")
+    check_solver(solver, socp=FISHER_MODELS.get(fisher_model).socp, model=fisher_model)
 
 
 def _bool(name: str, value) -> bool:

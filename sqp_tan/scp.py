@@ -38,7 +38,8 @@ re-solved with new values; it adds the control bounds and the trust region
 ``|du|_inf <= Delta``. Variables are scaled by ``u_max`` and costs by the current
 true cost so the solver sees numbers near one. Steps are accepted by the ratio
 test ``rho = actual / predicted decrease`` and the radius is updated by
-:func:`update_radius` (SCvx-style thresholds ``rho0 < rho1 < rho2``; Mao, Szmuk &
+:func:`~sqp_tan.trust_region.update_radius` (SCvx-style thresholds
+``rho0 < rho1 < rho2``; Mao, Szmuk &
 Açıkmeşe 2016, Algorithm 1).
 
 >>> import numpy as np
@@ -58,15 +59,13 @@ import functools
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
-from ._names import RAW_SOLVERS
 from ._validation import as_array, positive, positive_int, short
-from .errors import ParameterError, ShapeError, SolverFailure, SolverWarning, UnknownNameError
+from .errors import ParameterError, ShapeError, SolverFailure, SolverWarning
 from .fisher_models import FISHER_MODELS, get_fisher_model
+from .solvers import check_solver, solver_defaults
 from .subproblem import get_subproblem, reset_solver_state
 from .trust_region import (
     TrustRegionOptions,
@@ -76,23 +75,11 @@ from .trust_region import (
 )
 
 __all__ = [
-    "SOLVERS",
-    "TrustRegionOptions",
     "SCPOptions",
     "IterationRecord",
     "SCPResult",
-    "update_radius",
-    "stopping_reason",
-    "projected_gradient",
     "solve_scp",
 ]
-
-#: solver name -> default options passed to CVXPY (any installed CVXPY solver works too)
-SOLVERS: dict[str, dict[str, Any]] = {
-    "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=50_000),
-    "clarabel": dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10),
-    "osqp-raw": dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=50_000),
-}
 
 _OK = ("optimal",)
 _INACCURATE = ("optimal_inaccurate",)
@@ -126,7 +113,8 @@ class SCPOptions:
         Extra starting sequences ``(n, 3)`` to try.
     trust_region : TrustRegionOptions
     solver_options : dict
-        Extra options passed to the solver (override :data:`SOLVERS` defaults).
+        Extra options passed to the solver (override the defaults of
+        :data:`sqp_tan.solvers.SOLVERS`).
     max_solver_retries : int
         Consecutive solver failures (each shrinking the radius) before giving up.
     raise_on_failure : bool
@@ -148,15 +136,8 @@ class SCPOptions:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "solver", str(self.solver).lower())
-        if self.solver not in RAW_SOLVERS and self.solver.upper() not in cp.installed_solvers():
-            raise UnknownNameError(
-                f"solver {self.solver!r} is not installed; installed CVXPY solvers: "
-                f"{', '.join(s.lower() for s in cp.installed_solvers())}")
         model = FISHER_MODELS.get(self.fisher_model)  # UnknownNameError listing the names
-        if model.socp and self.solver in ("osqp", "osqp-raw"):
-            raise ParameterError(
-                f"fisher_model {self.fisher_model!r} is an SOCP; OSQP solves QPs only: use "
-                "solver='clarabel'")
+        check_solver(self.solver, socp=model.socp, model=self.fisher_model)
         positive_int("max_iter", self.max_iter)
         positive("tol_grad", self.tol_grad, allow_zero=True)
         positive("tol_pred", self.tol_pred, allow_zero=True)
@@ -333,7 +314,7 @@ def _run(ocp, u0, opts: SCPOptions):
     sig = ocp.u_max
     radius_max = tr.radius_max * sig
     radius = min(tr.radius0 if tr.radius0 is not None else 0.5 * sig, radius_max)
-    solver_opts = dict(SOLVERS.get(opts.solver, {}))
+    solver_opts = solver_defaults(opts.solver)
     solver_opts.update(opts.solver_options)
     model = get_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear")
     u = ocp.clip(u0)

@@ -21,7 +21,7 @@ import time
 import cvxpy as cp
 import numpy as np
 
-from ._names import RAW_SOLVERS
+from .solvers import SOLVERS
 
 __all__ = ["ConvexSubproblem", "get_subproblem", "reset_solver_state"]
 
@@ -121,7 +121,7 @@ def reset_solver_state() -> None:
 def get_subproblem(p: int, m: int, n_inv: int, solver: str) -> ConvexSubproblem:
     """This thread's cached subproblem of this shape for this solver (compiled on first use)."""
     cache = _cache()
-    if solver in RAW_SOLVERS:
+    if solver in SOLVERS and not SOLVERS.get(solver).via_cvxpy:
         key = (p, 0, 0, solver)
         if key not in cache:
             from .qp_osqp import RawOSQPSubproblem

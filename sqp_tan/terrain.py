@@ -23,18 +23,19 @@ True
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
 
 import numpy as np
 
 from ._validation import as_array, positive
-from .errors import ShapeError, UnknownNameError
+from .errors import ShapeError
+from .registry import Registry
 
 __all__ = [
     "Terrain",
     "PlanarTerrain",
     "QuadraticTerrain",
     "DefaultTerrain",
+    "TERRAINS",
     "register_terrain",
     "terrain_names",
     "named_terrain",
@@ -336,33 +337,34 @@ def _default_third(self, x, y):
 
 DefaultTerrain._third = _default_third
 
-_TERRAINS: dict[str, Callable[[], Terrain]] = {}
+#: Registry ``name -> zero-argument factory`` of the named maps (``--terrain NAME``).
+TERRAINS = Registry("terrain", hint="(or give a path to a .npz, .asc or .tif file)")
 
 
 def register_terrain(name: str):
-    """Decorator registering a zero-argument factory under a terrain ``name``."""
+    """Decorator registering a zero-argument factory under a terrain ``name``.
 
-    def deco(factory):
-        _TERRAINS[name] = factory
-        return factory
+    Parameters
+    ----------
+    name : str
+        The name given as ``Scenario(terrain=name)`` or ``--terrain name``.
 
-    return deco
+    Returns
+    -------
+    callable
+        The decorator; it returns the factory unchanged.
+    """
+    return TERRAINS.register(name)
 
 
 def terrain_names() -> list[str]:
     """Names accepted by :func:`named_terrain` (and ``--terrain``)."""
-    return sorted(_TERRAINS)
+    return TERRAINS.names()
 
 
 def named_terrain(name: str) -> Terrain:
     """Build the registered terrain ``name``; unknown names list the valid ones."""
-    try:
-        factory = _TERRAINS[name]
-    except KeyError:
-        raise UnknownNameError(
-            f"unknown terrain {name!r}; valid names: {', '.join(terrain_names())} "
-            "(or give a path to a .npz, .asc or .tif file)") from None
-    return factory()
+    return TERRAINS.get(name)()
 
 
 register_terrain("default")(DefaultTerrain)

@@ -32,7 +32,8 @@ from sqp_tan.measurement import Altimeter
 from sqp_tan.problem import ParticleOCP
 from sqp_tan.resampling import get_resampler, systematic
 from sqp_tan.scenario import Scenario, load_scenario
-from sqp_tan.scp import SCPOptions, TrustRegionOptions
+from sqp_tan.scp import SCPOptions
+from sqp_tan.trust_region import TrustRegionOptions
 from sqp_tan.terrain import DefaultTerrain
 from sqp_tan.terrain_io import TerrainFileNotFoundError, load_terrain, save_terrain_asc
 
@@ -163,7 +164,7 @@ CASES = [
     ("inv-pos with osqp", lambda d: Scenario(fisher_model="inv-pos", solver="osqp"),
      ParameterError, r"fisher_model 'inv-pos' .*solver 'osqp' solves QPs only.*clarabel"),
     ("resampling", lambda d: Scenario(resampling="magic"), UnknownNameError,
-     r"resampling scheme 'magic'; valid names: .*systematic"),
+     r"resampling scheme 'magic'; valid: .*systematic"),
     ("horizon word", lambda d: Scenario(horizon="long"), ParameterError,
      r"horizon .*'shrinking' or the m of m-MF.*got 'long'"),
     ("receding window 0", lambda d: Scenario(receding_window=0), ParameterError,
@@ -287,7 +288,7 @@ CASES = [
      r"shrink must be in \(0, 1\); got 1\.5"),
     # --- resampling
     ("resampler name", lambda d: get_resampler("magic"), UnknownNameError,
-     r"unknown resampling scheme 'magic'; valid names: multinomial, residual"),
+     r"unknown resampling scheme 'magic'; valid: multinomial, residual"),
     ("filter resampling", lambda d: FilterOptions(resampling="magic"), UnknownNameError,
      r"'magic'.*systematic"),
     ("resample weights<0", lambda d: systematic(np.array([1.2, -0.2]), RNG), ParameterError,
@@ -523,7 +524,7 @@ ROUND2 = [
     ("campaign policies=5", lambda d: campaign(d, policies=5), ParameterError,
      r"policies must be a policy name or a sequence of names; got 5"),
     ("campaign policy 'fishr'", lambda d: campaign(d, policies="fishr"), UnknownNameError,
-     r"unknown policy 'fishr'; valid policies: .*fisher"),
+     r"unknown policy 'fishr'; valid: .*fisher"),
     ("campaign options", lambda d: campaign(d, options={"seeding": "never"}), ParameterError,
      r"options must be a ClosedLoopOptions; got dict"),
     *[(f"campaign {k}={v:g}", lambda d, k=k, v=v: campaign(d, sc=SC.replace(**{k: v})),

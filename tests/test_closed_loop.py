@@ -190,7 +190,7 @@ def test_planar_pcrb_equals_kalman_information():
 
 def test_registry_and_options():
     assert policy_names() == ["fisher", "straight"]
-    with pytest.raises(UnknownNameError, match="valid policies: fisher, straight"):
+    with pytest.raises(UnknownNameError, match="valid: fisher, straight"):
         make_planner("zigzag", tiny())
     with pytest.raises(ParameterError, match="seeding"):
         ClosedLoopOptions(seeding="sometimes")

@@ -43,7 +43,7 @@ def test_registry_names_and_classes():
 
 
 def test_unknown_estimator_lists_the_names():
-    with pytest.raises(UnknownNameError, match="valid names: mpf, pf"):
+    with pytest.raises(UnknownNameError, match="valid: mpf, pf"):
         get_estimator("kalman")
     with pytest.raises(UnknownNameError, match="mpf, pf"):
         Scenario.default(estimator="kalman")
@@ -142,7 +142,7 @@ def test_estimate_gate_rejects_outliers_and_reinitialises():
     (dict(measurements=np.zeros(5)), ShapeError, r"measurements must have shape \(T,\) = \(4,\)"),
     (dict(measurements=np.zeros((4, 1))), ShapeError, "measurements must have shape"),
     (dict(z0=[1.0, 2.0]), ShapeError, "z0"),
-    (dict(estimator="ukf"), UnknownNameError, "valid names"),
+    (dict(estimator="ukf"), UnknownNameError, "valid: mpf, pf"),
     (dict(rng=None), ParameterError, "rng"),
     (dict(n_particles=0), ParameterError, "n_particles"),
 ])

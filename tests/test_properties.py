@@ -7,7 +7,7 @@
   information, singular process noise included;
 - ``GridTerrain`` reproduces random planes (and quadratics) exactly at random
   points inside the grid, with their gradient and Hessian;
-- ``sqp_tan.scp.update_radius`` keeps the radius in ``(0, radius_max]``.
+- ``sqp_tan.trust_region.update_radius`` keeps the radius in ``(0, radius_max]``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from sqp_tan.dynamics import DoubleIntegrator, DragDoubleIntegrator, acceleratio
 from sqp_tan.fisher import fisher_information
 from sqp_tan.measurement import Altimeter
 from sqp_tan.resampling import get_resampler
-from sqp_tan.scp import TrustRegionOptions, update_radius
+from sqp_tan.trust_region import TrustRegionOptions, update_radius
 from sqp_tan.terrain import DefaultTerrain
 
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,

@@ -102,30 +102,34 @@ def test_shape_error_is_a_value_error():
 
 
 def test_unknown_name_lists_valid_names():
-    with pytest.raises(UnknownNameError, match="valid names: .*default") as info:
+    with pytest.raises(UnknownNameError, match="valid: .*default") as info:
         named_terrain("no-such-map")
     for name in terrain_names():
         assert name in str(info.value)
     assert isinstance(info.value, ValueError)
 
 
-def test_registry_builds_registered_factories(monkeypatch):
-    monkeypatch.setitem(terrain_mod._TERRAINS, "_test_plane",
-                        lambda: PlanarTerrain(slope=(1.0, 2.0)))
-    assert "_test_plane" in terrain_names()
-    ter = named_terrain("_test_plane")
+def test_registry_builds_registered_factories():
+    terrain_mod.TERRAINS.register("_test_plane", lambda: PlanarTerrain(slope=(1.0, 2.0)))
+    try:
+        assert "_test_plane" in terrain_names()
+        ter = named_terrain("_test_plane")
+    finally:
+        terrain_mod.TERRAINS.unregister("_test_plane")
+    assert "_test_plane" not in terrain_names()
     np.testing.assert_allclose(ter.gradient([0.0, 0.0]), [1.0, 2.0], rtol=0, atol=0)
     assert isinstance(named_terrain("default"), DefaultTerrain)
     np.testing.assert_allclose(named_terrain("flat").gradient([3.0, 4.0]), [0.0, 0.0],
                                rtol=0, atol=0)
 
 
-def test_register_terrain_decorator_returns_factory(monkeypatch):
-    monkeypatch.setattr(terrain_mod, "_TERRAINS", dict(terrain_mod._TERRAINS))
-
+def test_register_terrain_decorator_returns_factory():
     @register_terrain("_test_deco")
     def factory():
         return PlanarTerrain()
 
-    assert callable(factory)
-    assert isinstance(named_terrain("_test_deco"), PlanarTerrain)
+    try:
+        assert callable(factory)
+        assert isinstance(named_terrain("_test_deco"), PlanarTerrain)
+    finally:
+        terrain_mod.TERRAINS.unregister("_test_deco")

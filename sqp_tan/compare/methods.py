@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import UnknownNameError
+from ..registry import Registry
 
 
 # ----------------------------------------------------------------------------- results
@@ -74,20 +74,20 @@ class Method:
     description: str = ""
 
 
-METHODS: dict[str, Method] = {}
+#: Registry ``name -> Method`` (in registration order).
+METHODS = Registry("comparison method", ordered=True)
 
 
 def register_method(method: Method) -> Method:
     """Add a :class:`Method` to :data:`METHODS` under ``method.name``."""
     if not isinstance(method, Method):
         raise TypeError("register_method expects a Method")
-    METHODS[method.name] = method
-    return method
+    return METHODS.register(method.name, method)
 
 
 def method_names() -> list[str]:
     """Names of the registered methods, in registration order."""
-    return list(METHODS)
+    return METHODS.names()
 
 
 def default_methods() -> list[str]:
@@ -96,11 +96,7 @@ def default_methods() -> list[str]:
 
 
 def _get_method(name: str) -> Method:
-    try:
-        return METHODS[name]
-    except KeyError:
-        raise UnknownNameError(
-            f"unknown comparison method {name!r}; valid: {', '.join(METHODS)}") from None
+    return METHODS.get(name)
 
 
 # ----------------------------------------------------------------------------- SCP
@@ -123,12 +119,9 @@ def _scp_method(solver: str, model: str, seeded: bool) -> Callable:
 
 
 def _scp_solvers() -> list[str]:
-    from .. import scp
+    from ..solvers import SOLVERS
 
-    names = ["osqp", "clarabel"]
-    if "osqp-raw" in getattr(scp, "SOLVERS", {}):
-        names.append("osqp-raw")
-    return names
+    return [name for name in ("osqp", "clarabel", "osqp-raw") if name in SOLVERS]
 
 
 def _register_scp() -> None:
