@@ -33,9 +33,9 @@ from sqp_tan.problem import ParticleOCP
 from sqp_tan.resampling import get_resampler, systematic
 from sqp_tan.scenario import Scenario, load_scenario
 from sqp_tan.scp import SCPOptions
-from sqp_tan.trust_region import TrustRegionOptions
 from sqp_tan.terrain import DefaultTerrain
 from sqp_tan.terrain_io import TerrainFileNotFoundError, load_terrain, save_terrain_asc
+from sqp_tan.trust_region import TrustRegionOptions
 
 # ----------------------------------------------------------------------------- fixtures
 X = np.arange(6) * 50.0

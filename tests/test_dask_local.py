@@ -14,7 +14,7 @@ TIMING = {"wall_time", "step_time", "scp_time", "solver_time", "cvxpy_time", "li
 
 
 def tiny() -> Scenario:
-    return Scenario.default(T=2, N=60, Ns=5, runs=1, seed=11)
+    return Scenario.default(T=2, dt=20.0, N=60, Ns=5, runs=1, seed=11)  # 250 m/s
 
 
 @pytest.mark.dask

@@ -15,7 +15,7 @@ from sqp_tan.scenario import Scenario
 
 
 def tiny() -> Scenario:
-    return Scenario.default(T=2, N=60, Ns=5, runs=2, seed=9)
+    return Scenario.default(T=2, dt=20.0, N=60, Ns=5, runs=2, seed=9)  # 250 m/s
 
 
 @pytest.fixture(scope="module")

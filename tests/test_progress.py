@@ -19,7 +19,7 @@ CLI_FILES = {PKG / "cli.py", PKG / "compare" / "cli.py"}
 
 
 def tiny() -> Scenario:
-    return Scenario.default(T=2, N=60, Ns=5, runs=1, seed=2)
+    return Scenario.default(T=2, dt=20.0, N=60, Ns=5, runs=1, seed=2)  # 250 m/s
 
 
 def test_bar_counts_done_and_left(capsys):

@@ -23,8 +23,8 @@ from sqp_tan.dynamics import DoubleIntegrator, DragDoubleIntegrator, acceleratio
 from sqp_tan.fisher import fisher_information
 from sqp_tan.measurement import Altimeter
 from sqp_tan.resampling import get_resampler
-from sqp_tan.trust_region import TrustRegionOptions, update_radius
 from sqp_tan.terrain import DefaultTerrain
+from sqp_tan.trust_region import TrustRegionOptions, update_radius
 
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
