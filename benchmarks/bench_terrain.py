@@ -205,7 +205,8 @@ sys.path.insert(0, {root!r})
 t0 = time.perf_counter()
 import numpy as np, rasterio, pyproj
 from sqp_tan import Scenario
-from sqp_tan.geo import flight_window, raster_frame
+from sqp_tan.geo import flight_window
+from sqp_tan.raster import raster_frame
 from sqp_tan.terrain_io import load_terrain
 t_import = time.perf_counter() - t0
 mode, path, u_max = {mode!r}, {path!r}, {u_max!r}

@@ -203,7 +203,7 @@ class GridTerrain(Terrain):
     source : str
         Origin of the data.
     georef : GeoReference or None
-        For rasters read with :func:`sqp_tan.geo.load_raster`: the CRS, the local
+        For rasters read with :func:`sqp_tan.raster.load_raster`: the CRS, the local
         frame and the window read (:class:`sqp_tan.geo.GeoReference`); ``None``
         otherwise.
 

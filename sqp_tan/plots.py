@@ -180,7 +180,7 @@ def frame_caption(terrain) -> str:
     Parameters
     ----------
     terrain : Terrain
-        A terrain; those read by :func:`sqp_tan.geo.load_raster` carry ``georef``.
+        A terrain; those read by :func:`sqp_tan.raster.load_raster` carry ``georef``.
 
     Returns
     -------

@@ -521,7 +521,7 @@ def _lonlat_geometry(sc) -> None:
         object.__setattr__(sc, name, ll)
         if not isinstance(sc.terrain, (str, os.PathLike)):
             raise ParameterError(f"{name} needs a terrain file; got {sc.terrain!r}")
-        from .geo import lonlat_to_terrain
+        from .raster import lonlat_to_terrain
 
         xy = lonlat_to_terrain(os.fspath(sc.terrain), ll, name=name)
         given = getattr(sc, xy_name)

@@ -34,7 +34,7 @@ for tests and examples.
     NODATA cells (holes) are refused with their count and position.
 ``.tif`` / ``.tiff`` and other GDAL rasters (``.img``, ``.vrt``, ``.hgt``, ...)
     Read with rasterio and pyproj (``pip install sqp_tan[geo]``) by
-    :func:`sqp_tan.geo.load_raster`: any projected or geographic CRS is
+    :func:`sqp_tan.raster.load_raster`: any projected or geographic CRS is
     transformed into a local east-north frame in metres (azimuthal equidistant,
     centred on the file), voids are filled or refused by a documented policy,
     and a ``window`` reads only part of a large tile; the result's ``georef``
@@ -73,7 +73,8 @@ import numpy as np
 from ._validation import HEIGHT_RANGE, MAX_POSITION, as_array, short
 from .dem import GridTerrain
 from .errors import ParameterError, ShapeError, TerrainError, TerrainFileError
-from .geo import DEFAULT_MAX_VOID_CELLS, RASTER_SUFFIXES, load_raster
+from .geo import RASTER_SUFFIXES
+from .raster import DEFAULT_MAX_VOID_CELLS, load_raster
 from .terrain import Terrain, named_terrain, register_terrain, terrain_names
 
 __all__ = [
@@ -127,7 +128,7 @@ def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
         Earth). ``None`` accepts any finite height.
     window : (float, float, float, float), optional
         Rasters read with rasterio only: ``(xmin, xmax, ymin, ymax)`` (m, local
-        frame) to read instead of the whole file (:func:`sqp_tan.geo.load_raster`).
+        frame) to read instead of the whole file (:func:`sqp_tan.raster.load_raster`).
     crs : optional
         Rasters read with rasterio only: the CRS to assume for a file without one.
     units : {"m"}, optional

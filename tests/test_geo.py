@@ -9,7 +9,7 @@ rasterio = pytest.importorskip("rasterio")
 pyproj = pytest.importorskip("pyproj")
 from rasterio.transform import from_origin  # noqa: E402
 
-from sqp_tan import geo  # noqa: E402
+from sqp_tan import geo, raster  # noqa: E402
 from sqp_tan.errors import ParameterError, TerrainFileError  # noqa: E402
 from sqp_tan.scenario import Scenario, load_scenario  # noqa: E402
 from sqp_tan.terrain_io import load_terrain  # noqa: E402
@@ -174,7 +174,7 @@ def test_small_voids_are_filled_harmonically_and_large_ones_refused(tmp_path):
     with pytest.raises(TerrainFileError, match=r"31 of 2000 cells are voids"):
         load_terrain(path, units="m", voids="refuse")
     with pytest.raises(ParameterError, match="voids must be one of"):
-        geo.fill_voids(truth, truth < 0, policy="ignore")
+        raster.fill_voids(truth, truth < 0, policy="ignore")
 
 
 def test_void_on_the_flight_line_never_reaches_filter_or_planner(tmp_path):
@@ -248,7 +248,7 @@ def test_scenario_reads_only_the_flight_window_of_a_raster(tmp_path):
 # ---------------------------------------------------------------------- lon/lat flights
 def test_start_and_target_in_lonlat(tmp_path):
     path = str(_utm_tif(tmp_path / "m.tif"))
-    frame = geo.raster_frame(path)
+    frame = raster.raster_frame(path)
     s_ll, t_ll = (LONC - 0.02, LATC + 0.01), (LONC + 0.02, LATC - 0.01)
     sc = load_scenario(None, terrain=path, start_lonlat=s_ll, target_lonlat=t_ll, T=5)
     np.testing.assert_allclose(sc.m0[:2], frame.to_local(*s_ll), atol=1e-6)
@@ -298,7 +298,7 @@ def test_save_terrain_geotiff_round_trip_with_a_void(tmp_path):
     z = _h(*np.meshgrid(lon, lat))
     z[12, 20] = np.nan
     path = tmp_path / "w.tif"
-    geo.save_terrain_geotiff(path, lon, lat, z, "EPSG:4326")
+    raster.save_terrain_geotiff(path, lon, lat, z, "EPSG:4326")
     with rasterio.open(path) as src:
         assert src.crs.to_epsg() == 4326 and src.nodata == -9999.0
         np.testing.assert_allclose(src.xy(0, 0), (lon[0], lat[-1]), rtol=0, atol=1e-12)
