@@ -355,13 +355,22 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
             "version": str(__version__)}
 
 
+#: the fixed values the SCP fields a scenario sets take in the hash of the SCP
+#: defaults (they are hashed with the scenario itself): the defaults the hash was
+#: defined with, so the hash of a run does not change with the defaults of those
+#: fields and finished runs resume
+_SCENARIO_SET_SCP = dict(solver="osqp", fisher_model="hessian", max_iter=30,
+                         seeded_starts=False)
+
+
 @functools.cache
 def _option_defaults() -> dict[str, str]:
     """The defaults of the option classes a run uses but the scenario does not set."""
     from .filter import FilterOptions
-    from .scp import SCPOptions
+    from .scp_options import SCPOptions
 
-    return {"scp_defaults": repr(SCPOptions()), "filter_defaults": repr(FilterOptions())}
+    return {"scp_defaults": repr(SCPOptions(**_SCENARIO_SET_SCP)),
+            "filter_defaults": repr(FilterOptions())}
 
 
 def scenario_hash(sc, options: ClosedLoopOptions | None = None) -> str:

@@ -54,19 +54,17 @@ Açıkmeşe 2016, Algorithm 1).
 
 from __future__ import annotations
 
-import functools
 import time
 import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
-from ._names import RAW_SOLVERS
-from ._validation import as_array, positive, positive_int, short
-from .errors import ParameterError, ShapeError, SolverFailure, SolverWarning, UnknownNameError
-from .fisher_models import FISHER_MODELS, get_fisher_model
+from ._validation import as_array
+from .errors import SolverFailure, SolverWarning
+from .fisher_models import get_fisher_model
+from .scp_options import SCPOptions
 from .subproblem import get_subproblem, reset_solver_state
 from .trust_region import (
     TrustRegionOptions,
@@ -96,143 +94,6 @@ SOLVERS: dict[str, dict[str, Any]] = {
 
 _OK = ("optimal",)
 _INACCURATE = ("optimal_inaccurate",)
-
-@dataclass(frozen=True)
-class SCPOptions:
-    """Options of :func:`solve_scp` (all keyword arguments; unknown names are a TypeError).
-
-    Attributes
-    ----------
-    solver : str
-        ``"osqp"``, ``"clarabel"`` or any installed CVXPY solver name, or
-        ``"osqp-raw"``: OSQP called directly, bypassing CVXPY (:mod:`sqp_tan.qp_osqp`).
-    fisher_model : str
-        A registered Fisher model (:func:`~sqp_tan.fisher_models.fisher_model_names`).
-    max_iter : int
-        Iteration cap (one subproblem solve per iteration).
-    tol_grad : float
-        Stop when the projected gradient's inf-norm is below
-        ``tol_grad * max(1, |cost|) / u_max`` (first-order stationarity, in the
-        cost's own scale; also checked at the start, so a warm start that is
-        already stationary costs no subproblem).
-    tol_pred : float
-        Stop when the predicted decrease is below ``tol_pred * max(1, |cost|)``.
-    tol_step : float
-        Stop when an accepted step's inf-norm is below ``tol_step * u_max``.
-    seeded_starts : bool
-        Also start from lateral detours to either side of the straight line and keep
-        the best converged result.
-    starts : tuple
-        Extra starting sequences ``(n, 3)`` to try.
-    trust_region : TrustRegionOptions
-    solver_options : dict
-        Extra options passed to the solver (override :data:`SOLVERS` defaults).
-    max_solver_retries : int
-        Consecutive solver failures (each shrinking the radius) before giving up.
-    raise_on_failure : bool
-        Raise :class:`~sqp_tan.errors.SolverFailure` instead of returning a failed result.
-    """
-
-    solver: str = "osqp"
-    fisher_model: str = "hessian"
-    max_iter: int = 30
-    tol_grad: float = 1e-6
-    tol_pred: float = 1e-12
-    tol_step: float = 1e-7
-    seeded_starts: bool = False
-    starts: tuple = ()
-    trust_region: TrustRegionOptions = field(default_factory=TrustRegionOptions)
-    solver_options: dict = field(default_factory=dict)
-    max_solver_retries: int = 4
-    raise_on_failure: bool = False
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "solver", str(self.solver).lower())
-        if self.solver not in RAW_SOLVERS and self.solver.upper() not in cp.installed_solvers():
-            raise UnknownNameError(
-                f"solver {self.solver!r} is not installed; installed CVXPY solvers: "
-                f"{', '.join(s.lower() for s in cp.installed_solvers())}")
-        model = FISHER_MODELS.get(self.fisher_model)  # UnknownNameError listing the names
-        if model.socp and self.solver in ("osqp", "osqp-raw"):
-            raise ParameterError(
-                f"fisher_model {self.fisher_model!r} is an SOCP; OSQP solves QPs only: use "
-                "solver='clarabel'")
-        positive_int("max_iter", self.max_iter)
-        positive("tol_grad", self.tol_grad, allow_zero=True)
-        positive("tol_pred", self.tol_pred, allow_zero=True)
-        positive("tol_step", self.tol_step, allow_zero=True)
-        positive_int("max_solver_retries", self.max_solver_retries)
-        if isinstance(self.trust_region, dict):
-            object.__setattr__(self, "trust_region", TrustRegionOptions(**self.trust_region))
-        if not isinstance(self.trust_region, TrustRegionOptions):
-            raise ParameterError(
-                "trust_region must be a TrustRegionOptions or a dict of its fields; got "
-                f"{short(self.trust_region)}")
-        if isinstance(self.starts, np.ndarray) and self.starts.ndim == 2:
-            raise ShapeError(
-                "starts must be a sequence of control sequences of shape (n, 3); got one "
-                f"array of shape {self.starts.shape}: pass [u] for a single extra start")
-        try:
-            object.__setattr__(self, "starts", tuple(self.starts))
-        except TypeError:
-            raise ParameterError("starts must be a sequence of control sequences (n, 3); "
-                                 f"got {short(self.starts)}") from None
-        for name in ("seeded_starts", "raise_on_failure"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ParameterError(
-                    f"{name} must be True or False; got {short(getattr(self, name))}")
-        _check_solver_options(self.solver, self.solver_options)
-
-
-#: CVXPY's own keywords of ``Problem.solve`` that may be passed in ``solver_options``
-_CVXPY_KEYWORDS = ("verbose", "ignore_dpp", "enforce_dpp", "canon_backend")
-
-
-@functools.cache
-def _solver_option_names(solver: str) -> frozenset | None:
-    """The valid ``solver_options`` names of ``solver`` (``None``: not checked).
-
-    OSQP's settings for ``"osqp-raw"``; the solver's settings plus CVXPY's own
-    solve keywords for ``"osqp"`` and ``"clarabel"``; other CVXPY solvers are
-    not checked.
-
-    Parameters
-    ----------
-    solver : str
-
-    Returns
-    -------
-    frozenset or None
-    """
-    if solver in ("osqp", "osqp-raw"):
-        import osqp
-
-        names = {a for a in dir(osqp.OSQP().ext.OSQPSettings()) if not a.startswith("_")}
-        names.add("polish")
-    elif solver == "clarabel":
-        import clarabel
-
-        names = {a for a in dir(clarabel.DefaultSettings())
-                 if not a.startswith("_") and a != "default"}
-    else:
-        return None
-    if solver != "osqp-raw":
-        names.update(_CVXPY_KEYWORDS)
-    return frozenset(names)
-
-
-def _check_solver_options(solver: str, options) -> None:
-    if not isinstance(options, dict):
-        raise ParameterError(f"solver_options must be a dict; got {short(options)}")
-    valid = _solver_option_names(solver)
-    if valid is None:
-        return
-    unknown = sorted(short(k, 40) for k in options if k not in valid)
-    if unknown:
-        raise ParameterError(
-            f"unknown solver_options for solver {solver!r}: {', '.join(unknown[:10])}; "
-            f"valid names: {', '.join(sorted(valid))}")
-
 
 @dataclass(frozen=True)
 class IterationRecord:

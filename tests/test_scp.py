@@ -20,6 +20,12 @@ from sqp_tan.subproblem import ConvexSubproblem, get_subproblem
 SOLVERS = ["osqp", "clarabel"]
 
 
+#: one start (the closed loop's default also tries two seeded detours, three times the
+#: work) for the tests about something else than the starts
+ONE_START = dict(seeded_starts=False)
+#: the CVXPY path with one start, for the tests that patch CVXPY's solve
+CVXPY_PATH = dict(solver="osqp", seeded_starts=False)
+
 def _lq_data(ocp):
     """Least-squares form of the beta = 0 cost: |M u + b|^2 (+ constant)."""
     ev = ocp.evaluate(np.zeros(ocp.shape))
@@ -37,7 +43,7 @@ def test_beta0_matches_closed_form_unconstrained(make_ocp, solver):
     M, b = _lq_data(ocp)
     u_star = np.linalg.solve(M.T @ M, -M.T @ b)          # KKT of the unconstrained QP
     assert np.max(np.abs(u_star)) < ocp.u_max           # bounds inactive
-    res = solve_scp(ocp, np.zeros(ocp.shape), solver=solver)
+    res = solve_scp(ocp, np.zeros(ocp.shape), solver=solver, **ONE_START)
     assert res.success
     assert res.nit <= 2
     np.testing.assert_allclose(res.u.ravel(), u_star, rtol=1e-6,
@@ -53,7 +59,7 @@ def test_beta0_matches_bounded_least_squares(make_ocp, solver):
     M, b = _lq_data(ocp)
     ref = lsq_linear(M, -b, bounds=(-ocp.u_max, ocp.u_max), method="bvls", tol=1e-14)
     assert np.any(np.isclose(np.abs(ref.x), ocp.u_max))  # some bound active
-    res = solve_scp(ocp, np.zeros(ocp.shape), solver=solver, max_iter=50)
+    res = solve_scp(ocp, np.zeros(ocp.shape), solver=solver, max_iter=50, **ONE_START)
     assert res.success
     np.testing.assert_allclose(res.u.ravel(), ref.x, rtol=1e-6, atol=1e-6 * ocp.u_max)
 
@@ -107,13 +113,13 @@ def test_osqp_and_clarabel_agree_on_subproblems():
 
 def test_subproblem_is_dpp_and_compiled_once(make_ocp):
     ocp = make_ocp(beta=1e-3, seed=3)
-    res = solve_scp(ocp, None, solver="osqp", fisher_model="gauss-newton", max_iter=8)
+    res = solve_scp(ocp, None, fisher_model="gauss-newton", max_iter=8, **CVXPY_PATH)
     assert res.nit >= 2
     sub = get_subproblem(3 * ocp.n, 3 * ocp.n + 6 + ocp.n, 0, "osqp")
     assert sub.problem.is_dcp(dpp=True)
     prog = sub.problem._cache.param_prog
     assert prog is not None
-    res2 = solve_scp(ocp, res.u * 0.5, solver="osqp", fisher_model="gauss-newton", max_iter=5)
+    res2 = solve_scp(ocp, res.u * 0.5, fisher_model="gauss-newton", max_iter=5, **CVXPY_PATH)
     assert res2.nit >= 1
     # the parametrised program (the compiled problem) is reused, not rebuilt
     assert sub.problem._cache.param_prog is prog
@@ -125,7 +131,8 @@ def test_models_reach_same_cost(make_ocp, solver):
     costs = {}
     for model in ["linear", "gauss-newton", "hessian", "exact", "bfgs"] + (["inv-pos"]
                                                           if solver == "clarabel" else []):
-        res = solve_scp(ocp, None, solver=solver, fisher_model=model, max_iter=200)
+        res = solve_scp(ocp, None, solver=solver, fisher_model=model, max_iter=200,
+                        **ONE_START)
         assert res.success, (model, res.message)
         costs[model] = res.cost
     ref = min(costs.values())
@@ -136,7 +143,7 @@ def test_models_reach_same_cost(make_ocp, solver):
 @pytest.mark.parametrize("model", ["linear", "gauss-newton", "hessian", "exact", "bfgs"])
 def test_descent_and_stationarity(make_ocp, model):
     ocp = make_ocp(beta=2e-3, seed=5)
-    res = solve_scp(ocp, None, fisher_model=model, max_iter=200)
+    res = solve_scp(ocp, None, fisher_model=model, max_iter=200, **ONE_START)
     assert res.success, res.message
     for h in res.history:
         if h.accepted:
@@ -183,7 +190,7 @@ def test_cost_matches_scipy_multistart(make_ocp):
 def test_nonlinear_dynamics_converges_and_model_error_shrinks(make_ocp):
     ocp = make_ocp(beta=1e-3, seed=7, dynamics="drag", drag=3e-4)
     assert not ocp.linear
-    res = solve_scp(ocp, None, fisher_model="gauss-newton", max_iter=200)
+    res = solve_scp(ocp, None, fisher_model="gauss-newton", max_iter=200, **ONE_START)
     assert res.success, res.message
     # first-order model of the terminal + control cost about u_bar (beta = 0 part)
     ubar = ocp.straight_guidance()
@@ -272,11 +279,11 @@ def test_solver_failure_gives_failed_status_and_finite_controls(make_ocp, monkey
     monkeypatch.setattr(ConvexSubproblem, "solve",
                         lambda self, v, s, o: (None, "solver_error", 0.0, 0.0))
     u0 = ocp.straight_guidance()
-    res = solve_scp(ocp, u0)
+    res = solve_scp(ocp, u0, **CVXPY_PATH)
     assert res.status == "solver_failed" and not res.success
     np.testing.assert_array_equal(res.u, u0)
     with pytest.raises(SolverFailure):
-        solve_scp(ocp, u0, raise_on_failure=True)
+        solve_scp(ocp, u0, raise_on_failure=True, **CVXPY_PATH)
 
 
 def test_inaccurate_solution_warns(make_ocp, monkeypatch):
@@ -289,7 +296,7 @@ def test_inaccurate_solution_warns(make_ocp, monkeypatch):
 
     monkeypatch.setattr(ConvexSubproblem, "solve", inaccurate)
     with pytest.warns(SolverWarning, match="inaccurate"):
-        res = solve_scp(ocp, None, max_iter=3)
+        res = solve_scp(ocp, None, max_iter=3, **CVXPY_PATH)
     assert np.all(np.isfinite(res.u))
 
 
@@ -299,7 +306,7 @@ def test_nan_solution_is_never_applied(make_ocp, monkeypatch):
                         lambda self, v, s, o: (None, "optimal", 0.0, 0.0))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        res = solve_scp(ocp, None)
+        res = solve_scp(ocp, None, **CVXPY_PATH)
     assert np.all(np.isfinite(res.u)) and res.status == "solver_failed"
 
 
@@ -310,7 +317,7 @@ def test_cvxpy_solver_error_is_caught(make_ocp, monkeypatch):
         raise cp.error.SolverError("injected")
 
     monkeypatch.setattr(cp.Problem, "solve", boom)
-    res = solve_scp(ocp, None)
+    res = solve_scp(ocp, None, **CVXPY_PATH)
     assert res.status == "solver_failed"
 
 
@@ -320,7 +327,7 @@ def test_nonfinite_model_values_count_as_consecutive_failures(make_ocp, monkeypa
     ocp = make_ocp(beta=1e-3, seed=12)
     monkeypatch.setattr(ConvexModel, "value",
                         lambda self, d: 0.0 if not np.any(d) else np.nan)
-    res = solve_scp(ocp, None, max_iter=30, max_solver_retries=3)
+    res = solve_scp(ocp, None, max_iter=30, max_solver_retries=3, **CVXPY_PATH)
     assert res.status == "solver_failed"
     assert res.nit == 3
     assert all(h.solver_status == "nonfinite_model" for h in res.history)

@@ -1,0 +1,198 @@
+"""The options of the SCP (:func:`sqp_tan.scp.solve_scp`), in a module with no heavy imports.
+
+:class:`SCPOptions` is also the SCP part of a :class:`~sqp_tan.scenario.Scenario`
+(``sc.scp``), so it is built and validated without importing CVXPY: a solver
+installed with the package (``osqp``, ``clarabel``) is found by its module, and
+CVXPY is asked only about any other solver name.
+
+Its defaults are the closed loop's: ``solve_scp(ocp, u0)`` solves as a campaign does.
+
+>>> SCPOptions().solver, SCPOptions().seeded_starts, SCPOptions().max_iter
+('osqp-raw', True, 30)
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._names import RAW_SOLVERS
+from ._validation import positive, positive_int, short
+from .errors import ParameterError, ShapeError, UnknownNameError
+from .fisher_models import FISHER_MODELS
+from .trust_region import TrustRegionOptions
+
+__all__ = ["SCPOptions", "QP_ONLY_SOLVERS"]
+
+#: solvers that solve QPs only (no second-order cones)
+QP_ONLY_SOLVERS = ("osqp", "osqp-raw")
+
+#: solvers installed with the package (core dependencies) -> the module CVXPY imports
+_BUNDLED_SOLVERS = {"osqp": "osqp", "clarabel": "clarabel"}
+
+#: CVXPY's own keywords of ``Problem.solve`` that may be passed in ``solver_options``
+_CVXPY_KEYWORDS = ("verbose", "ignore_dpp", "enforce_dpp", "canon_backend")
+
+
+@dataclass(frozen=True)
+class SCPOptions:
+    """Options of :func:`~sqp_tan.scp.solve_scp` (all keyword arguments; unknown names are a
+    TypeError).
+
+    The defaults are those of the closed loop (and of a
+    :class:`~sqp_tan.scenario.Scenario`): ``osqp-raw``, seeded starts, 30 iterations.
+
+    Attributes
+    ----------
+    solver : str
+        ``"osqp-raw"`` (OSQP called directly on the condensed QP, bypassing CVXPY,
+        :mod:`sqp_tan.qp_osqp`; the same QPs and iterates as ``"osqp"``),
+        ``"osqp"``, ``"clarabel"`` or any installed CVXPY solver name.
+    fisher_model : str
+        A registered Fisher model (:func:`~sqp_tan.fisher_models.fisher_model_names`).
+    max_iter : int
+        Iteration cap (one subproblem solve per iteration); the scenario key
+        ``scp_max_iter``.
+    tol_grad : float
+        Stop when the projected gradient's inf-norm is below
+        ``tol_grad * max(1, |cost|) / u_max`` (first-order stationarity, in the
+        cost's own scale; also checked at the start, so a warm start that is
+        already stationary costs no subproblem).
+    tol_pred : float
+        Stop when the predicted decrease is below ``tol_pred * max(1, |cost|)``.
+    tol_step : float
+        Stop when an accepted step's inf-norm is below ``tol_step * u_max``.
+    seeded_starts : bool
+        Also start from lateral detours to either side of the straight line and keep
+        the best converged result (about three times the work of one start).
+    starts : tuple
+        Extra starting sequences ``(n, 3)`` to try.
+    trust_region : TrustRegionOptions
+    solver_options : dict
+        Extra options passed to the solver (override :data:`sqp_tan.scp.SOLVERS`
+        defaults).
+    max_solver_retries : int
+        Consecutive solver failures (each shrinking the radius) before giving up.
+    raise_on_failure : bool
+        Raise :class:`~sqp_tan.errors.SolverFailure` instead of returning a failed result.
+    """
+
+    solver: str = "osqp-raw"
+    fisher_model: str = "hessian"
+    max_iter: int = 30
+    tol_grad: float = 1e-6
+    tol_pred: float = 1e-12
+    tol_step: float = 1e-7
+    seeded_starts: bool = True
+    starts: tuple = ()
+    trust_region: TrustRegionOptions = field(default_factory=TrustRegionOptions)
+    solver_options: dict = field(default_factory=dict)
+    max_solver_retries: int = 4
+    raise_on_failure: bool = False
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        if not isinstance(self.solver, str) or not self.solver:
+            raise ParameterError(f"solver must be a solver name; got {short(self.solver)}")
+        s(self, "solver", self.solver.lower())
+        _check_installed(self.solver)
+        model = FISHER_MODELS.get(self.fisher_model)  # UnknownNameError listing the names
+        if model.socp and self.solver in QP_ONLY_SOLVERS:
+            raise ParameterError(
+                f"fisher_model {self.fisher_model!r} is an SOCP and solver {self.solver!r} "
+                "solves QPs only: use solver='clarabel' or another fisher_model")
+        s(self, "max_iter", positive_int("max_iter", self.max_iter))
+        positive("tol_grad", self.tol_grad, allow_zero=True)
+        positive("tol_pred", self.tol_pred, allow_zero=True)
+        positive("tol_step", self.tol_step, allow_zero=True)
+        positive_int("max_solver_retries", self.max_solver_retries)
+        if isinstance(self.trust_region, dict):
+            s(self, "trust_region", TrustRegionOptions(**self.trust_region))
+        if not isinstance(self.trust_region, TrustRegionOptions):
+            raise ParameterError(
+                "trust_region must be a TrustRegionOptions or a dict of its fields; got "
+                f"{short(self.trust_region)}")
+        if isinstance(self.starts, np.ndarray) and self.starts.ndim == 2:
+            raise ShapeError(
+                "starts must be a sequence of control sequences of shape (n, 3); got one "
+                f"array of shape {self.starts.shape}: pass [u] for a single extra start")
+        try:
+            s(self, "starts", tuple(self.starts))
+        except TypeError:
+            raise ParameterError("starts must be a sequence of control sequences (n, 3); "
+                                 f"got {short(self.starts)}") from None
+        for name in ("seeded_starts", "raise_on_failure"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParameterError(
+                    f"{name} must be True or False; got {short(getattr(self, name))}")
+            s(self, name, bool(getattr(self, name)))
+        _check_solver_options(self.solver, self.solver_options)
+
+
+def _check_installed(solver: str) -> None:
+    """Refuse a solver that is neither raw, bundled with the package, nor installed
+    for CVXPY (CVXPY, which takes seconds to import, is asked only in the last case)."""
+    import importlib.util
+
+    if solver in RAW_SOLVERS:
+        return
+    module = _BUNDLED_SOLVERS.get(solver)
+    if module is not None and importlib.util.find_spec(module) is not None:
+        return
+    import cvxpy as cp
+
+    installed = [n.lower() for n in cp.installed_solvers()]
+    if solver not in installed:
+        raise UnknownNameError(
+            f"solver {short(solver)} is not installed; installed CVXPY solvers: "
+            f"{', '.join(installed)} (or {', '.join(RAW_SOLVERS)})")
+
+
+@functools.cache
+def _solver_option_names(solver: str) -> frozenset | None:
+    """The valid ``solver_options`` names of ``solver`` (``None``: not checked).
+
+    OSQP's settings for ``"osqp-raw"``; the solver's settings plus CVXPY's own
+    solve keywords for ``"osqp"`` and ``"clarabel"``; other CVXPY solvers are
+    not checked.
+
+    Parameters
+    ----------
+    solver : str
+
+    Returns
+    -------
+    frozenset or None
+    """
+    if solver in QP_ONLY_SOLVERS:
+        import osqp
+
+        names = {a for a in dir(osqp.OSQP().ext.OSQPSettings()) if not a.startswith("_")}
+        names.add("polish")
+    elif solver == "clarabel":
+        import clarabel
+
+        names = {a for a in dir(clarabel.DefaultSettings())
+                 if not a.startswith("_") and a != "default"}
+    else:
+        return None
+    if solver != "osqp-raw":
+        names.update(_CVXPY_KEYWORDS)
+    return frozenset(names)
+
+
+def _check_solver_options(solver: str, options) -> None:
+    if not isinstance(options, dict):
+        raise ParameterError(f"solver_options must be a dict; got {short(options)}")
+    if not options:  # nothing to check: the solver's module need not be imported
+        return
+    valid = _solver_option_names(solver)
+    if valid is None:
+        return
+    unknown = sorted(short(k, 40) for k in options if k not in valid)
+    if unknown:
+        raise ParameterError(
+            f"unknown solver_options for solver {solver!r}: {', '.join(unknown[:10])}; "
+            f"valid names: {', '.join(sorted(valid))}")
