@@ -48,7 +48,7 @@ _MODULES = (
     "problem",
     "qp_osqp", "resampling",
     "run_record", "scenario", "scp", "subproblem", "terrain", "terrain_io",
-    "trust_region", "analysis", "compare",
+    "trust_region", "analysis", "compare", "world", "campaign", "scp_options",
 )
 _NAMES = {
     "closed_loop": ("ClosedLoopOptions", "run_closed_loop"),
@@ -72,10 +72,13 @@ _NAMES = {
     "infomap": ("InformationMap", "information_map"),
     "kalman": ("kalman_filter",),
     "measurement": ("Altimeter",),
-    "problem": ("FisherCost", "ParticleOCP", "register_fisher_cost"),
+    "problem": ("Costs", "FisherCost", "ParticleOCP", "register_fisher_cost"),
     "resampling": ("effective_sample_size", "register_resampler"),
     "scenario": ("Scenario", "load_scenario"),
-    "scp": ("SCPOptions", "SCPResult", "TrustRegionOptions", "solve_scp", "update_radius"),
+    "scp": ("SCPResult", "TrustRegionOptions", "solve_scp", "update_radius"),
+    "scp_options": ("SCPOptions",),
+    "world": ("WorldModel",),
+    "campaign": ("Campaign",),
     "terrain": ("DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "Terrain"),
     "terrain_io": ("load_terrain", "save_terrain_asc", "save_terrain_npz"),
 }
@@ -93,11 +96,12 @@ __all__ = [
     "register_estimator", "get_estimator", "estimator_names", "estimate", "EstimateResult",
     "kalman_filter",
     # control
-    "ParticleOCP", "FisherCost", "register_fisher_cost", "FisherModel",
+    "ParticleOCP", "Costs", "FisherCost", "register_fisher_cost", "FisherModel",
     "register_fisher_model", "solve_scp", "SCPOptions",
     "SCPResult", "TrustRegionOptions", "update_radius",
     # studies
-    "Scenario", "load_scenario", "run_closed_loop", "ClosedLoopOptions", "RunResult",
+    "Scenario", "WorldModel", "Campaign", "load_scenario", "run_closed_loop",
+    "ClosedLoopOptions", "RunResult",
     "run_campaign", "CampaignResult", "summarize", "open_campaign",
     # errors and warnings
     "SqpTanError", "ParameterError", "ShapeError", "TerrainError", "TerrainFileError",
@@ -109,6 +113,7 @@ __all__ = [
     "mpf", "pcrb", "planning_set", "policies", "registry", "problem",
     "qp_osqp", "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region", "analysis",
+    "world", "campaign", "scp_options",
 ]
 
 __getattr__, __dir__ = lazy_attributes(__name__, _NAMES, _MODULES, __all__, globals())

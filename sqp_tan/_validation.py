@@ -142,3 +142,84 @@ def as_generator(rng) -> np.random.Generator:
         return np.random.default_rng(rng)
     raise ParameterError(
         f"rng must be a numpy.random.Generator or an int seed; got {type(rng).__name__}")
+
+
+# --------------------------------------------------------------------- option parts
+# Helpers of the frozen, validated parts of a scenario (WorldModel, Costs, Campaign).
+
+def frozen_array(a) -> np.ndarray:
+    """A read-only float64 copy of ``a``."""
+    a = np.array(a, dtype=np.float64)
+    a.flags.writeable = False
+    return a
+
+
+def limited(name: str, value, limits: dict[str, tuple[float, float, str]]) -> float:
+    """``value`` checked against ``limits[name] = (low, high, unit)`` (positive, and
+    zero allowed when ``low`` is 0)."""
+    lo, hi, unit = limits[name]
+    v = positive(name, value, allow_zero=lo == 0.0)
+    return in_range(name, v, lo, hi, unit)
+
+
+def state_vector(name: str, value) -> np.ndarray:
+    """A 6-state (position m, velocity m/s) of plausible magnitude."""
+    x = as_array(name, value, (6,))
+    if np.any(np.abs(x[:3]) > MAX_POSITION) or np.any(np.abs(x[3:]) > MAX_SPEED):
+        raise ParameterError(
+            f"{name} must have |position| <= {MAX_POSITION:g} m and |velocity| <= "
+            f"{MAX_SPEED:g} m/s; got {short(x.tolist())}")
+    return x
+
+
+def position_xy(name: str, value) -> tuple[float, float]:
+    """A horizontal position ``(x, y)`` (m) of plausible magnitude."""
+    xy = as_array(name, value, (2,))
+    if np.any(np.abs(xy) > MAX_POSITION):
+        raise ParameterError(f"{name} must be within {MAX_POSITION:g} m of the origin in x "
+                             f"and y; got {short(xy.tolist())}")
+    return tuple(float(c) for c in xy)
+
+
+def state_cov(name: str, value, *, allow_singular: bool = True) -> np.ndarray:
+    """A 6x6 covariance with entries of plausible magnitude."""
+    P = as_array(name, value, (6, 6))
+    if np.abs(P).max() > MAX_STD ** 2:
+        raise ParameterError(f"{name} must have entries <= {MAX_STD ** 2:g} (a standard "
+                             f"deviation of {MAX_STD:g}); its largest is "
+                             f"{np.abs(P).max():.3g}")
+    return covariance(name, P, 6, allow_singular=allow_singular)
+
+
+def flag(name: str, value) -> bool:
+    """A true/false value (a bool or numpy bool)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ParameterError(f"{name} must be true or false; got {short(value)}")
+
+
+def one_of(name: str, value, allowed) -> str:
+    """``value`` if it is one of the names ``allowed``."""
+    from .errors import UnknownNameError
+
+    if not isinstance(value, str) or value not in allowed:
+        raise UnknownNameError(
+            f"{name} must be one of {', '.join(allowed)}; got {short(value)}")
+    return value
+
+
+def fields_equal(a, b) -> bool:
+    """Whether two dataclass instances of one type hold equal fields (arrays compared
+    by value), for the ``__eq__`` of frozen parts holding arrays."""
+    import dataclasses
+
+    if type(a) is not type(b):
+        return NotImplemented
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not np.array_equal(x, y):
+                return False
+        elif x != y:
+            return False
+    return True

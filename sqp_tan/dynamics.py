@@ -268,22 +268,24 @@ class DragDoubleIntegrator(_Base):
 
 
 
-#: dynamics registry: name -> factory(scenario) -> Dynamics (``Scenario.dynamics``)
+#: dynamics registry: name -> factory(world) -> Dynamics (``Scenario.dynamics``; the
+#: factory gets the scenario's :class:`~sqp_tan.world.WorldModel`)
 DYNAMICS: dict[str, Callable[[Any], Dynamics]] = {}
 
 
 def register_dynamics(name: str):
-    """Decorator registering ``factory(scenario) -> Dynamics`` under ``name``.
+    """Decorator registering ``factory(world) -> Dynamics`` under ``name``.
 
     The name can then be given as ``Scenario(dynamics=name)`` (or the TOML key
     ``dynamics``), and the closed loop, campaigns and the controller fly the
-    model. The factory reads what it needs from the scenario (``dt``, ``Q``,
-    ``drag``, ...). For campaigns run in worker processes, register the model in
+    model. The factory gets the scenario's world part
+    (:class:`~sqp_tan.world.WorldModel`, ``sc.world``) and reads what it needs from it
+    (``dt``, ``Q``, ``drag``, ...). For campaigns run in worker processes, register the model in
     an importable module (not in ``__main__``) so that the workers know it.
 
     >>> @register_dynamics("slow-integrator")
-    ... def _slow(sc):
-    ...     return DoubleIntegrator(sc.dt, 0.5 * sc.Q)
+    ... def _slow(world):
+    ...     return DoubleIntegrator(world.dt, 0.5 * world.Q)
     >>> "slow-integrator" in dynamics_names()
     True
     >>> del DYNAMICS["slow-integrator"]
@@ -303,8 +305,9 @@ def dynamics_names() -> list[str]:
     return sorted(DYNAMICS)
 
 
-register_dynamics("double-integrator")(lambda sc: DoubleIntegrator(sc.dt, sc.Q))
-register_dynamics("drag")(lambda sc: DragDoubleIntegrator(sc.dt, sc.Q, drag=sc.drag))
+register_dynamics("double-integrator")(lambda world: DoubleIntegrator(world.dt, world.Q))
+register_dynamics("drag")(
+    lambda world: DragDoubleIntegrator(world.dt, world.Q, drag=world.drag))
 
 
 def check_state(name: str, x, n: int | None = None) -> np.ndarray:

@@ -190,7 +190,7 @@ def _make_mpf(dynamics, measurement, n_particles, rng, options):
 
 
 def filter_options(sc) -> FilterOptions:
-    """The :class:`~sqp_tan.filter.FilterOptions` of a scenario.
+    """The :class:`~sqp_tan.filter.FilterOptions` of a scenario: its ``filter`` part.
 
     Parameters
     ----------
@@ -200,8 +200,7 @@ def filter_options(sc) -> FilterOptions:
     -------
     FilterOptions
     """
-    return FilterOptions(resampling=sc.resampling, ess_threshold=sc.ess_threshold,
-                         regularize=sc.regularize)
+    return sc.filter
 
 
 def make_estimator(sc, dynamics, measurement, rng, *, name: str | None = None,

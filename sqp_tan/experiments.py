@@ -31,7 +31,6 @@ campaigns, over a Dask cluster through joblib's ``dask`` backend
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -486,7 +485,7 @@ def _flight_models(scen: dict):
     from .measurement import Altimeter
     from .scenario import Scenario
 
-    names = {f.name for f in dataclasses.fields(Scenario)}
+    names = set(Scenario.keys())
     try:
         sc = Scenario(**{k: v for k, v in scen.items() if k in names})
         return sc.dynamics_model(), Altimeter(sc.terrain_model(), sc.R), sc.P0

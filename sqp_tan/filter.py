@@ -53,7 +53,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ._validation import as_array, as_generator, covariance, positive_int
+from ._validation import as_array, as_generator, covariance, number, positive_int, short
 from ._weights import WeightedCloud, floor_cov, normalized_log_weights, spread_collapsed
 from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
@@ -184,11 +184,22 @@ class FilterOptions:
     leaves a wide margin."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.resampling, str):
+            raise ParameterError(f"resampling must be a scheme name; got {short(self.resampling)}")
         get_resampler(self.resampling)  # UnknownNameError listing the valid names
-        _fraction("ess_threshold", self.ess_threshold)
+        try:
+            ess = number("ess_threshold", self.ess_threshold)
+        except ParameterError:  # a bool, a string, ...: reported with the range below
+            ess = float("nan")
+        if not (0.0 < ess <= 1.0):
+            raise ParameterError(
+                f"ess_threshold must be in (0, 1]; got {short(self.ess_threshold)}")
+        object.__setattr__(self, "ess_threshold", ess)
         for name in ("regularize", "shrinkage", "tempering"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ParameterError(f"{name} must be True or False; got {getattr(self, name)!r}")
+                raise ParameterError(
+                    f"{name} must be true or false; got {short(getattr(self, name))}")
+            object.__setattr__(self, name, bool(getattr(self, name)))
         b = self.bandwidth_scale
         if not isinstance(b, (int, float, np.floating, np.integer)) or not (0 < b <= 10):
             raise ParameterError(f"bandwidth_scale must be in (0, 10]; got {b!r}")

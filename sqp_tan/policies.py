@@ -13,13 +13,14 @@ registered by name, ``"fisher"`` (the scenario's beta) and ``"straight"``
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
-from .errors import UnknownNameError
+from .errors import ParameterError, UnknownNameError
 from .measurement import Altimeter
 
 __all__ = ["PlanRequest", "Plan", "Planner", "SCPPlanner", "register_policy",
@@ -110,43 +111,82 @@ class SCPPlanner:
 
     Parameters
     ----------
-    sc : Scenario
-        The scenario (costs, solver, Fisher model, iteration cap).
+    costs : Costs or Scenario
+        The cost part (:class:`~sqp_tan.problem.Costs`). A
+        :class:`~sqp_tan.scenario.Scenario` is accepted as a convenience: its
+        ``costs``, ``scp``, dynamics, altimeter and ``campaign.fisher_steps``
+        (the arguments below are then taken from it).
+    scp : SCPOptions, optional
+        The SCP options (:class:`~sqp_tan.scp_options.SCPOptions`, default
+        ``SCPOptions()``); ``seeded_starts`` is set per request
+        (:attr:`PlanRequest.seeded`).
+    dynamics, measurement : optional
+        The dynamics and the altimeter (required with a :class:`~sqp_tan.problem.Costs`).
+    fisher_steps : callable, optional
+        ``fisher_steps(step) -> int or None``, the Fisher terms counted at a
+        receding step (:meth:`~sqp_tan.campaign.Campaign.fisher_steps`); default all.
     beta : float, optional
-        Override of ``sc.beta`` (``0`` gives the straight policy).
+        Override of the costs' ``beta`` (``0`` gives the straight policy).
     name : str
         Policy name recorded in the results.
     seeding : bool
         Whether this policy uses seeded starts at all (pointless for ``beta = 0``).
     """
 
-    def __init__(self, sc, *, beta: float | None = None, name: str = "fisher",
+    def __init__(self, costs, scp=None, *, dynamics=None, measurement=None,
+                 fisher_steps: Callable[[int], int | None] | None = None,
+                 beta: float | None = None, name: str = "fisher",
                  seeding: bool = True) -> None:
-        self.sc = sc
-        self.beta = float(sc.beta if beta is None else beta)
+        from .problem import Costs
+        from .scp_options import SCPOptions
+
+        if not isinstance(costs, Costs) and isinstance(getattr(costs, "costs", None), Costs):
+            sc = costs  # a Scenario: its parts and its models
+            costs, scp = sc.costs, sc.scp
+            dynamics = sc.dynamics_model() if dynamics is None else dynamics
+            measurement = (Altimeter(sc.terrain_model(), sc.R) if measurement is None
+                           else measurement)
+            fisher_steps = sc.campaign.fisher_steps if fisher_steps is None else fisher_steps
+        if not isinstance(costs, Costs):
+            raise ParameterError("SCPPlanner needs a Costs (or a Scenario) as its first "
+                                 f"argument; got {type(costs).__name__}")
+        scp = SCPOptions() if scp is None else scp
+        if not isinstance(scp, SCPOptions):
+            raise ParameterError(f"scp must be an SCPOptions; got {type(scp).__name__}")
+        if dynamics is None or measurement is None:
+            raise ParameterError("SCPPlanner built from a Costs needs dynamics= and "
+                                 "measurement=")
+        self.costs = costs
+        self.beta = float(costs.beta if beta is None else beta)
         self.name = name
         self.supports_seeding = bool(seeding) and self.beta > 0
-        self._dynamics = sc.dynamics_model()
-        self._measurement = Altimeter(sc.terrain_model(), sc.R)
+        self._dynamics = dynamics
+        self._measurement = measurement
+        self._fisher_steps = fisher_steps if fisher_steps is not None else _all_steps
+        self._options = {seeded: dataclasses.replace(scp, seeded_starts=seeded)
+                         for seeded in (False, True)}
 
     def __call__(self, request: PlanRequest) -> Plan:
         from .problem import ParticleOCP
         from .scp import solve_scp
 
-        sc = self.sc
-        ocp = ParticleOCP(sc, request.particles, request.weights, request.noise, request.P,
-                          dynamics=self._dynamics, measurement=self._measurement,
-                          beta=self.beta, fisher_steps=sc.fisher_steps(request.step))
+        ocp = ParticleOCP(self.costs, request.particles, request.weights, request.noise,
+                          request.P, dynamics=self._dynamics, measurement=self._measurement,
+                          beta=self.beta, fisher_steps=self._fisher_steps(request.step))
         nominal = np.asarray(ocp.straight_guidance(), dtype=float)
         u0 = nominal if request.warm_start is None else request.warm_start
-        res = solve_scp(ocp, u0, solver=sc.solver, fisher_model=sc.fisher_model,
-                        seeded_starts=bool(request.seeded), max_iter=sc.scp_max_iter)
+        res = solve_scp(ocp, u0, options=self._options[bool(request.seeded)])
         return Plan(u=np.asarray(res.u, dtype=float), success=bool(res.success),
                     status=str(res.status), message=str(getattr(res, "message", "")),
                     nit=int(res.nit), cost=float(res.cost), nominal=nominal,
                     timings=dict(getattr(res, "timings", {}) or {}),
                     start=str(getattr(res, "start", "")),
                     solver_events=_solver_events(getattr(res, "history", ())))
+
+
+def _all_steps(step: int) -> None:
+    """Every Fisher term counts (the shrinking horizon)."""
+    return None
 
 
 def _solver_events(history) -> dict:

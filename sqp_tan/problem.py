@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -41,8 +42,13 @@ from ._validation import (
     MAX_STD,
     as_array,
     covariance,
+    fields_equal,
+    frozen_array,
+    limited,
+    one_of,
     positive,
     positive_int,
+    state_vector,
 )
 from .errors import ParameterError, ShapeError, UnknownNameError
 from .fisher import (
@@ -54,6 +60,8 @@ from .fisher import (
 from .measurement import Altimeter
 
 __all__ = [
+    "Costs",
+    "COST_LIMITS",
     "FisherCost",
     "FISHER_COSTS",
     "register_fisher_cost",
@@ -210,13 +218,81 @@ def _plausible_states(name: str, X: np.ndarray) -> np.ndarray:
     return X
 
 
+#: physically plausible ranges ``(low, high, unit)`` of the scalar fields of
+#: :class:`Costs`; a value outside is refused with a message naming the range
+COST_LIMITS: dict[str, tuple[float, float, str]] = {
+    "alpha": (1e-12, 1e12, "s^4/m^2"),
+    "beta": (0.0, 1e12, ""),
+    "gamma": (1e-12, 1e12, "1/m^2"),
+    "u_max": (1e-6, 1e4, "m/s^2"),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Costs:
+    """The weights, target and bound of the cost of :class:`ParticleOCP` (frozen,
+    validated once); the ``costs`` part of a :class:`~sqp_tan.scenario.Scenario`.
+
+    Parameters
+    ----------
+    alpha : float
+        Control-effort weight of ``alpha |u_k|^2`` (s^4/m^2).
+    beta : float
+        Weight of the Fisher cost ``beta / tr(diag(w) J_k)``; 0 gives the straight policy.
+        With the default horizontal weights ``1 / tr(diag(w) J)`` is about half the
+        horizontal position variance (m^2), so the default ``beta = gamma = 0.01``
+        prices one m^2 of that bound at every step like one m^2 of squared terminal
+        error.
+    gamma : float
+        Terminal weight of ``gamma |x_T - target|^2`` (1/m^2).
+    target : array (6,)
+        Target state (position and velocity) of the terminal cost.
+    u_max : float
+        Bound on each acceleration component (m/s^2).
+    fisher_weights : array (6,)
+        Diagonal ``w`` of the Fisher cost; default horizontal position ``(1,1,0,0,0,0)``;
+        all ones is the paper-literal ``tr(J)``.
+    fisher_cost : str
+        Fisher-cost variant, a name of :data:`FISHER_COSTS`: ``"trace"`` (beta/tr,
+        the paper), ``"inv_trace"``, ``"logdet"``, or a registered one.
+    """
+
+    alpha: float = 10.0
+    beta: float = 1e-2
+    gamma: float = 1e-2
+    target: Any = (10000.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
+    u_max: float = 3.0
+    fisher_weights: Any = (1.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+    fisher_cost: str = "trace"
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        for name in ("alpha", "gamma", "beta", "u_max"):
+            s(self, name, limited(name, getattr(self, name), COST_LIMITS))
+        s(self, "target", frozen_array(state_vector("target", self.target)))
+        w = as_array("fisher_weights", self.fisher_weights, (6,))
+        if np.any(w < 0) or not np.any(w > 0):
+            raise ParameterError(
+                f"fisher_weights must be >= 0 with at least one > 0; got {w.tolist()}")
+        s(self, "fisher_weights", frozen_array(w))
+        one_of("fisher_cost", self.fisher_cost, sorted(FISHER_COSTS))
+
+    def __eq__(self, other) -> bool:
+        return fields_equal(self, other)
+
+    __hash__ = None  # type: ignore[assignment] - holds arrays
+
+
 class ParticleOCP:
     """The deterministic problem ``P_CF^l`` at one receding step.
 
     Parameters
     ----------
-    sc : Scenario
-        Costs, bounds, dynamics, terrain, noise and Fisher settings.
+    costs : Costs or Scenario
+        The cost weights, target, bound and Fisher cost. A
+        :class:`~sqp_tan.scenario.Scenario` is accepted as a convenience: its
+        ``costs``, and its dynamics and altimeter unless given (it is then kept as
+        ``ocp.scenario``; ``None`` otherwise).
     particles : array (Ns, 6)
         The ``N_s`` most likely particles at step ``l``.
     weights : array (Ns,)
@@ -226,7 +302,8 @@ class ParticleOCP:
     P_l : array (6, 6)
         Covariance at step ``l`` (positive definite); ``J_0 = P_l^{-1}``.
     dynamics, measurement : optional
-        Override the scenario's models (e.g. a user's own dynamics).
+        The dynamics and the altimeter (:class:`~sqp_tan.measurement.Altimeter`);
+        required with a :class:`Costs`, the scenario's by default with a scenario.
     beta : float, optional
         Override the scenario's ``beta`` (the straight policy uses 0).
     fisher_steps : int, optional
@@ -234,13 +311,24 @@ class ParticleOCP:
         (the paper's m-MF class); default all ``n``.
     """
 
-    def __init__(self, sc, particles, weights, noise, P_l, *, dynamics=None,
+    def __init__(self, costs, particles, weights, noise, P_l, *, dynamics=None,
                  measurement=None, beta: float | None = None,
                  fisher_steps: int | None = None) -> None:
-        if sc is None or not hasattr(sc, "alpha"):
-            raise ParameterError(
-                f"ParticleOCP needs a Scenario as its first argument; got {type(sc).__name__}")
-        self.scenario = sc
+        self.scenario = None
+        if not isinstance(costs, Costs) and isinstance(getattr(costs, "costs", None), Costs):
+            sc = self.scenario = costs  # a Scenario: its costs and its models
+            costs = sc.costs
+            if dynamics is None:
+                dynamics = sc.dynamics_model()
+            if measurement is None:
+                measurement = Altimeter(sc.terrain_model(), sc.R)
+        if not isinstance(costs, Costs):
+            raise ParameterError("ParticleOCP needs a Costs (or a Scenario) as its first "
+                                 f"argument; got {type(costs).__name__}")
+        if dynamics is None or measurement is None:
+            raise ParameterError("ParticleOCP built from a Costs needs dynamics= and "
+                                 "measurement=")
+        self.costs = costs
         self.particles = _plausible_states("particles", as_array("particles", particles,
                                                                  (None, 6)))
         ns = self.particles.shape[0]
@@ -263,18 +351,17 @@ class ParticleOCP:
         self.P_l = covariance("P_l", self.P_l, 6, allow_singular=False)
         self.J0 = np.linalg.inv(self.P_l)
         self.J0 = 0.5 * (self.J0 + self.J0.T)
-        self.dynamics = dynamics if dynamics is not None else sc.dynamics_model()
-        self.measurement = (measurement if measurement is not None
-                            else Altimeter(sc.terrain_model(), sc.R))
-        self.alpha = sc.alpha
-        self.gamma = sc.gamma
-        self.beta = sc.beta if beta is None else positive("beta", beta, allow_zero=True)
-        self.target = np.asarray(sc.target, dtype=float)
-        self.u_max = sc.u_max
+        self.dynamics = dynamics
+        self.measurement = measurement
+        self.alpha = costs.alpha
+        self.gamma = costs.gamma
+        self.beta = costs.beta if beta is None else positive("beta", beta, allow_zero=True)
+        self.target = np.asarray(costs.target, dtype=float)
+        self.u_max = costs.u_max
         self.fisher_steps = (self.n if fisher_steps is None
                              else min(self.n, positive_int("fisher_steps", fisher_steps)))
-        self.fisher_weights = np.asarray(sc.fisher_weights, dtype=float)
-        self.fisher_cost = get_fisher_cost(sc.fisher_cost)
+        self.fisher_weights = np.asarray(costs.fisher_weights, dtype=float)
+        self.fisher_cost = get_fisher_cost(costs.fisher_cost)
         self.linear = bool(getattr(self.dynamics, "is_linear", False))
         self.n_evaluations = 0
         self._cache: tuple[bytes, bool, OCPEvaluation] | None = None

@@ -1,311 +1,223 @@
-"""Scenarios: every parameter of a closed-loop study in one frozen object.
+"""Scenarios: every parameter of a closed-loop study, as composed frozen parts.
 
-A :class:`Scenario` holds the model (time step, horizon, noise, prior, terrain),
-the costs (``alpha``, ``beta``, ``gamma``, Fisher weights) and the algorithm
-settings (particles, solver, Fisher model, horizon mode). It is validated on
-construction, and read from / written to TOML with the key names listed in
-docs/contracts.md (SI units).
+A :class:`Scenario` is composed of five frozen parts, each validated once, in
+its own class, and each owned by the module that uses it:
+
+==============  =============================================  ==================================
+part            class                                          keys
+==============  =============================================  ==================================
+``world``       :class:`~sqp_tan.world.WorldModel`             dt, R, m0, P0, Q, sigma_a, terrain,
+                                                               start, target_xy, start_lonlat,
+                                                               target_lonlat, dynamics, drag
+``costs``       :class:`~sqp_tan.problem.Costs`                alpha, beta, gamma, target, u_max,
+                                                               fisher_weights, fisher_cost
+``filter``      :class:`~sqp_tan.filter.FilterOptions`         resampling, ess_threshold,
+                                                               regularize
+``scp``         :class:`~sqp_tan.scp_options.SCPOptions`       solver, fisher_model,
+                                                               scp_max_iter (its ``max_iter``),
+                                                               seeded_starts
+``campaign``    :class:`~sqp_tan.campaign.Campaign`            T, N, Ns, seed, runs, horizon,
+                                                               receding_window, planning_set,
+                                                               estimator
+==============  =============================================  ==================================
+
+The defaults are the parts' own. A scenario is built, read and written with the
+flat keys (the TOML keys of docs/contracts.md, SI units): ``Scenario(T=6,
+beta=1e-3)``, ``sc.beta``, ``sc.replace(N=500)``, :meth:`Scenario.to_dict`.
 
 >>> sc = Scenario.default()
 >>> sc.T, sc.dt, sc.N
 (20, 10.0, 2000)
 >>> sc2 = sc.replace(beta=1e-3, N=500)
->>> sc2.beta, sc.beta == sc2.beta
-(0.001, False)
+>>> sc2.beta, sc.beta == sc2.beta, sc2.costs.beta, sc2.campaign.N
+(0.001, False, 0.001, 500)
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ._names import RAW_SOLVERS
-from ._validation import (
-    MAX_POSITION,
-    MAX_SPEED,
-    MAX_STD,
-    as_array,
-    covariance,
-    in_range,
-    number,
-    positive,
-    positive_int,
-    short,
-)
-from .dynamics import DYNAMICS, acceleration_noise_cov, dynamics_names
-from .errors import ParameterError, UnknownNameError
-from .problem import FISHER_COSTS
+from ._validation import short
+from .campaign import HORIZONS, Campaign
+from .errors import ParameterError
+from .filter import FilterOptions
+from .problem import COST_LIMITS, FISHER_COSTS, Costs
+from .scp_options import SCPOptions
+from .world import WORLD_LIMITS, WorldModel
 
 try:  # Python >= 3.11
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS"]
+__all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS", "KEYS", "RECORDED_KEYS"]
 
-# FISHER_COSTS: the registry of Fisher-cost variants (sqp_tan.problem), so a cost
-# added with register_fisher_cost can be chosen by name; the SCP models of the Fisher
-# term have their registry in sqp_tan.fisher_models.
-#: horizon modes: "shrinking" (the paper's closed-loop class, CL) or an int m
-#: (the paper's m-measurement-feedback class, m-MF)
-HORIZONS = ("shrinking",)
-
-_DT = 10.0
-_M0 = (0.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
-_TARGET = (10000.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
-_P0_STD = (300.0, 300.0, 20.0, 2.0, 2.0, 0.5)
 #: fastest plausible flight speed (m/s): the speed of sound at sea level
 MAX_CRUISE = 343.0
 
-#: physically plausible ranges ``(low, high, unit)`` of the scalar fields; a value
-#: outside is refused (it would overflow, or make every step of the filter or the
-#: planner fail) with a message that names the field and the range
-LIMITS: dict[str, tuple[float, float, str]] = {
-    "dt": (1e-3, 1e5, "s"),
-    "R": (1e-8, 1e10, "m^2"),
-    "alpha": (1e-12, 1e12, "s^4/m^2"),
-    "beta": (0.0, 1e12, ""),
-    "gamma": (1e-12, 1e12, "1/m^2"),
-    "u_max": (1e-6, 1e4, "m/s^2"),
-    "sigma_a": (0.0, 1e4, "m/s^2"),
-    "drag": (0.0, 1e3, "1/m"),
+#: physically plausible ranges ``(low, high, unit)`` of the scalar keys (those of
+#: the world and of the costs)
+LIMITS: dict[str, tuple[float, float, str]] = {**WORLD_LIMITS, **COST_LIMITS}
+
+#: the parts of a scenario: attribute -> class
+PARTS: dict[str, type] = {"world": WorldModel, "costs": Costs, "filter": FilterOptions,
+                          "scp": SCPOptions, "campaign": Campaign}
+
+#: the flat keys of a scenario (keyword arguments, attributes, TOML keys, the keys
+#: of :meth:`Scenario.to_dict`), in file order -> ``(part, field of the part)``
+KEYS: dict[str, tuple[str, str]] = {
+    "dt": ("world", "dt"), "T": ("campaign", "T"), "N": ("campaign", "N"),
+    "Ns": ("campaign", "Ns"), "alpha": ("costs", "alpha"), "beta": ("costs", "beta"),
+    "gamma": ("costs", "gamma"), "seed": ("campaign", "seed"), "runs": ("campaign", "runs"),
+    "R": ("world", "R"), "m0": ("world", "m0"), "P0": ("world", "P0"), "Q": ("world", "Q"),
+    "sigma_a": ("world", "sigma_a"), "target": ("costs", "target"),
+    "u_max": ("costs", "u_max"), "terrain": ("world", "terrain"), "start": ("world", "start"),
+    "target_xy": ("world", "target_xy"), "start_lonlat": ("world", "start_lonlat"),
+    "target_lonlat": ("world", "target_lonlat"),
+    "fisher_weights": ("costs", "fisher_weights"), "fisher_cost": ("costs", "fisher_cost"),
+    "fisher_model": ("scp", "fisher_model"), "solver": ("scp", "solver"),
+    "horizon": ("campaign", "horizon"), "receding_window": ("campaign", "receding_window"),
+    "planning_set": ("campaign", "planning_set"), "dynamics": ("world", "dynamics"),
+    "drag": ("world", "drag"), "resampling": ("filter", "resampling"),
+    "ess_threshold": ("filter", "ess_threshold"), "regularize": ("filter", "regularize"),
+    "scp_max_iter": ("scp", "max_iter"), "seeded_starts": ("scp", "seeded_starts"),
+    "estimator": ("campaign", "estimator"),
 }
 
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.flags.writeable = False
-    return a
+#: keys a run record and ``summary.json`` add to a scenario's keys (what was flown,
+#: not parameters): :func:`load_scenario` accepts and ignores them
+RECORDED_KEYS = ("terrain_source", "scenario_hash", "terrain_georef")
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Scenario:
-    """All parameters of a study (frozen; use :meth:`replace` for variants).
+    """All parameters of a study, as five frozen parts (use :meth:`replace` for variants).
+
+    Built from parts, from flat keys, or both (a key wins over its part's value);
+    each part validates its own keys, the scenario only the rules that join parts
+    (``target_xy`` places the costs' target; ``estimator = "mpf"`` needs linear
+    dynamics). Every key reads as an attribute, ``sc.beta`` being
+    ``sc.costs.beta`` (read-only).
 
     Parameters
     ----------
-    dt : float
-        Time step (s).
-    T : int
-        Number of control steps; states and measurements at k = 0..T.
-    N : int
-        Number of particles of the filter.
-    Ns : int
-        Number of most likely particles used inside the controller (``Ns <= N``).
-    alpha : float
-        Control-effort weight of ``alpha |u_k|^2`` (s^4/m^2).
-    beta : float
-        Weight of the Fisher cost ``beta / tr(diag(w) J_k)``; 0 gives the straight policy.
-        With the default horizontal weights ``1 / tr(diag(w) J)`` is about half the
-        horizontal position variance (m^2), so the default ``beta = gamma = 0.01``
-        prices one m^2 of that bound at every step like one m^2 of squared terminal
-        error.
-    gamma : float
-        Terminal weight of ``gamma |x_T - target|^2`` (1/m^2).
-    seed : int
-        Root seed of every random draw of a campaign.
-    runs : int
-        Number of Monte Carlo runs per policy.
-    R : float
-        Altimeter noise variance (m^2).
-    m0 : array (6,)
-        Prior mean of the initial state; the true initial state is drawn from N(m0, P0).
-    P0 : array (6, 6)
-        Prior covariance (positive definite).
-    Q : array (6, 6) or None
-        Process-noise covariance (positive semi-definite, may be singular); ``None``
-        derives it from ``sigma_a``: ``acceleration_noise_cov(dt, sigma_a, "discrete")``.
-    sigma_a : float
-        Acceleration-noise standard deviation (m/s^2) used when ``Q`` is not given.
-    target : array (6,)
-        Target state (position and velocity) of the terminal cost.
-    u_max : float
-        Bound on each acceleration component (m/s^2).
-    terrain : str
-        ``"default"``, a registered map name (``"jacksboro"``, ``"flat"``) or a file path.
-    start, target_xy : (float, float) or None
-        Overrides of ``m0[0:2]`` and ``target[0:2]`` (already applied to ``m0``/``target``).
-    start_lonlat, target_lonlat : (float, float) or None
-        The same given as (longitude, latitude) in degrees, for a geo-referenced
-        terrain file (a raster with a CRS): converted into the terrain's local
-        frame (:mod:`sqp_tan.geo`) and stored in ``start``/``target_xy`` too (a
-        metric value given as well must agree).
-    fisher_weights : array (6,)
-        Diagonal ``w`` of the Fisher cost; default horizontal position ``(1,1,0,0,0,0)``;
-        all ones is the paper-literal ``tr(J)``.
-    fisher_cost : str
-        Fisher-cost variant: ``"trace"`` (beta/tr, the paper), ``"inv_trace"``, ``"logdet"``.
-    fisher_model : str
-        SCP model of the Fisher term: ``"linear"``, ``"gauss-newton"``, ``"hessian"``,
-        ``"inv-pos"``.
-    solver : str
-        Convex solver: ``"osqp-raw"`` (default: OSQP called directly on the condensed
-        QP, see :mod:`sqp_tan.qp_osqp`; the same QPs and iterates as ``"osqp"``),
-        ``"osqp"`` or ``"clarabel"`` through CVXPY (or any installed CVXPY solver).
-    horizon : str or int
-        Which future measurements the controller anticipates. ``"shrinking"``
-        (the paper's closed-loop class CL): the Fisher terms of every step up to
-        ``T``. An int ``m`` (the paper's m-measurement-feedback class m-MF): the
-        Fisher terms of the next ``m`` steps ``l+1..l+m`` only; the controls and
-        the terminal cost still run to ``T``.
-    receding_window : int or None
-        ``None`` (default): plan to ``T``. An int ``w``: plan only ``min(w, T-l)``
-        controls with the terminal cost at ``l + w`` (a fixed receding window,
-        *not* one of the paper's classes: the drone is asked to reach the target
-        at ``l + w``).
-    planning_set : str
-        How the planner's ``Ns`` particles are taken from the filter
-        (:mod:`sqp_tan.planning_set`): ``"most_likely"`` (the paper's rule, ties
-        broken at random) or ``"systematic"`` (a systematic draw from the weights).
-    dynamics : str
-        A registered dynamics model (:func:`~sqp_tan.dynamics.register_dynamics`):
-        ``"double-integrator"`` (the paper) or ``"drag"`` (quadratic drag, nonlinear),
-        or a user's own.
-    drag : float
-        Drag coefficient for ``dynamics="drag"`` (1/m).
-    resampling : str
-        Resampling scheme of the filter (``systematic``, ``stratified``, ``residual``,
-        ``multinomial``).
-    ess_threshold : float
-        Resample when ESS < ess_threshold * N (1.0: every step).
-    regularize : bool
-        Gaussian jitter after resampling (regularised particle filter).
-    scp_max_iter : int
-        Iteration cap of each SCP solve.
-    seeded_starts : bool
-        Also start the first SCP solve from detours to either side of the straight line.
-    estimator : str
-        State estimator, a name of :func:`~sqp_tan.estimators.estimator_names`:
-        ``"pf"`` (the regularised particle filter) or ``"mpf"`` (the marginalised
-        particle filter, linear dynamics only).
+    world : WorldModel, optional
+        Time step, dynamics, noise, prior, terrain and start placement
+        (:class:`~sqp_tan.world.WorldModel`).
+    costs : Costs, optional
+        Cost weights, target, control bound, Fisher cost
+        (:class:`~sqp_tan.problem.Costs`).
+    filter : FilterOptions, optional
+        The estimator's options (:class:`~sqp_tan.filter.FilterOptions`); a scenario
+        sets and records ``resampling``, ``ess_threshold`` and ``regularize`` only,
+        the others must keep their defaults.
+    scp : SCPOptions, optional
+        The planner's SCP options (:class:`~sqp_tan.scp_options.SCPOptions`); a
+        scenario sets and records ``solver``, ``fisher_model``, ``max_iter`` (key
+        ``scp_max_iter``) and ``seeded_starts`` only, the others must keep their
+        defaults.
+    campaign : Campaign, optional
+        Steps, particles, runs, seed, horizon mode, planning set, estimator
+        (:class:`~sqp_tan.campaign.Campaign`).
+    **keys
+        Flat keys (:data:`KEYS`), e.g. ``T=6, beta=1e-3, solver="clarabel"``; see the
+        parts for their meaning, units and defaults.
+
+    Raises
+    ------
+    TypeError
+        An unknown keyword.
+    ParameterError, ShapeError, UnknownNameError
+        A value its part refuses.
     """
 
-    dt: float = _DT
-    T: int = 20
-    N: int = 2000
-    Ns: int = 50
-    alpha: float = 10.0
-    beta: float = 1e-2
-    gamma: float = 1e-2
-    seed: int = 0
-    runs: int = 4
-    R: float = 100.0
-    m0: Any = _M0
-    P0: Any = field(default_factory=lambda: np.diag(np.square(_P0_STD)))
-    Q: Any = None
-    sigma_a: float = 0.03
-    target: Any = _TARGET
-    u_max: float = 3.0
-    terrain: str = "default"
-    start: Any = None
-    target_xy: Any = None
-    start_lonlat: Any = None
-    target_lonlat: Any = None
-    fisher_weights: Any = (1.0, 1.0, 0.0, 0.0, 0.0, 0.0)
-    fisher_cost: str = "trace"
-    fisher_model: str = "hessian"
-    solver: str = "osqp-raw"
-    horizon: Any = "shrinking"
-    receding_window: Any = None
-    planning_set: str = "most_likely"
-    dynamics: str = "double-integrator"
-    drag: float = 1e-4
-    resampling: str = "systematic"
-    ess_threshold: float = 0.5
-    regularize: bool = True
-    scp_max_iter: int = 30
-    seeded_starts: bool = True
-    estimator: str = "pf"
+    world: WorldModel
+    costs: Costs
+    filter: FilterOptions
+    scp: SCPOptions
+    campaign: Campaign
 
-    def __post_init__(self) -> None:
-        s = object.__setattr__
-        s(self, "dt", _limited("dt", self.dt))
-        s(self, "T", positive_int("T", self.T))
-        s(self, "N", positive_int("N", self.N))
-        s(self, "Ns", positive_int("Ns", self.Ns))
-        if self.Ns > self.N:
-            raise ParameterError(f"Ns must be <= N; got Ns={self.Ns}, N={self.N}")
-        for name in ("alpha", "gamma", "beta", "R", "u_max", "drag"):
-            s(self, name, _limited(name, getattr(self, name)))
-        s(self, "seed", positive_int("seed", self.seed, minimum=0))
-        s(self, "runs", positive_int("runs", self.runs))
-        m0 = _state("m0", self.m0)
-        target = _state("target", self.target)
-        _lonlat_geometry(self)
-        for name in ("start", "target_xy"):
-            v = getattr(self, name)
-            if v is not None:
-                v = tuple(float(c) for c in _position(name, v))
-                s(self, name, v)
-        if self.start is not None:
-            m0[:2] = self.start
-        if self.target_xy is not None:
-            target[:2] = self.target_xy
-        s(self, "m0", _frozen(m0))
-        s(self, "target", _frozen(target))
-        s(self, "P0", _frozen(_cov("P0", self.P0, allow_singular=False)))
-        s(self, "sigma_a", _limited("sigma_a", self.sigma_a))
-        if self.Q is None:
-            s(self, "Q", acceleration_noise_cov(self.dt, self.sigma_a, "discrete"))
-        s(self, "Q", _frozen(_cov("Q", self.Q)))
-        w = as_array("fisher_weights", self.fisher_weights, (6,))
-        if np.any(w < 0) or not np.any(w > 0):
+    def __init__(self, *, world: WorldModel | None = None, costs: Costs | None = None,
+                 filter: FilterOptions | None = None,  # noqa: A002 - the part's name
+                 scp: SCPOptions | None = None, campaign: Campaign | None = None,
+                 **keys) -> None:
+        given = {"world": world, "costs": costs, "filter": filter, "scp": scp,
+                 "campaign": campaign}
+        unknown = [k for k in keys if k not in KEYS]
+        if unknown:
+            raise TypeError(f"Scenario() got unexpected keyword argument(s) "
+                            f"{', '.join(short(k, 40) for k in unknown[:10])}; valid keys: "
+                            f"{', '.join(KEYS)} (or the parts {', '.join(PARTS)})")
+        by_part: dict[str, dict[str, Any]] = {name: {} for name in PARTS}
+        for key, value in keys.items():
+            part, name = KEYS[key]
+            by_part[part][name] = value
+        for name, cls in PARTS.items():
+            part = given[name]
+            if part is None:
+                part = cls(**by_part[name])
+            elif not isinstance(part, cls):
+                raise ParameterError(
+                    f"{name} must be a {cls.__name__}; got {type(part).__name__}")
+            elif by_part[name]:
+                part = dataclasses.replace(part, **by_part[name])
+            _only_keyed_fields(name, part)
+            object.__setattr__(self, name, part)
+        self._join()
+
+    def _join(self) -> None:
+        """The rules that join parts."""
+        w = self.world
+        if w.target_xy is not None and tuple(self.costs.target[:2]) != w.target_xy:
+            target = np.array(self.costs.target)
+            target[:2] = w.target_xy
+            object.__setattr__(self, "costs", dataclasses.replace(self.costs, target=target))
+        if self.campaign.estimator == "mpf" and not bool(
+                getattr(w.dynamics_model(), "is_linear", False)):
             raise ParameterError(
-                f"fisher_weights must be >= 0 with at least one > 0; got {w.tolist()}")
-        s(self, "fisher_weights", _frozen(w))
-        _choice("fisher_cost", self.fisher_cost, sorted(FISHER_COSTS))
-        from .fisher_models import fisher_model_names
-
-        _choice("fisher_model", self.fisher_model, fisher_model_names())
-        _choice("dynamics", self.dynamics, dynamics_names())
-        if not isinstance(self.solver, str) or not self.solver:
-            raise ParameterError(f"solver must be a solver name; got {short(self.solver)}")
-        s(self, "solver", self.solver.lower())
-        _check_solver(self.solver, self.fisher_model)
-        if not (isinstance(self.horizon, str) and self.horizon == "shrinking"):
-            h = self.horizon
-            if isinstance(h, str) and h.isascii() and h.isdecimal():
-                h = int(h)
-            s(self, "horizon", positive_int("horizon ('shrinking' or the m of m-MF)", h))
-        if self.receding_window is not None:
-            s(self, "receding_window", positive_int("receding_window", self.receding_window))
-        from .planning_set import get_planning_set
-
-        get_planning_set(self.planning_set)  # UnknownNameError listing the valid rules
-        if not isinstance(self.terrain, (str, os.PathLike)):
-            raise ParameterError(
-                f"terrain must be a name or a file path; got {type(self.terrain).__name__}")
-        s(self, "terrain", os.fspath(self.terrain))
-        if not isinstance(self.resampling, str):
-            raise ParameterError(f"resampling must be a scheme name; got {short(self.resampling)}")
-        from .resampling import get_resampler
-
-        get_resampler(self.resampling)  # UnknownNameError listing the valid schemes
-        try:
-            ess = number("ess_threshold", self.ess_threshold)
-        except ParameterError:  # a bool, a string, ...: reported with the range below
-            ess = float("nan")
-        if not (0.0 < ess <= 1.0):
-            raise ParameterError(
-                f"ess_threshold must be in (0, 1]; got {short(self.ess_threshold)}")
-        s(self, "ess_threshold", ess)
-        s(self, "regularize", _bool("regularize", self.regularize))
-        s(self, "seeded_starts", _bool("seeded_starts", self.seeded_starts))
-        s(self, "scp_max_iter", positive_int("scp_max_iter", self.scp_max_iter))
-        from .estimators import get_estimator
-
-        get_estimator(self.estimator)  # UnknownNameError listing the valid names
-        if self.estimator == "mpf" and not bool(getattr(self.dynamics_model(), "is_linear",
-                                                        False)):
-            raise ParameterError(
-                f"estimator 'mpf' needs linear dynamics; dynamics {self.dynamics!r} is not "
+                f"estimator 'mpf' needs linear dynamics; dynamics {w.dynamics!r} is not "
                 "linear: use estimator 'pf'")
+
+    def __getattr__(self, name: str):
+        # the flat keys: sc.beta is sc.costs.beta (called only for names not found)
+        try:
+            part, field_name = KEYS[name]
+        except KeyError:
+            raise AttributeError(
+                f"'Scenario' object has no attribute {name!r}") from None
+        return getattr(object.__getattribute__(self, part), field_name)
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return all(getattr(self, n) == getattr(other, n) for n in PARTS)
+
+    def __hash__(self) -> int:
+        return hash(json.dumps(self.to_dict(), sort_keys=True, default=str))
+
+    def __repr__(self) -> str:
+        default = Scenario.default()
+        changed = [f"{k}={short(v)}" for k, v in self.to_dict().items()
+                   if default.to_dict().get(k) != v]
+        return f"Scenario({', '.join(changed)})"
+
+    @classmethod
+    def keys(cls) -> tuple[str, ...]:
+        """The flat keys, in file order (:data:`KEYS`).
+
+        Returns
+        -------
+        tuple of str
+        """
+        return tuple(KEYS)
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -321,15 +233,25 @@ class Scenario:
         return cls(**kw)
 
     def replace(self, **changes) -> Scenario:
-        """A copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
+        """A copy with some keys (or whole parts) changed, validated again.
+
+        Parameters
+        ----------
+        **changes
+            Flat keys (``beta=1e-3``) or parts (``world=WorldModel(...)``).
+
+        Returns
+        -------
+        Scenario
+        """
+        parts = {name: changes.pop(name, getattr(self, name)) for name in PARTS}
+        return Scenario(**parts, **changes)
 
     # ------------------------------------------------------------------ models
     def dynamics_model(self):
-        """The :class:`~sqp_tan.dynamics.Dynamics` object of this scenario, built by
-        the factory registered under ``self.dynamics``
-        (:func:`~sqp_tan.dynamics.register_dynamics`)."""
-        return DYNAMICS[self.dynamics](self)
+        """The :class:`~sqp_tan.dynamics.Dynamics` of this scenario: ``self.world.dynamics_model()``
+        (the factory registered under ``dynamics`` gets the world)."""
+        return self.world.dynamics_model()
 
     def terrain_model(self):
         """The :class:`~sqp_tan.terrain.Terrain` of this scenario (loaded once, cached).
@@ -347,37 +269,30 @@ class Scenario:
                                lambda key: load_terrain(key[0], window=key[1]))
 
     def horizon_length(self, l: int) -> int:
-        """Number of controls planned at receding step ``l``: ``T - l``, or
-        ``min(receding_window, T - l)``."""
-        left = self.T - l
-        if self.receding_window is None:
-            return left
-        return min(int(self.receding_window), left)
+        """:meth:`Campaign.horizon_length <sqp_tan.campaign.Campaign.horizon_length>`."""
+        return self.campaign.horizon_length(l)
 
     def fisher_steps(self, l: int) -> int | None:
-        """Number of leading steps whose Fisher term counts at step ``l``: ``None``
-        (all) for ``horizon = "shrinking"``, ``min(m, horizon_length(l))`` for m-MF."""
-        if self.horizon == "shrinking":
-            return None
-        return min(int(self.horizon), self.horizon_length(l))
+        """:meth:`Campaign.fisher_steps <sqp_tan.campaign.Campaign.fisher_steps>`."""
+        return self.campaign.fisher_steps(l)
 
     # ------------------------------------------------------------------ I/O
     def to_dict(self) -> dict[str, Any]:
-        """Plain-Python dict of every field (lists for arrays), as in ``summary.json``.
+        """Plain-Python dict of every key (lists for arrays), as in ``summary.json``.
 
         ``start_lonlat``/``target_lonlat`` appear only when set (so the scenario
         hash of a metric scenario is what it was before they existed).
         """
         out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if v is None and f.name in _OPTIONAL_KEYS:
+        for key, (part, name) in KEYS.items():
+            v = getattr(getattr(self, part), name)
+            if v is None and key in _OPTIONAL_KEYS:
                 continue
             if isinstance(v, np.ndarray):
                 v = v.tolist()
             elif isinstance(v, tuple):
                 v = list(v)
-            out[f.name] = v
+            out[key] = v
         return out
 
     def to_toml(self, path=None) -> str:
@@ -404,7 +319,7 @@ class Scenario:
         """
         lines = ["# sqp_tan scenario (SI units)"]
         skip = set()
-        if np.array_equal(self.Q, acceleration_noise_cov(self.dt, self.sigma_a, "discrete")):
+        if np.array_equal(self.Q, self.world.derived_Q()):
             skip.add("Q")
         for key, v in self.to_dict().items():
             if v is None or key in skip:
@@ -507,32 +422,39 @@ def implausible_speed(m0, target, T: int, dt: float) -> str | None:
             "start, the target, T and dt")
 
 
+#: default instances of the parts whose fields a scenario records only in part
+_DEFAULT_PARTS: dict[str, Any] = {}
+
+
+def _only_keyed_fields(name: str, part) -> None:
+    """Refuse a part whose fields without a scenario key differ from their defaults
+    (the scenario's files, ``to_dict`` and hash would silently lose them)."""
+    keyed = {f for p, f in KEYS.values() if p == name}
+    fields = [f.name for f in dataclasses.fields(part) if f.name not in keyed]
+    if not fields:
+        return
+    if name not in _DEFAULT_PARTS:
+        _DEFAULT_PARTS[name] = PARTS[name]()
+    default = _DEFAULT_PARTS[name]
+    changed = [f for f in fields if not _same(getattr(part, f), getattr(default, f))]
+    if changed:
+        raise ParameterError(
+            f"a Scenario records only the keyed fields of its {name} part "
+            f"({', '.join(sorted(keyed))}); {', '.join(changed)} differ from the "
+            f"defaults of {type(part).__name__} and would be lost in its files and hash: "
+            f"pass such options to the {type(part).__name__} users directly")
+
+
+def _same(a, b) -> bool:
+    try:
+        return bool(a == b)
+    except ValueError:  # arrays inside
+        return False
+
+
 _TERRAIN_CACHE: dict[Any, Any] = {}
 #: fields left out of :meth:`Scenario.to_dict` while unset
 _OPTIONAL_KEYS = ("start_lonlat", "target_lonlat")
-
-
-def _lonlat_geometry(sc) -> None:
-    """Convert ``start_lonlat``/``target_lonlat`` into ``start``/``target_xy`` (metres)."""
-    for name, xy_name in (("start_lonlat", "start"), ("target_lonlat", "target_xy")):
-        ll = getattr(sc, name)
-        if ll is None:
-            continue
-        ll = tuple(float(c) for c in as_array(name, ll, (2,)))
-        object.__setattr__(sc, name, ll)
-        if not isinstance(sc.terrain, (str, os.PathLike)):
-            raise ParameterError(f"{name} needs a terrain file; got {sc.terrain!r}")
-        from .geo import lonlat_to_terrain
-
-        xy = lonlat_to_terrain(os.fspath(sc.terrain), ll, name=name)
-        given = getattr(sc, xy_name)
-        if given is not None:
-            g = as_array(xy_name, given, (2,))
-            if not np.allclose(g, xy, rtol=0.0, atol=1e-3):
-                raise ParameterError(
-                    f"{xy_name} = {tuple(g.tolist())} m and {name} = {ll} (= {xy} m in the "
-                    f"terrain's local frame) disagree; give one of them")
-        object.__setattr__(sc, xy_name, xy)
 
 
 def _cached_terrain(key, loader):
@@ -552,94 +474,6 @@ def _cached_terrain(key, loader):
     return _TERRAIN_CACHE[stamp]
 
 
-def _choice(name: str, value, allowed) -> None:
-    if not isinstance(value, str) or value not in allowed:
-        raise UnknownNameError(
-            f"{name} must be one of {', '.join(allowed)}; got {short(value)}")
-
-
-def _limited(name: str, value) -> float:
-    lo, hi, unit = LIMITS[name]
-    if lo == 0.0:
-        v = positive(name, value, allow_zero=True)
-    else:
-        v = positive(name, value)
-    return in_range(name, v, lo, hi, unit)
-
-
-def _position(name: str, value) -> np.ndarray:
-    xy = as_array(name, value, (2,))
-    if np.any(np.abs(xy) > MAX_POSITION):
-        raise ParameterError(f"{name} must be within {MAX_POSITION:g} m of the origin in x "
-                             f"and y; got {short(xy.tolist())}")
-    return xy
-
-
-def _state(name: str, value) -> np.ndarray:
-    x = as_array(name, value, (6,))
-    if np.any(np.abs(x[:3]) > MAX_POSITION) or np.any(np.abs(x[3:]) > MAX_SPEED):
-        raise ParameterError(
-            f"{name} must have |position| <= {MAX_POSITION:g} m and |velocity| <= "
-            f"{MAX_SPEED:g} m/s; got {short(x.tolist())}")
-    return x
-
-
-def _cov(name: str, value, *, allow_singular: bool = True) -> np.ndarray:
-    P = as_array(name, value, (6, 6))
-    if np.abs(P).max() > MAX_STD ** 2:
-        raise ParameterError(f"{name} must have entries <= {MAX_STD ** 2:g} (a standard "
-                             f"deviation of {MAX_STD:g}); its largest is "
-                             f"{np.abs(P).max():.3g}")
-    return covariance(name, P, 6, allow_singular=allow_singular)
-
-
-#: solvers that solve QPs only (no second-order cones)
-_QP_ONLY = ("osqp", "osqp-raw")
-
-
-#: solvers installed with the package (core dependencies) -> the module CVXPY imports
-_BUNDLED_SOLVERS = {"osqp": "osqp", "clarabel": "clarabel"}
-
-
-def _bundled_solver_present(solver: str) -> bool:
-    """Whether ``solver`` is a core-dependency solver whose module is installed.
-
-    Checked without importing CVXPY (which takes seconds), so that building a
-    scenario, and ``sqp-tan --help``, stay fast.
-    """
-    import importlib.util
-
-    module = _BUNDLED_SOLVERS.get(solver)
-    return module is not None and importlib.util.find_spec(module) is not None
-
-
-def _check_solver(solver: str, fisher_model: str) -> None:
-    """Refuse, at construction, a solver the SCP would refuse at every step.
-
-    Without this check a typo in ``solver`` (or ``inv-pos`` with OSQP) would make
-    every planner call raise inside a campaign, and every run would silently fly
-    on fallbacks.
-    """
-    if solver not in RAW_SOLVERS and not _bundled_solver_present(solver):
-        import cvxpy as cp
-
-        installed = [n.lower() for n in cp.installed_solvers()]
-        if solver not in installed:
-            raise UnknownNameError(
-                f"solver {short(solver)} is not installed; installed CVXPY solvers: "
-                f"{', '.join(installed)} (or {', '.join(RAW_SOLVERS)})")
-    if fisher_model == "inv-pos" and solver in _QP_ONLY:
-        raise ParameterError(
-            f"fisher_model 'inv-pos' is an SOCP and solver {solver!r} solves QPs only: "
-            "use solver='clarabel' or another fisher_model")
-
-
-def _bool(name: str, value) -> bool:
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    raise ParameterError(f"{name} must be true or false; got {short(value)}")
-
-
 def _toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -656,7 +490,6 @@ def _toml_value(v) -> str:
     raise ParameterError(f"cannot write {type(v).__name__} to TOML")
 
 
-_FIELDS = {f.name for f in dataclasses.fields(Scenario)}
 _FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy", "start_lonlat", "target_lonlat")
 
 
@@ -697,11 +530,17 @@ def load_scenario(path=None, **overrides) -> Scenario:
         TOML file with the keys of :class:`Scenario` (docs/contracts.md). ``None``
         starts from :meth:`Scenario.default`.
     **overrides
-        Field values that win over the file (``None`` values are ignored, so a
+        Key values that win over the file (``None`` values are ignored, so a
         command line can pass its unset options through).
 
     Notes
     -----
+    The keys a run adds to its scenario (:data:`RECORDED_KEYS`:
+    ``terrain_source``, ``scenario_hash``, ``terrain_georef``) are accepted and
+    ignored, in a file as in the overrides, so the ``scenario`` of a
+    ``summary.json`` or of a run file reads back as it is:
+    ``load_scenario(**summary["scenario"])`` gives the scenario that was flown.
+
     A relative terrain file named in the TOML (``terrain = "maps/hills.npz"``)
     is found relative to the TOML file's folder, not to the current directory,
     so a scenario and its map can be moved together. A ``terrain`` override is
@@ -731,14 +570,16 @@ def load_scenario(path=None, **overrides) -> Scenario:
             raise ParameterError(f"scenario file {str(p)!r} cannot be read: {exc}") from exc
         _resolve_relative_paths(data, p.parent)
     data.update({k: v for k, v in overrides.items() if v is not None})
-    unknown = sorted(set(data) - _FIELDS)
+    for key in RECORDED_KEYS:  # what a run recorded, not a parameter
+        data.pop(key, None)
+    unknown = sorted(set(data) - set(KEYS))
     if unknown:
         names = ", ".join(short(k, 40) if not isinstance(k, str) or len(k) > 40 else k
                           for k in unknown[:10])
         more = f" (and {len(unknown) - 10} more)" if len(unknown) > 10 else ""
         raise ParameterError(
             f"unknown scenario key(s) {names}{more}; "
-            f"valid keys: {', '.join(sorted(_FIELDS))}")
+            f"valid keys: {', '.join(sorted(KEYS))}")
     sc = Scenario(**data)
     from .terrain import terrain_names
 

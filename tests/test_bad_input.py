@@ -99,7 +99,7 @@ def pf():
 
 
 def ocp(**kw):
-    args = dict(sc=SC, particles=PARTS, weights=W, noise=NOISE, P_l=P_L)
+    args = dict(costs=SC, particles=PARTS, weights=W, noise=NOISE, P_l=P_L)
     args.update(kw)
     return ParticleOCP(**args)
 
@@ -155,7 +155,7 @@ CASES = [
     ("fisher_cost", lambda d: Scenario(fisher_cost="trace2"), UnknownNameError,
      r"fisher_cost must be one of inv_trace, logdet, trace; got 'trace2'"),
     ("fisher_model", lambda d: Scenario(fisher_model="newton"), UnknownNameError,
-     r"fisher_model must be one of .*hessian.*; got 'newton'"),
+     r"unknown fisher_model 'newton'; valid: .*hessian"),
     ("dynamics", lambda d: Scenario(dynamics="quadrotor"), UnknownNameError,
      r"dynamics must be one of double-integrator, drag; got 'quadrotor'"),
     ("solver", lambda d: Scenario(solver="gurobi"), UnknownNameError,
@@ -505,8 +505,9 @@ ROUND2 = [
     ("raise_on_failure='yes'", lambda d: solve(raise_on_failure="yes"), ParameterError,
      r"raise_on_failure must be True or False; got 'yes'"),
     # --- ParticleOCP
-    *[(f"OCP sc={v!r}", lambda d, v=v: ocp(sc=v), ParameterError,
-       rf"ParticleOCP needs a Scenario as its first argument; got {type(v).__name__}")
+    *[(f"OCP costs={v!r}", lambda d, v=v: ocp(costs=v), ParameterError,
+       rf"ParticleOCP needs a Costs \(or a Scenario\) as its first argument; got "
+       rf"{type(v).__name__}")
       for v in (None, "default", {})],
     *[(f"OCP particles x {f:g}", lambda d, f=f: ocp(particles=PARTS * f),
        ParameterError, r"particles must have \|position\| <= 1e\+08 m")

@@ -77,7 +77,7 @@ def campaign(tmp_path_factory):
 def test_every_scenario_key_has_a_row():
     keys = section("Keys", section("Scenario files (TOML)"))
     documented = {c for c in first_cells(keys) if c.startswith("`")}
-    fields = [f.name for f in dataclasses.fields(Scenario)]
+    fields = list(Scenario.keys())
     missing = [f for f in fields if f"`{f}`" not in documented]
     assert not missing, f"Scenario fields without a row in docs/contracts.md: {missing}"
     extra = sorted(c.strip("`") for c in documented if c.strip("`") not in fields)
@@ -100,7 +100,7 @@ def _long_options(p: argparse.ArgumentParser):
 
 def test_every_run_option_has_a_row_with_its_default_and_choices():
     text = section("`sqp-tan run`")
-    fields = {f.name for f in dataclasses.fields(Scenario)}
+    fields = set(Scenario.keys())
     problems = []
     for opt, action in _long_options(_subparsers()["run"]):
         rows = rows_naming(opt, text)
@@ -176,7 +176,7 @@ def test_every_summary_key_is_documented(campaign):
     top = section("Top level", text)
     missing = [k for k in list(summary) + ["warnings"] if not rows_naming(k, top)]
     scen = section("`scenario`", text)
-    fields = {f.name for f in dataclasses.fields(Scenario)}
+    fields = set(Scenario.keys())
     missing += [f"scenario.{k}" for k in summary["scenario"]
                 if k not in fields and not rows_naming(k, scen)]
     georef = rows_naming("terrain_georef", scen)

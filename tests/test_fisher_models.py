@@ -22,8 +22,8 @@ def test_registry_names_and_errors():
                                     "linear"]
     with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: bfgs, "):
         SCPOptions(fisher_model="newton")
-    with pytest.raises(UnknownNameError, match="fisher_model must be one of bfgs"):
-        Scenario(fisher_model="newton")
+    with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: bfgs, "):
+        Scenario(fisher_model="newton")  # validated once, by the scenario's SCPOptions
     with pytest.raises(ParameterError, match="'inv-pos' is an SOCP"):
         SCPOptions(fisher_model="inv-pos", solver="osqp")
     with pytest.raises(TypeError, match="named FisherModel subclass"):
@@ -39,8 +39,8 @@ def test_a_registered_model_is_usable_by_name_everywhere(make_ocp):
         assert "gn-copy" in FISHER_MODELS and get_fisher_model("gn-copy").name == "gn-copy"
         Scenario(fisher_model="gn-copy")                       # validated by the registry
         ocp = make_ocp(beta=2e-3)
-        a = solve_scp(ocp, fisher_model="gn-copy")
-        b = solve_scp(ocp, fisher_model="gauss-newton")
+        a = solve_scp(ocp, fisher_model="gn-copy", seeded_starts=False)
+        b = solve_scp(ocp, fisher_model="gauss-newton", seeded_starts=False)
         np.testing.assert_array_equal(a.u, b.u)                # the same strategy
         assert a.nit == b.nit
     finally:

@@ -26,6 +26,7 @@ ONE_START = dict(seeded_starts=False)
 #: the CVXPY path with one start, for the tests that patch CVXPY's solve
 CVXPY_PATH = dict(solver="osqp", seeded_starts=False)
 
+
 def _lq_data(ocp):
     """Least-squares form of the beta = 0 cost: |M u + b|^2 (+ constant)."""
     ev = ocp.evaluate(np.zeros(ocp.shape))
