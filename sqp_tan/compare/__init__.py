@@ -7,7 +7,7 @@ otherwise) and is scored by the *true* cost ``ocp.cost(u)`` of its answer:
 
 * ``scp-<solver>-<model>[+seeded]``: :func:`sqp_tan.scp.solve_scp` with OSQP,
   Clarabel (and the raw-OSQP fast path ``osqp-raw`` when
-  :data:`sqp_tan.scp.SOLVERS` has it) for each Fisher model;
+  :data:`sqp_tan.solvers.SOLVERS` has it) for each Fisher model;
 * ``ipopt-<condensed|lifted>-<exact|lbfgs>``: CasADi + IPOPT on the same
   nonlinear problem, built once per problem shape with particles, weights,
   noise, ``J0``, target and costs as parameters (the terrain written
