@@ -42,12 +42,12 @@ _NAMES = {
     "casadi_model": ("CasadiProblem", "CasadiUnavailable", "build_casadi_problem"),
     "cli": ("add_compare_parser", "compare_command", "main"),
     "instances": ("load_instances", "make_instances", "save_instances", "small_instance"),
-    "methods": ("METHODS", "Method", "MethodResult", "default_methods", "method_names",
-                "register_method"),
+    "methods": ("METHODS", "Method", "default_methods", "method_names", "register_method"),
+    "results": ("MethodResult",),
     "runner": ("markdown_table", "pivot_markdown", "read_rows", "run_comparison",
                "summarize_goals", "write_outputs"),
 }
-_MODULES = ("casadi_model", "cli", "instances", "methods", "runner")
+_MODULES = ("casadi_model", "cli", "instances", "methods", "results", "runner")
 
 __all__ = [
     "MethodResult",
