@@ -317,6 +317,28 @@ class GridTerrain(Terrain):
         px, py = xy[..., 0], xy[..., 1]
         return (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
 
+    def bspline_form(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The interpolant as a tensor-product cubic B-spline: knots and coefficients.
+
+        The height is ``sum_{j,i} c[j, i] N_i(x) M_j(y)`` with ``N_i``, ``M_j`` the
+        cubic B-splines of the uniform knot vectors returned (the grid nodes
+        extended by three steps on each side), which is the form a B-spline
+        library evaluates (e.g. ``casadi.bspline``, ``scipy.interpolate.BSpline``).
+
+        Returns
+        -------
+        knots_x : ndarray (nx + 6,)
+        knots_y : ndarray (ny + 6,)
+        coef : ndarray (ny + 2, nx + 2)
+            Read-only; ``coef[j, i]`` multiplies ``N_i(x) M_j(y)``.
+        """
+        hx, hy = self.spacing
+        kx = self.x[0] + hx * np.arange(-3, self._nx + 3)
+        ky = self.y[0] + hy * np.arange(-3, self._ny + 3)
+        coef = self._coef.view()
+        coef.flags.writeable = False
+        return kx, ky, coef
+
     def with_off_map(self, off_map: str) -> GridTerrain:
         """The same terrain with another off-map policy (shares the grid, no refit).
 

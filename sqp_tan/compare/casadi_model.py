@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import ParameterError
-from .methods import MethodResult
+from .results import MethodResult
 
 
 # ----------------------------------------------------------------------------- CasADi
@@ -27,6 +28,7 @@ def _casadi():
 
 
 def _terrain_key(terrain) -> tuple:
+    from ..dem import GridTerrain
     from ..terrain import DefaultTerrain, PlanarTerrain, QuadraticTerrain
 
     if isinstance(terrain, DefaultTerrain):
@@ -36,10 +38,47 @@ def _terrain_key(terrain) -> tuple:
         return ("planar", tuple(terrain.slope), terrain.h0)
     if isinstance(terrain, QuadraticTerrain):
         return ("quadratic", tuple(terrain.A.ravel()), tuple(terrain.b), terrain.h0)
+    if isinstance(terrain, GridTerrain):
+        digest = hashlib.sha256()
+        for a in (terrain.x, terrain.y, terrain.z):
+            digest.update(np.ascontiguousarray(a).tobytes())
+        return ("grid", digest.hexdigest())
     raise CasadiUnavailable(
         f"no symbolic CasADi form for terrain {terrain!r}; the IPOPT methods support "
-        "DefaultTerrain, PlanarTerrain and QuadraticTerrain (a bspline interpolant for "
-        "gridded maps is not implemented)")
+        "DefaultTerrain, PlanarTerrain, QuadraticTerrain and GridTerrain")
+
+
+def grid_interpolant(terrain):
+    """The interpolant of a :class:`~sqp_tan.dem.GridTerrain` as a CasADi function.
+
+    Built with ``casadi.bspline`` from the terrain's own knots and B-spline
+    coefficients (:meth:`~sqp_tan.dem.GridTerrain.bspline_form`), so it is the
+    same function: heights, gradients and Hessians agree with
+    ``terrain.evaluate`` to rounding. ``casadi.interpolant(..., "bspline", ...)``
+    on the grid's nodes (not-a-knot end conditions, as GridTerrain's) gives the
+    same function too, but fits its coefficients in about 25 s on the
+    344 x 403 Jacksboro grid, where this takes 0.1 s (measured on a loaded
+    machine).
+
+    Parameters
+    ----------
+    terrain : GridTerrain
+
+    Returns
+    -------
+    casadi.Function
+        ``(2,) -> height``, callable on SX, MX and numbers (an opaque call node
+        in SX graphs, with CasADi's derivatives of the B-spline). Valid on the
+        map rectangle (outside it the cubics of the edge cells are extrapolated;
+        :func:`casadi_height` clamps first).
+    """
+    ca = _casadi()
+    kx, ky, coef = terrain.bspline_form()
+    xy = ca.MX.sym("xy", 2)
+    # casadi.bspline wants the coefficients with the first axis (x) varying fastest;
+    # coef[j, i] multiplies N_i(x) M_j(y), so its row-major ravel is that order
+    h = ca.bspline(xy, ca.DM(np.ravel(coef, order="C")), [list(kx), list(ky)], [3, 3], 1, {})
+    return ca.Function("grid_terrain", [xy], [h], {"never_inline": True})
 
 
 def casadi_height(terrain, x, y):
@@ -47,7 +86,13 @@ def casadi_height(terrain, x, y):
 
     Written from the formulas of the terrain classes (``DefaultTerrain._evaluate``:
     background ``A sin(kx x) cos(ky y)`` plus five plane waves times the
-    super-Gaussian envelope), so that its derivatives are CasADi's own.
+    super-Gaussian envelope), so that its derivatives are CasADi's own. A
+    :class:`~sqp_tan.dem.GridTerrain` is its :func:`grid_interpolant` at the
+    point clamped to the map rectangle: the terrain's ``off_map="clamp"`` policy
+    (the height of the nearest map point, zero derivatives along a clamped
+    axis). Under ``"raise"`` or ``"nan"`` the model clamps too: IPOPT's
+    iterates may stray off the map where :class:`~sqp_tan.problem.ParticleOCP`
+    would stop, and its answer is scored by the particle problem anyway.
     """
     ca = _casadi()
     kind = _terrain_key(terrain)[0]
@@ -57,6 +102,11 @@ def casadi_height(terrain, x, y):
         A, b = terrain.A, terrain.b
         return (terrain.h0 + b[0] * x + b[1] * y
                 + 0.5 * (A[0, 0] * x * x + 2 * A[0, 1] * x * y + A[1, 1] * y * y))
+    if kind == "grid":
+        x0, x1, y0, y1 = terrain.extent
+        xc = ca.fmin(ca.fmax(x, x0), x1)
+        yc = ca.fmin(ca.fmax(y, y0), y1)
+        return grid_interpolant(terrain)(ca.vertcat(xc, yc))
     kx, ky = terrain._BG_K
     h = terrain.h0 + terrain._BG_A * ca.sin(kx * x) * ca.cos(ky * y)
     S = 0

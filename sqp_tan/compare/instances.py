@@ -13,21 +13,23 @@ from ..errors import ParameterError
 
 # ----------------------------------------------------------------------------- instances
 def small_instance(beta: float = 1e-3, seed: int = 0, *, n: int = 5, ns: int = 10,
-                   n_particles: int = 1000):
+                   n_particles: int = 1000, terrain: str = "default"):
     """A small instance (``T = 5``, ``Ns = 10``) over the hills of the default map.
 
     The drone starts at ``(2500, 2500)`` flying east at 50 m/s towards
     ``(5000, 2500)`` (the rough region of :class:`~sqp_tan.terrain.DefaultTerrain`);
     a particle filter of ``n_particles`` is initialised from the prior and updated
     on ``Z_0``; the instance is ``P_CF^0`` with its ``ns`` most likely particles.
+    ``terrain`` names another map or a terrain file (e.g. ``"jacksboro"``, a
+    gridded DEM), whose extent must contain that flight.
     """
     from ..scenario import Scenario
 
-    sc = Scenario.default(T=n, Ns=ns, N=n_particles, beta=beta, seed=seed,
+    sc = Scenario.default(T=n, Ns=ns, N=n_particles, beta=beta, seed=seed, terrain=terrain,
                           start=(2500.0, 2500.0), target_xy=(2500.0 + 50.0 * 10.0 * n,
                                                              2500.0))
     ocp = _filter_instances(sc, [0], seed)[0]
-    ocp.name = f"small-b{beta:g}"
+    ocp.name = f"small-b{beta:g}" + ("" if terrain == "default" else f"-{terrain}")
     return ocp
 
 
