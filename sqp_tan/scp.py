@@ -131,6 +131,11 @@ class SCPOptions:
         Consecutive solver failures (each shrinking the radius) before giving up.
     raise_on_failure : bool
         Raise :class:`~sqp_tan.errors.SolverFailure` instead of returning a failed result.
+    polish : {None, "ipopt"}
+        ``"ipopt"``: finish from the SCP answer with IPOPT (exact Hessian) on the same
+        problem (:mod:`sqp_tan.compare`; needs the ``[compare]`` extra, i.e. CasADi)
+        and keep whichever of the two answers has the lower true cost
+        (:attr:`SCPResult.polish` says which). Default ``None``: no polish.
     """
 
     solver: str = "osqp"
@@ -145,6 +150,7 @@ class SCPOptions:
     solver_options: dict = field(default_factory=dict)
     max_solver_retries: int = 4
     raise_on_failure: bool = False
+    polish: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "solver", str(self.solver).lower())
@@ -182,6 +188,7 @@ class SCPOptions:
                 raise ParameterError(
                     f"{name} must be True or False; got {short(getattr(self, name))}")
         _check_solver_options(self.solver, self.solver_options)
+        _check_polish(self.polish)
 
 
 #: CVXPY's own keywords of ``Problem.solve`` that may be passed in ``solver_options``
@@ -232,6 +239,44 @@ def _check_solver_options(solver: str, options) -> None:
         raise ParameterError(
             f"unknown solver_options for solver {solver!r}: {', '.join(unknown[:10])}; "
             f"valid names: {', '.join(sorted(valid))}")
+
+
+#: accepted values of ``SCPOptions.polish`` (besides ``None``)
+POLISH_METHODS = ("ipopt",)
+
+
+def _check_polish(polish) -> None:
+    if polish is None:
+        return
+    if polish not in POLISH_METHODS:
+        raise ParameterError(
+            f"polish must be None or one of {', '.join(map(repr, POLISH_METHODS))}; "
+            f"got {short(polish)}")
+    import importlib.util
+
+    if importlib.util.find_spec("casadi") is None:
+        from .compare.casadi_model import CasadiUnavailable
+
+        raise CasadiUnavailable(
+            "polish='ipopt' needs CasADi: install the compare extra "
+            "(`pip install sqp_tan[compare]`, or `pip install casadi`)")
+
+
+def _polish(ocp, u, f, opts) -> tuple[np.ndarray, float, dict]:
+    """Finish ``(u, f)`` with ``opts.polish``; returns the better answer and a record."""
+    from .compare.casadi_model import build_casadi_problem
+
+    t0 = time.perf_counter()
+    prob = build_casadi_problem(ocp, "condensed", "exact")
+    ans = prob.solve(ocp, u)
+    kept = "ipopt" if ans.cost < f else "scp"
+    record = dict(method=opts.polish, kept=kept, scp_cost=float(f),
+                  ipopt_cost=float(ans.cost), ipopt_success=bool(ans.success),
+                  ipopt_status=ans.message, ipopt_nit=int(ans.nit),
+                  time_s=time.perf_counter() - t0)
+    if kept == "ipopt":
+        return np.asarray(ans.u, float), float(ans.cost), record
+    return u, f, record
 
 
 @dataclass(frozen=True)
@@ -290,6 +335,12 @@ class SCPResult:
     solver_statuses : dict
         Count of every subproblem status over all starts (``"optimal"``,
         ``"optimal_inaccurate"``, ``"solver_error"``, ...).
+    polish : dict or None
+        With ``polish="ipopt"``: ``kept`` (``"ipopt"`` or ``"scp"``, the answer with
+        the lower true cost, which is ``u``), ``scp_cost``, ``ipopt_cost``,
+        ``ipopt_success``, ``ipopt_status``, ``ipopt_nit`` and ``time_s`` (the IPOPT
+        build and solve, also in ``timings["polish_s"]``). ``status``, ``success``,
+        ``nit`` and ``history`` describe the SCP. ``None`` without a polish.
     """
 
     u: np.ndarray
@@ -304,6 +355,7 @@ class SCPResult:
     timings: dict
     initial_cost: float
     solver_statuses: dict = field(default_factory=dict)
+    polish: dict | None = None
 
     @property
     def x(self) -> np.ndarray:
@@ -460,7 +512,7 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
     **options
         Fields of :class:`SCPOptions` (``solver``, ``fisher_model``, ``max_iter``,
         ``tol_grad``, ``tol_pred``, ``tol_step``, ``seeded_starts``, ``starts``, ``trust_region``,
-        ``solver_options``, ``max_solver_retries``, ``raise_on_failure``). Unknown
+        ``solver_options``, ``max_solver_retries``, ``raise_on_failure``, ``polish``). Unknown
         names raise ``TypeError``.
 
     Returns
@@ -508,7 +560,13 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
                             "trust_region radius0")
     if not np.all(np.isfinite(u)):  # pragma: no cover - defensive, never expected
         u, f, status, reason = ocp.clip(u0), initial_cost, "solver_failed", "non-finite iterate"
+    polish = None
+    if opts.polish is not None:
+        u, f, polish = _polish(ocp, u, f, opts)
+        tot["polish_s"] = polish["time_s"]
+        tot["total_s"] = time.perf_counter() - t0
     return SCPResult(u=u, cost=float(f), success=status == "converged", status=status,
                      message=reason, nit=len(hist), history=hist, start=best_name,
                      start_costs={k: float(v[1]) for k, v in results.items()}, timings=tot,
-                     initial_cost=float(initial_cost), solver_statuses=statuses)
+                     initial_cost=float(initial_cost), solver_statuses=statuses,
+                     polish=polish)

@@ -111,3 +111,108 @@ class TestCasadi:
         goals = summarize_goals(rows)
         assert goals[0]["ipopt_method"] == "ipopt-condensed-exact"
         assert by["ipopt-condensed-exact"]["build_s"] > 0
+
+
+# ----------------------------------------------------------------------------- gridded maps
+def _cropped_jacksboro(tmp_path, ny=70, nx=85):
+    """A real DEM small enough for a quick CasADi build: the Jacksboro map's
+    south-west corner (about 6 km x 5 km at 74 m spacing), as a ``.npz``."""
+    from sqp_tan.terrain_io import load_terrain, save_terrain_npz
+
+    full = load_terrain("jacksboro")
+    path = tmp_path / "jacksboro_sw.npz"
+    save_terrain_npz(path, full.x[:nx], full.y[:ny], full.z[:ny, :nx])
+    return path
+
+
+@pytest.mark.casadi
+class TestCasadiGrid:
+    @pytest.fixture(autouse=True)
+    def _casadi(self):
+        pytest.importorskip("casadi")
+
+    @pytest.fixture(scope="class")
+    def dem_ocp(self, tmp_path_factory):
+        path = _cropped_jacksboro(tmp_path_factory.mktemp("dem"))
+        return small_instance(beta=1e-2, seed=3, terrain=str(path))
+
+    def test_grid_interpolant_is_the_terrain(self):
+        import casadi as ca
+
+        from sqp_tan.compare.casadi_model import casadi_height, grid_interpolant
+        from sqp_tan.dem import GridTerrain
+
+        rng = np.random.default_rng(7)
+        x, y = np.linspace(0.0, 1500.0, 16), np.linspace(-400.0, 600.0, 11)
+        ter = GridTerrain(x, y, 100.0 + 30.0 * rng.standard_normal((y.size, x.size)))
+        pts = np.column_stack([rng.uniform(x[0], x[-1], 300), rng.uniform(y[0], y[-1], 300)])
+        xy = ca.SX.sym("xy", 2)
+        for fun in (grid_interpolant(ter),
+                    # CasADi's own fit of the nodes: the same not-a-knot spline
+                    ca.interpolant("fit", "bspline", [x, y], ter.z.ravel(order="C"))):
+            hs = fun(xy)
+            f = ca.Function("f", [xy], [hs, ca.gradient(hs, xy), ca.hessian(hs, xy)[0]])
+            h, g, H = (np.asarray(v) for v in f.map(pts.shape[0])(pts.T))
+            h0, g0, H0 = ter.evaluate(pts, order=2)
+            np.testing.assert_allclose(h.ravel(), h0, rtol=1e-10)
+            np.testing.assert_allclose(g.T, g0, rtol=0, atol=1e-10 * np.abs(g0).max())
+            np.testing.assert_allclose(H.T.reshape(-1, 2, 2), H0, rtol=0,
+                                       atol=1e-10 * np.abs(H0).max())
+        # off the map the model clamps, as GridTerrain's default policy does
+        off = np.array([[-300.0, 100.0], [800.0, 900.0], [2000.0, -1000.0]])
+        clamp = ca.Function("c", [xy], [casadi_height(ter, xy[0], xy[1])])
+        np.testing.assert_allclose(np.asarray(clamp.map(3)(off.T)).ravel(),
+                                   ter.evaluate(off, order=0)[0], rtol=1e-12)
+
+    def test_dem_instance_ipopt_agrees_with_scp(self, dem_ocp):
+        from sqp_tan.dem import GridTerrain
+
+        assert isinstance(dem_ocp.measurement.terrain, GridTerrain)
+        prob = compare.build_casadi_problem(dem_ocp, "condensed", "exact")
+        u = np.random.default_rng(0).uniform(-dem_ocp.u_max, dem_ocp.u_max, dem_ocp.shape)
+        np.testing.assert_allclose(prob.cost(dem_ocp, u), dem_ocp.cost(u), rtol=1e-10)
+        rows = run_comparison([dem_ocp], methods=["scp-osqp-hessian", "ipopt-condensed-exact"],
+                              repeats=1, progress=False)
+        by = {r["method"]: r for r in rows}
+        assert all(r["success"] for r in rows), rows
+        np.testing.assert_allclose(by["scp-osqp-hessian"]["cost"],
+                                   by["ipopt-condensed-exact"]["cost"], rtol=1e-6)
+
+    def test_polish_keeps_the_better_answer(self, dem_ocp):
+        from sqp_tan.scp import solve_scp
+
+        plain = solve_scp(dem_ocp)
+        assert plain.polish is None
+        # a stopped-early SCP leaves room for IPOPT, which must then win
+        short = solve_scp(dem_ocp, max_iter=1, polish="ipopt")
+        p = short.polish
+        assert p["kept"] == "ipopt" and p["ipopt_success"]
+        assert p["ipopt_cost"] < p["scp_cost"] and short.cost == p["ipopt_cost"]
+        np.testing.assert_allclose(short.cost, plain.cost, rtol=1e-6)
+        assert short.timings["polish_s"] > 0 and short.nit == 1
+        # from a converged SCP the kept answer is the lower of the two, exactly
+        full = solve_scp(dem_ocp, polish="ipopt")
+        q = full.polish
+        assert full.cost == min(q["scp_cost"], q["ipopt_cost"])
+        assert q["scp_cost"] == plain.cost
+
+
+def test_polish_option_is_validated():
+    from sqp_tan.errors import ParameterError
+    from sqp_tan.scp import SCPOptions
+
+    with pytest.raises(ParameterError, match="polish must be None or one of 'ipopt'"):
+        SCPOptions(polish="snopt")
+    assert SCPOptions().polish is None
+
+
+def test_polish_without_casadi_names_the_extra(monkeypatch):
+    import importlib.util
+
+    from sqp_tan.scp import SCPOptions
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "casadi" else real(name, *a))
+    with pytest.raises(ImportError, match=r"compare extra.*pip install sqp_tan\[compare\]"):
+        SCPOptions(polish="ipopt")
