@@ -34,6 +34,7 @@ over the horizon with ``Phi(J) = (Q + F J^{-1} F^T)^{-1}``::
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,7 +76,8 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
     X : array (n+1, Ns, 6)
         Trajectories, ``X[0] = particles``.
     S : array or None
-        ``(n+1, 6, 3n)`` for linear dynamics (the same for every particle), else
+        ``(n+1, 6, 3n)`` for linear dynamics (the same for every particle and every
+        ``u``: a shared, read-only array), else
         ``(n+1, Ns, 6, 3n)``.
     """
     n, ns = noise.shape[0], noise.shape[1]
@@ -95,10 +97,7 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
         return X, None
     p = n * nu
     if linear:
-        S = np.zeros((n + 1, 6, p))
-        for k in range(n):
-            S[k + 1] = F @ S[k]
-            S[k + 1][:, k * nu:(k + 1) * nu] += B
+        S = _linear_sensitivities(F, B, n)
     else:
         S = np.zeros((n + 1, ns, 6, p))
         for k in range(n):
@@ -107,6 +106,35 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
             S[k + 1] = A @ S[k]
             S[k + 1][:, :, k * nu:(k + 1) * nu] += Bk
     return X, S
+
+
+def _linear_sensitivities(F, B, n: int) -> np.ndarray:
+    """``S[k] = dx[k] / du`` of linear dynamics (the same for every particle and every
+    ``u``); the last few are kept, read-only, since a solve asks for the same one
+    at every evaluation."""
+    F = np.asarray(F, dtype=np.float64)
+    B = np.asarray(B, dtype=np.float64)
+    key = (F.tobytes(), B.tobytes(), F.shape, B.shape, n)
+    with _SENS_LOCK:
+        S = _SENS_CACHE.get(key)
+    if S is not None:
+        return S
+    nu = B.shape[1]
+    S = np.zeros((n + 1, F.shape[0], n * nu))
+    for k in range(n):
+        S[k + 1] = F @ S[k]
+        S[k + 1][:, k * nu:(k + 1) * nu] += B
+    S.flags.writeable = False
+    with _SENS_LOCK:
+        _SENS_CACHE[key] = S
+        while len(_SENS_CACHE) > _SENS_CACHE_SIZE:
+            _SENS_CACHE.pop(next(iter(_SENS_CACHE)))
+    return S
+
+
+_SENS_CACHE: dict = {}
+_SENS_CACHE_SIZE = 8
+_SENS_LOCK = threading.Lock()
 
 
 def measurement_information(measurement, X, weights, order: int = 1):

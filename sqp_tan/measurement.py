@@ -21,6 +21,11 @@ from .terrain import Terrain
 __all__ = ["Altimeter"]
 
 
+#: predict remembers its last call from this many numbers of states on (filter clouds;
+#: a comparison costs far less than the terrain there, while small calls are not worth it)
+_MEMO_MIN_SIZE = 6 * 512
+
+
 class Altimeter:
     """Radar-altimeter model over a known terrain.
 
@@ -37,6 +42,14 @@ class Altimeter:
             raise TypeError(f"terrain must be a sqp_tan Terrain; got {type(terrain).__name__}")
         self.terrain = terrain
         self.R = positive("R", R)
+        # the last (terrain, states, prediction) of predict: a filter step predicts at
+        # the same particles twice (the outlier gate, then the likelihood)
+        self._last = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_last"] = None
+        return state
 
     @staticmethod
     def _check(x) -> np.ndarray:
@@ -48,7 +61,14 @@ class Altimeter:
     def predict(self, x) -> np.ndarray:
         """Noise-free measurement ``x3 - h_map(x1, x2)``, shape ``(...)``."""
         x = self._check(x)
-        return x[..., 2] - self.terrain.height(x[..., :2])
+        last = self._last
+        if (last is not None and last[0] is self.terrain and last[1].shape == x.shape
+                and np.array_equal(last[1], x)):
+            return last[2].copy()
+        z = x[..., 2] - self.terrain.height(x[..., :2])
+        if x.size >= _MEMO_MIN_SIZE:
+            self._last = (self.terrain, x.copy(), z.copy())
+        return z
 
     def jacobian(self, x) -> np.ndarray:
         """``H = dz/dx = (-dh/dx1, -dh/dx2, 1, 0, 0, 0)``, shape ``(..., 6)``."""

@@ -311,8 +311,8 @@ class ParticleOCP:
             X, S = propagate_particles(self.dynamics, self.particles, self.noise, u,
                                        sensitivities=derivatives)
         else:
-            X = info.X
-            S = None
+            # the Fisher recursion propagated the same particles under the same noise
+            X, S = info.X, info.S
         fc = self.fisher_cost
         w6 = self.fisher_weights
         if info is not None:
