@@ -369,8 +369,20 @@ def _option_defaults() -> dict[str, str]:
     from .filter import FilterOptions
     from .scp_options import SCPOptions
 
-    return {"scp_defaults": repr(SCPOptions(**_SCENARIO_SET_SCP)),
+    return {"scp_defaults": _repr_without(SCPOptions(**_SCENARIO_SET_SCP), _ADDED_NOOP),
             "filter_defaults": repr(FilterOptions())}
+
+
+#: option fields added after the hash was defined, with the value at which they change
+#: nothing: left out of the hashed text at that value, so that old runs still resume
+_ADDED_NOOP = {"polish": None}
+
+
+def _repr_without(options, noop: dict) -> str:
+    """The dataclass ``repr`` of ``options`` without the fields at their no-op value."""
+    parts = [f"{f.name}={getattr(options, f.name)!r}" for f in dataclasses.fields(options)
+             if f.repr and not (f.name in noop and getattr(options, f.name) == noop[f.name])]
+    return f"{type(options).__name__}({', '.join(parts)})"
 
 
 def scenario_hash(sc, options: ClosedLoopOptions | None = None) -> str:

@@ -82,6 +82,24 @@ __all__ = [
 _OK = ("optimal",)
 _INACCURATE = ("optimal_inaccurate",)
 
+
+def _polish(ocp, u, f, opts) -> tuple[np.ndarray, float, dict]:
+    """Finish ``(u, f)`` with ``opts.polish``; returns the better answer and a record."""
+    from .compare.casadi_model import build_casadi_problem
+
+    t0 = time.perf_counter()
+    prob = build_casadi_problem(ocp, "condensed", "exact")
+    ans = prob.solve(ocp, u)
+    kept = "ipopt" if ans.cost < f else "scp"
+    record = dict(method=opts.polish, kept=kept, scp_cost=float(f),
+                  ipopt_cost=float(ans.cost), ipopt_success=bool(ans.success),
+                  ipopt_status=ans.message, ipopt_nit=int(ans.nit),
+                  time_s=time.perf_counter() - t0)
+    if kept == "ipopt":
+        return np.asarray(ans.u, float), float(ans.cost), record
+    return u, f, record
+
+
 @dataclass(frozen=True)
 class IterationRecord:
     """One SCP iteration: the model step and the ratio test.
@@ -138,6 +156,12 @@ class SCPResult:
     solver_statuses : dict
         Count of every subproblem status over all starts (``"optimal"``,
         ``"optimal_inaccurate"``, ``"solver_error"``, ...).
+    polish : dict or None
+        With ``polish="ipopt"``: ``kept`` (``"ipopt"`` or ``"scp"``, the answer with
+        the lower true cost, which is ``u``), ``scp_cost``, ``ipopt_cost``,
+        ``ipopt_success``, ``ipopt_status``, ``ipopt_nit`` and ``time_s`` (the IPOPT
+        build and solve, also in ``timings["polish_s"]``). ``status``, ``success``,
+        ``nit`` and ``history`` describe the SCP. ``None`` without a polish.
     """
 
     u: np.ndarray
@@ -152,6 +176,7 @@ class SCPResult:
     timings: dict
     initial_cost: float
     solver_statuses: dict = field(default_factory=dict)
+    polish: dict | None = None
 
     @property
     def x(self) -> np.ndarray:
@@ -308,7 +333,7 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
     **options
         Fields of :class:`SCPOptions` (``solver``, ``fisher_model``, ``max_iter``,
         ``tol_grad``, ``tol_pred``, ``tol_step``, ``seeded_starts``, ``starts``, ``trust_region``,
-        ``solver_options``, ``max_solver_retries``, ``raise_on_failure``). Unknown
+        ``solver_options``, ``max_solver_retries``, ``raise_on_failure``, ``polish``). Unknown
         names raise ``TypeError``.
 
     Returns
@@ -356,7 +381,13 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
                             "trust_region radius0")
     if not np.all(np.isfinite(u)):  # pragma: no cover - defensive, never expected
         u, f, status, reason = ocp.clip(u0), initial_cost, "solver_failed", "non-finite iterate"
+    polish = None
+    if opts.polish is not None:
+        u, f, polish = _polish(ocp, u, f, opts)
+        tot["polish_s"] = polish["time_s"]
+        tot["total_s"] = time.perf_counter() - t0
     return SCPResult(u=u, cost=float(f), success=status == "converged", status=status,
                      message=reason, nit=len(hist), history=hist, start=best_name,
                      start_costs={k: float(v[1]) for k, v in results.items()}, timings=tot,
-                     initial_cost=float(initial_cost), solver_statuses=statuses)
+                     initial_cost=float(initial_cost), solver_statuses=statuses,
+                     polish=polish)

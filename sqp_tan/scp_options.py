@@ -71,6 +71,11 @@ class SCPOptions:
         Consecutive solver failures (each shrinking the radius) before giving up.
     raise_on_failure : bool
         Raise :class:`~sqp_tan.errors.SolverFailure` instead of returning a failed result.
+    polish : {None, "ipopt"}
+        ``"ipopt"``: finish from the SCP answer with IPOPT (exact Hessian) on the same
+        problem (:mod:`sqp_tan.compare`; needs the ``[compare]`` extra, i.e. CasADi)
+        and keep whichever of the two answers has the lower true cost
+        (:attr:`~sqp_tan.scp.SCPResult.polish` says which). Default ``None``: no polish.
     """
 
     solver: str = "osqp-raw"
@@ -85,6 +90,7 @@ class SCPOptions:
     solver_options: dict = field(default_factory=dict)
     max_solver_retries: int = 4
     raise_on_failure: bool = False
+    polish: str | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -119,6 +125,7 @@ class SCPOptions:
                     f"{name} must be True or False; got {short(getattr(self, name))}")
             s(self, name, bool(getattr(self, name)))
         _check_solver_options(self.solver, self.solver_options)
+        _check_polish(self.polish)
 
 
 @functools.cache
@@ -168,3 +175,24 @@ def _check_solver_options(solver: str, options) -> None:
         raise ParameterError(
             f"unknown solver_options for solver {solver!r}: {', '.join(unknown[:10])}; "
             f"valid names: {', '.join(sorted(valid))}")
+
+
+#: accepted values of ``SCPOptions.polish`` (besides ``None``)
+POLISH_METHODS = ("ipopt",)
+
+
+def _check_polish(polish) -> None:
+    if polish is None:
+        return
+    if polish not in POLISH_METHODS:
+        raise ParameterError(
+            f"polish must be None or one of {', '.join(map(repr, POLISH_METHODS))}; "
+            f"got {short(polish)}")
+    import importlib.util
+
+    if importlib.util.find_spec("casadi") is None:
+        from .compare.casadi_model import CasadiUnavailable
+
+        raise CasadiUnavailable(
+            "polish='ipopt' needs CasADi: install the compare extra "
+            "(`pip install sqp_tan[compare]`, or `pip install casadi`)")

@@ -200,7 +200,7 @@ def test_planar_map_pcrb_matches_the_kalman_covariance(tmp_path):
 def test_bad_campaign_arguments(tmp_path):
     from sqp_tan.errors import ParameterError, UnknownNameError
 
-    with pytest.raises(UnknownNameError, match="valid policies"):
+    with pytest.raises(UnknownNameError, match="unknown policy .*; valid: fisher, straight"):
         run_campaign(tiny(), policies=("zigzag",), out=tmp_path)
     with pytest.raises(ParameterError, match="jobs"):
         run_campaign(tiny(), out=tmp_path, jobs=0)
