@@ -1,17 +1,25 @@
 """Benchmark: the Fisher term with its Jacobian, and SCP on P_CF^0 at paper size.
 
-Run:  python benchmarks/bench_scp.py [--repeats 5] [--beta 1e-3 1e-2]
+Run:  python benchmarks/bench_scp.py [--repeats 5] [--beta 1e-3 1e-2] [--map default hills]
 
 Instance: the default scenario at paper size (N = 10^4 particles drawn from the
 prior, updated on the first measurement Z_0; the N_s = 100 most likely kept,
 T = 20), so P_CF^0 is the first solve of a closed-loop flight, started from the
-straight nominal. Prints a markdown table; numbers go to docs/performance.md.
+straight nominal. ``--map hills`` flies the same scenario over a second map, a
+seeded random hilly DEM (:func:`hills_map`: 60 Gaussian hills and hollows over the
+whole 18 x 14 km area on a 50 m grid, read as a ``GridTerrain``), which was not
+tuned to anything. Prints a markdown table (one row per instance and model) and,
+for ``--models`` of two or more, a per-model summary: iterations, the relative
+gap to the best cost any model found on the instance, and the time; numbers go to
+docs/performance.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import tempfile
 import time
 import warnings
 
@@ -20,6 +28,38 @@ import numpy as np
 from sqp_tan import Altimeter, ParticleOCP, Scenario
 from sqp_tan.fisher import fisher_information
 from sqp_tan.scp import solve_scp
+from sqp_tan.terrain_io import save_terrain_npz
+
+
+def hills_map(path, seed: int = 7) -> str:
+    """Write the second benchmark map: 60 seeded Gaussian hills and hollows (heights
+    +-60 m, widths 250-900 m) on a 150 m plain, 50 m grid over x in [-4, 14] km,
+    y in [-7, 7] km; returns ``path``."""
+    rng = np.random.default_rng(seed)
+    x = np.arange(-4000.0, 14001.0, 50.0)
+    y = np.arange(-7000.0, 7001.0, 50.0)
+    X, Y = np.meshgrid(x, y)
+    z = np.full(X.shape, 150.0)
+    for _ in range(60):
+        cx, cy = rng.uniform(-3000, 13000), rng.uniform(-6000, 6000)
+        s, a = rng.uniform(250, 900), rng.uniform(-60, 60)
+        z += a * np.exp(-((X - cx) ** 2 + (Y - cy) ** 2) / (2 * s * s))
+    save_terrain_npz(path, x, y, z)
+    return str(path)
+
+
+def scenario_for(map_name: str) -> Scenario:
+    """``Scenario.paper()`` on the default map or on :func:`hills_map` (same start
+    and target)."""
+    sc = Scenario.paper()
+    if map_name == "default":
+        return sc
+    if map_name != "hills":
+        raise SystemExit(f"unknown map {map_name!r}: default or hills")
+    path = os.path.join(tempfile.gettempdir(), "sqp_tan_bench_hills.npz")
+    if not os.path.exists(path):
+        hills_map(path)
+    return sc.replace(terrain=path, start=(0.0, 0.0), target_xy=(10000.0, 0.0))
 
 
 def first_step_instance(sc: Scenario, seed: int = 0) -> ParticleOCP:
@@ -61,6 +101,8 @@ def main(argv=None) -> int:
                     help="Fisher models (default: linear, gauss-newton, hessian; "
                          "hessian and inv-pos for clarabel)")
     ap.add_argument("--no-fisher", action="store_true", help="skip the Fisher timing")
+    ap.add_argument("--map", nargs="+", default=["default"], choices=["default", "hills"])
+    ap.add_argument("--max-iter", type=int, default=60)
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     print(f"machine: {platform.machine()}, {platform.python_version()}, "
@@ -75,27 +117,57 @@ def main(argv=None) -> int:
         print(f"Fisher recursion Ns=100 T=20 {'with' if deriv else 'without'} full Jacobian: "
               f"{t * 1e3:.2f} ms (median of 200)")
     print()
-    print("| beta | seed | solver | model | nit | cost | time s | linearize ms/it | "
+    print("| map | beta | seed | solver | model | nit | cost | time s | linearize ms/it | "
           "cvxpy ms/it | solver ms/it |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for beta in args.beta:
-        for seed in range(args.seeds):
-            ocp = first_step_instance(sc.replace(beta=beta), seed=seed)
-            u0 = ocp.straight_guidance()
-            plan = {"osqp": ["linear", "gauss-newton", "hessian"],
-                    "osqp-raw": ["linear", "gauss-newton", "hessian"],
-                    "clarabel": ["hessian", "inv-pos"]}
-            for solver in args.solvers:
-                models = args.models or plan.get(solver, ["hessian"])
-                for model in models:
-                    solve_scp(ocp, u0, solver=solver, fisher_model=model, max_iter=2)  # compile
-                    t, r = median_time(lambda s=solver, m=model, o=ocp, u0=u0: solve_scp(
-                        o, u0, solver=s, fisher_model=m, max_iter=60), args.repeats)
-                    tm = r.timings
-                    print(f"| {beta:g} | {seed} | {solver} | {model} | {r.nit} | {r.cost:.3f} | "
-                          f"{t:.3f} | {tm['linearize_s'] / r.nit * 1e3:.2f} | "
-                          f"{tm['cvxpy_s'] / r.nit * 1e3:.2f} | "
-                          f"{tm['solver_s'] / r.nit * 1e3:.2f} |", flush=True)
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for map_name in args.map:
+        msc = scenario_for(map_name)
+        for beta in args.beta:
+            for seed in range(args.seeds):
+                ocp = first_step_instance(msc.replace(beta=beta), seed=seed)
+                u0 = ocp.straight_guidance()
+                plan = {"osqp": ["linear", "gauss-newton", "hessian"],
+                        "osqp-raw": ["linear", "gauss-newton", "hessian"],
+                        "clarabel": ["hessian", "inv-pos"]}
+                for solver in args.solvers:
+                    for model in args.models or plan.get(solver, ["hessian"]):
+                        solve_scp(ocp, u0, solver=solver, fisher_model=model, max_iter=2)
+                        t, r = median_time(lambda s=solver, m=model, o=ocp, u0=u0: solve_scp(
+                            o, u0, solver=s, fisher_model=m, max_iter=args.max_iter),
+                            args.repeats)
+                        tm = r.timings
+                        rows.append((map_name, beta, seed, solver, model, r.nit, r.cost, t,
+                                     r.success))
+                        print(f"| {map_name} | {beta:g} | {seed} | {solver} | {model} | "
+                              f"{r.nit} | {r.cost:.3f} | {t:.3f} | "
+                              f"{tm['linearize_s'] / r.nit * 1e3:.2f} | "
+                              f"{tm['cvxpy_s'] / r.nit * 1e3:.2f} | "
+                              f"{tm['solver_s'] / r.nit * 1e3:.2f} |", flush=True)
+    if len({r[3:5] for r in rows}) > 1:
+        print_summary(rows)
+    return 0
+
+
+def print_summary(rows) -> None:
+    """Per map, beta and (solver, model): iterations, the largest relative gap to the
+    best cost found on each instance, unconverged solves and the total time."""
+    best = {}
+    for m, b, s, *_, f, _, _ in rows:
+        best[m, b, s] = min(best.get((m, b, s), np.inf), f)
+    print()
+    print("| map | beta | solver | model | nit per seed | median nit | max gap to best | "
+          "unconverged | total time s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for key in dict.fromkeys((r[0], r[1], r[3], r[4]) for r in rows):
+        rr = [r for r in rows if (r[0], r[1], r[3], r[4]) == key]
+        gap = max((r[6] - best[r[0], r[1], r[2]]) / abs(best[r[0], r[1], r[2]]) for r in rr)
+        nit = [r[5] for r in rr]
+        print(f"| {key[0]} | {key[1]:g} | {key[2]} | {key[3]} | {', '.join(map(str, nit))} | "
+              f"{np.median(nit):g} | {gap:.1e} | {sum(not r[8] for r in rr)} | "
+              f"{sum(r[7] for r in rr):.2f} |")
+
+
     return 0
 
 

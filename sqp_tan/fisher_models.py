@@ -11,6 +11,9 @@ Fisher term ``beta sum_k psi(s_k(u))`` is modelled by a :class:`FisherModel`:
   point), the whole model Hessian projected onto the PSD cone;
 - ``exact``: as ``hessian`` with the exact Fisher Hessian
   (:meth:`~sqp_tan.problem.ParticleOCP.fisher_hessian`) at every accepted point;
+- ``auto``: ``exact`` where the problem has the exact Hessian
+  (:attr:`~sqp_tan.problem.ParticleOCP.supports_exact_hessian`: linear dynamics,
+  the ``trace`` cost, a terrain with third derivatives), else ``hessian``;
 - ``bfgs``: Gauss-Newton start, damped BFGS updates at accepted points;
 - ``inv-pos``: ``beta inv_pos(s_bar + g^T du)`` for ``psi = 1/s`` (an SOCP).
 
@@ -20,7 +23,12 @@ point), ``after_trial`` (learn from a trial point) and ``build`` (the
 :data:`FISHER_MODELS`. Tutorial 5 shows how to add one.
 
 >>> fisher_model_names()
-['bfgs', 'exact', 'gauss-newton', 'hessian', 'inv-pos', 'linear']
+['auto', 'bfgs', 'exact', 'gauss-newton', 'hessian', 'inv-pos', 'linear']
+>>> from sqp_tan import Scenario, ParticleOCP
+>>> sc = Scenario.default(Ns=4, T=3)
+>>> ocp = ParticleOCP(sc, np.tile(sc.m0, (4, 1)), np.full(4, 0.25), np.zeros((3, 4, 6)), sc.P0)
+>>> resolve_fisher_model("auto", ocp).name       # the default map has third derivatives
+'exact'
 >>> get_fisher_model("inv-pos").socp
 True
 """
@@ -38,6 +46,7 @@ __all__ = [
     "FISHER_MODELS",
     "register_fisher_model",
     "get_fisher_model",
+    "resolve_fisher_model",
     "fisher_model_names",
     "psd_factor",
     "sr1_update",
@@ -240,6 +249,28 @@ def get_fisher_model(name: str) -> FisherModel:
     return FISHER_MODELS.get(name)
 
 
+def resolve_fisher_model(name: str, ocp) -> FisherModel:
+    """The model that ``name`` stands for on ``ocp``.
+
+    A model with a ``resolve(ocp)`` method (``auto``) chooses another registered
+    model for the problem; any other registered model stands for itself.
+
+    Parameters
+    ----------
+    name : str
+        A registered model name.
+    ocp : ParticleOCP
+        The problem the model will be used on.
+
+    Returns
+    -------
+    FisherModel
+    """
+    model = get_fisher_model(name)
+    resolve = getattr(model, "resolve", None)
+    return model if resolve is None else resolve(ocp)
+
+
 def fisher_model_names() -> list[str]:
     """Sorted names of the registered Fisher models."""
     return FISHER_MODELS.names()
@@ -303,6 +334,32 @@ class Exact(Hessian):
 
     def after_trial(self, state, ocp, old, new, accepted):
         return ocp.fisher_hessian(new[0]) if accepted else state
+
+
+@register_fisher_model
+class Auto(FisherModel):
+    """``exact`` where :attr:`~sqp_tan.problem.ParticleOCP.supports_exact_hessian`
+    holds (linear dynamics, the ``trace`` cost, a terrain with third derivatives),
+    else ``hessian``; :func:`resolve_fisher_model` makes the choice once per problem."""
+
+    name = "auto"
+
+    def resolve(self, ocp) -> FisherModel:
+        """The model used on ``ocp``: ``exact`` or ``hessian``."""
+        exact = bool(getattr(ocp, "supports_exact_hessian", False))
+        return get_fisher_model("exact" if exact else "hessian")
+
+    def start(self, ocp, u, ev):
+        model = self.resolve(ocp)
+        return model, model.start(ocp, u, ev)
+
+    def after_trial(self, state, ocp, old, new, accepted):
+        model, inner = state
+        return model, model.after_trial(inner, ocp, old, new, accepted)
+
+    def build(self, ocp, ev, state):
+        model, inner = state
+        return model.build(ocp, ev, inner)
 
 
 @register_fisher_model

@@ -28,6 +28,8 @@ Around a nominal control sequence ``u_bar`` the true cost
     the ``trace`` cost and a terrain with third derivatives: the built-in maps and
     :class:`~sqp_tan.dem.GridTerrain`), recomputed at every
     accepted point;
+  - ``auto``: ``exact`` where the problem has the exact Fisher Hessian, else
+    ``hessian`` (:attr:`SCPResult.fisher_model` says which ran);
   - ``bfgs``: ``+ du^T B du / 2`` with ``B`` a damped-BFGS estimate of the Fisher
     Hessian (Powell damping keeps it positive definite, so it cannot represent
     negative curvature);
@@ -66,7 +68,7 @@ import numpy as np
 from ._names import RAW_SOLVERS
 from ._validation import as_array, positive, positive_int, short
 from .errors import ParameterError, ShapeError, SolverFailure, SolverWarning, UnknownNameError
-from .fisher_models import FISHER_MODELS, get_fisher_model
+from .fisher_models import FISHER_MODELS, resolve_fisher_model
 from .subproblem import get_subproblem, reset_solver_state
 from .trust_region import (
     TrustRegionOptions,
@@ -290,6 +292,9 @@ class SCPResult:
     solver_statuses : dict
         Count of every subproblem status over all starts (``"optimal"``,
         ``"optimal_inaccurate"``, ``"solver_error"``, ...).
+    fisher_model : str
+        The Fisher model that ran (``"auto"`` resolved to ``"exact"`` or
+        ``"hessian"``; ``"linear"`` when ``beta = 0``).
     """
 
     u: np.ndarray
@@ -304,6 +309,7 @@ class SCPResult:
     timings: dict
     initial_cost: float
     solver_statuses: dict = field(default_factory=dict)
+    fisher_model: str = ""
 
     @property
     def x(self) -> np.ndarray:
@@ -335,7 +341,7 @@ def _run(ocp, u0, opts: SCPOptions):
     radius = min(tr.radius0 if tr.radius0 is not None else 0.5 * sig, radius_max)
     solver_opts = dict(SOLVERS.get(opts.solver, {}))
     solver_opts.update(opts.solver_options)
-    model = get_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear")
+    model = resolve_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear", ocp)
     u = ocp.clip(u0)
     t0 = time.perf_counter()
     ev = ocp.evaluate(u, derivatives=True)
@@ -511,4 +517,6 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
     return SCPResult(u=u, cost=float(f), success=status == "converged", status=status,
                      message=reason, nit=len(hist), history=hist, start=best_name,
                      start_costs={k: float(v[1]) for k, v in results.items()}, timings=tot,
-                     initial_cost=float(initial_cost), solver_statuses=statuses)
+                     initial_cost=float(initial_cost), solver_statuses=statuses,
+                     fisher_model=resolve_fisher_model(
+                         opts.fisher_model if ocp.beta > 0 else "linear", ocp).name)

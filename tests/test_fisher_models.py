@@ -12,17 +12,18 @@ from sqp_tan.fisher_models import (
     fisher_model_names,
     get_fisher_model,
     register_fisher_model,
+    resolve_fisher_model,
 )
 from sqp_tan.scenario import Scenario
 from sqp_tan.scp import SCPOptions, solve_scp
 
 
 def test_registry_names_and_errors():
-    assert fisher_model_names() == ["bfgs", "exact", "gauss-newton", "hessian", "inv-pos",
-                                    "linear"]
-    with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: bfgs, "):
+    assert fisher_model_names() == ["auto", "bfgs", "exact", "gauss-newton", "hessian",
+                                    "inv-pos", "linear"]
+    with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: auto, "):
         SCPOptions(fisher_model="newton")
-    with pytest.raises(UnknownNameError, match="fisher_model must be one of bfgs"):
+    with pytest.raises(UnknownNameError, match="fisher_model must be one of auto, bfgs"):
         Scenario(fisher_model="newton")
     with pytest.raises(ParameterError, match="'inv-pos' is an SOCP"):
         SCPOptions(fisher_model="inv-pos", solver="osqp")
@@ -48,7 +49,39 @@ def test_a_registered_model_is_usable_by_name_everywhere(make_ocp):
     assert "gn-copy" not in fisher_model_names()
 
 
-@pytest.mark.parametrize("name", ["linear", "gauss-newton", "hessian", "exact", "bfgs"])
+@pytest.mark.parametrize("kw, expected", [
+    (dict(), "exact"),                                          # default map, trace cost
+    (dict(dynamics="drag", drag=3e-4), "hessian"),              # nonlinear dynamics
+    (dict(fisher_cost="logdet"), "hessian"),                    # s not linear in J
+])
+def test_auto_uses_the_exact_hessian_exactly_where_it_exists(make_ocp, kw, expected):
+    ocp = make_ocp(beta=2e-3, T=5, ns=8, **kw)
+    assert resolve_fisher_model("auto", ocp).name == expected
+    assert resolve_fisher_model("hessian", ocp).name == "hessian"   # others stand for themselves
+    a = solve_scp(ocp, fisher_model="auto", max_iter=12)
+    b = solve_scp(ocp, fisher_model=expected, max_iter=12)
+    assert a.fisher_model == expected
+    np.testing.assert_array_equal(a.u, b.u)                     # the same iterates
+    assert a.nit == b.nit and a.cost == b.cost
+
+
+def test_auto_falls_back_on_a_terrain_without_third_derivatives(make_ocp):
+    from sqp_tan.terrain import Terrain
+
+    class Bowl(Terrain):        # height, gradient and Hessian only
+        def _evaluate(self, x, y, order):
+            H = np.zeros(x.shape + (2, 2))
+            H[..., 0, 0] = H[..., 1, 1] = 2e-5
+            return 100.0 + 1e-5 * (x**2 + y**2), np.stack([2e-5 * x, 2e-5 * y], -1), H
+
+    ocp = make_ocp(beta=2e-3, T=5, ns=8)
+    ocp.measurement.terrain = Bowl()
+    assert not ocp.supports_exact_hessian
+    assert resolve_fisher_model("auto", ocp).name == "hessian"
+
+
+@pytest.mark.parametrize("name", ["linear", "gauss-newton", "hessian", "exact", "bfgs",
+                                  "auto"])
 def test_each_model_builds_a_convex_model_whose_gradient_is_the_true_one(make_ocp, name):
     ocp = make_ocp(beta=2e-3, T=5, ns=8)
     u = ocp.straight_guidance()
