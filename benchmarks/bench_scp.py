@@ -12,6 +12,12 @@ tuned to anything. Prints a markdown table (one row per instance and model) and,
 for ``--models`` of two or more, a per-model summary: iterations, the relative
 gap to the best cost any model found on the instance, and the time; numbers go to
 docs/performance.md.
+
+``--compare-dir benchmarks/results/compare`` instead re-solves every recorded
+instance of the solver comparison (``*/instances.npz``) with the library's
+default Fisher model and the closed loop's solver and starts, and with scipy's
+SLSQP (analytic gradient, the comparison's own method), against the best cost
+recorded in ``compare.csv``.
 """
 
 from __future__ import annotations
@@ -103,7 +109,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-fisher", action="store_true", help="skip the Fisher timing")
     ap.add_argument("--map", nargs="+", default=["default"], choices=["default", "hills"])
     ap.add_argument("--max-iter", type=int, default=60)
+    ap.add_argument("--compare-dir", default=None,
+                    help="re-solve the recorded comparison instances under this folder")
     args = ap.parse_args(argv)
+    if args.compare_dir:
+        warnings.simplefilter("ignore")
+        return compare_instances(args.compare_dir, args.repeats)
     warnings.simplefilter("ignore")
     print(f"machine: {platform.machine()}, {platform.python_version()}, "
           f"numpy {np.__version__}")
@@ -146,6 +157,46 @@ def main(argv=None) -> int:
                               f"{tm['solver_s'] / r.nit * 1e3:.2f} |", flush=True)
     if len({r[3:5] for r in rows}) > 1:
         print_summary(rows)
+    return 0
+
+
+def compare_instances(folder, repeats: int) -> int:
+    """Default-options SCP (cold and seeded) and SLSQP on every recorded instance."""
+    import csv
+    import glob
+
+    from sqp_tan.compare.instances import load_instances
+    from sqp_tan.compare.methods import METHODS
+    from sqp_tan.scp import SCPOptions
+
+    print(f"default fisher_model: {SCPOptions().fisher_model}; SCP runs with "
+          "solver='osqp-raw', max_iter=30 (the closed loop's); median of "
+          f"{repeats} timed calls after a warm-up")
+    print()
+    print("| instance | best known | SCP model | SCP nit | SCP gap | SCP ms | SCP+seeded gap | "
+          "SCP+seeded ms | SLSQP gap | SLSQP ms | SLSQP / SCP |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    slsqp = METHODS["slsqp"].run
+    for path in sorted(glob.glob(os.path.join(folder, "*", "instances.npz"))):
+        with open(os.path.join(os.path.dirname(path), "compare.csv")) as f:
+            best = {r["instance"]: float(r["best_cost"]) for r in csv.DictReader(f)}
+        for ocp in load_instances(path):
+            u0 = ocp.straight_guidance()
+            out = {}
+            for key, kw in (("cold", {}), ("seeded", dict(seeded_starts=True))):
+                solve_scp(ocp, u0, solver="osqp-raw", max_iter=30, **kw)
+                out[key] = median_time(lambda kw=kw, o=ocp, u0=u0: solve_scp(
+                    o, u0, solver="osqp-raw", max_iter=30, **kw), repeats)
+            slsqp(ocp, {"u0": u0, "answers": {}})
+            t_sl, sl = median_time(lambda o=ocp, u0=u0: slsqp(o, {"u0": u0, "answers": {}}),
+                                   repeats)
+            b = min(best[ocp.name], out["cold"][1].cost, out["seeded"][1].cost, sl.cost)
+            gap = {k: (v[1].cost - b) / abs(b) for k, v in out.items()}
+            t_cold, r = out["cold"]
+            print(f"| {ocp.name} | {b:.6f} | {r.fisher_model} | {r.nit} | {gap['cold']:.1e} | "
+                  f"{t_cold * 1e3:.0f} | {gap['seeded']:.1e} | {out['seeded'][0] * 1e3:.0f} | "
+                  f"{(sl.cost - b) / abs(b):.1e} | {t_sl * 1e3:.0f} | {t_sl / t_cold:.1f}x |",
+                  flush=True)
     return 0
 
 

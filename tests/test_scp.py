@@ -325,3 +325,37 @@ def test_nonfinite_model_values_count_as_consecutive_failures(make_ocp, monkeypa
     assert res.nit == 3
     assert all(h.solver_status == "nonfinite_model" for h in res.history)
     np.testing.assert_array_equal(res.u, ocp.clip(ocp.straight_guidance()))
+
+
+def _paper_first_step(beta, seed, N=2000):
+    """P_CF^0 at paper size (Ns = 100, T = 20): prior particles weighted by Z_0."""
+    from sqp_tan import Altimeter, ParticleOCP, Scenario
+
+    sc = Scenario.paper().replace(beta=beta, N=N)
+    rng = np.random.default_rng(seed)
+    L = np.linalg.cholesky(sc.P0)
+    parts = sc.m0 + rng.standard_normal((N, 6)) @ L.T
+    meas = Altimeter(sc.terrain_model(), sc.R)
+    logw = meas.loglik(meas.sample(sc.m0 + L @ rng.standard_normal(6), rng), parts)
+    w = np.exp(logw - logw.max())
+    idx = np.argsort(w)[::-1][: sc.Ns]
+    noise = sc.dynamics_model().sample_noise(rng, (sc.T, sc.Ns))
+    return ParticleOCP(sc, parts[idx], w[idx] / w[idx].sum(), noise, sc.P0)
+
+
+# measured: auto 11 and 14 iterations, hessian 17 and 29, the same cost (to 1e-12)
+@pytest.mark.parametrize("beta, seed, max_nit", [(1e-3, 0, 14), (1e-2, 2, 18)])
+def test_auto_model_first_solve_iterations_cost_and_stationarity(beta, seed, max_nit):
+    """``auto`` (exact here) on a paper-size first solve: no more iterations than the
+    bound, the cost of hessian run to convergence, and a stationary answer."""
+    from sqp_tan.trust_region import projected_gradient
+
+    ocp = _paper_first_step(beta, seed)
+    res = solve_scp(ocp, solver="osqp-raw", fisher_model="auto")
+    ref = solve_scp(ocp, solver="osqp-raw", fisher_model="hessian", max_iter=80)
+    assert res.fisher_model == "exact" and res.success
+    assert res.nit <= max_nit
+    assert res.cost <= ref.cost * (1 + 1e-6)
+    ev = ocp.evaluate(res.u)
+    pg = np.abs(projected_gradient(res.u, ev.grad, ocp.u_max)).max()
+    assert pg <= 1e-6 * ev.cost / ocp.u_max               # first-order stationary
