@@ -13,9 +13,10 @@ for ``--models`` of two or more, a per-model summary: iterations, the relative
 gap to the best cost any model found on the instance, and the time; numbers go to
 docs/performance.md.
 
-``--compare-dir benchmarks/results/compare`` instead re-solves every recorded
-instance of the solver comparison (``*/instances.npz``) with the library's
-default Fisher model and the closed loop's solver and starts, and with scipy's
+``--compare-dir benchmarks/results/compare [--models auto]`` instead re-solves
+every recorded instance of the solver comparison (``*/instances.npz``) with the
+library's default Fisher model (or the first of ``--models``), cold and with
+seeded starts, and with scipy's
 SLSQP (analytic gradient, the comparison's own method), against the best cost
 recorded in ``compare.csv``.
 """
@@ -33,7 +34,7 @@ import numpy as np
 
 from sqp_tan import Altimeter, ParticleOCP, Scenario
 from sqp_tan.fisher import fisher_information
-from sqp_tan.scp import solve_scp
+from sqp_tan.scp import SCPOptions, solve_scp
 from sqp_tan.terrain_io import save_terrain_npz
 
 
@@ -114,7 +115,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.compare_dir:
         warnings.simplefilter("ignore")
-        return compare_instances(args.compare_dir, args.repeats)
+        model = args.models[0] if args.models else SCPOptions().fisher_model
+        return compare_instances(args.compare_dir, args.repeats, model)
     warnings.simplefilter("ignore")
     print(f"machine: {platform.machine()}, {platform.python_version()}, "
           f"numpy {np.__version__}")
@@ -160,16 +162,14 @@ def main(argv=None) -> int:
     return 0
 
 
-def compare_instances(folder, repeats: int) -> int:
-    """Default-options SCP (cold and seeded) and SLSQP on every recorded instance."""
+def compare_instances(folder, repeats: int, model: str) -> int:
+    """SCP with ``model`` (cold and seeded) and SLSQP on every recorded instance."""
     import csv
     import glob
 
     from sqp_tan.compare.instances import load_instances
     from sqp_tan.compare.methods import METHODS
-    from sqp_tan.scp import SCPOptions
-
-    print(f"default fisher_model: {SCPOptions().fisher_model}; SCP runs with "
+    print(f"fisher_model: {model}; SCP runs with "
           "solver='osqp-raw', max_iter=30 (the closed loop's); median of "
           f"{repeats} timed calls after a warm-up")
     print()
@@ -184,9 +184,10 @@ def compare_instances(folder, repeats: int) -> int:
             u0 = ocp.straight_guidance()
             out = {}
             for key, kw in (("cold", {}), ("seeded", dict(seeded_starts=True))):
-                solve_scp(ocp, u0, solver="osqp-raw", max_iter=30, **kw)
-                out[key] = median_time(lambda kw=kw, o=ocp, u0=u0: solve_scp(
-                    o, u0, solver="osqp-raw", max_iter=30, **kw), repeats)
+                kw = dict(kw, solver="osqp-raw", max_iter=30, fisher_model=model)
+                solve_scp(ocp, u0, **kw)
+                out[key] = median_time(lambda kw=kw, o=ocp, u0=u0: solve_scp(o, u0, **kw),
+                                       repeats)
             slsqp(ocp, {"u0": u0, "answers": {}})
             t_sl, sl = median_time(lambda o=ocp, u0=u0: slsqp(o, {"u0": u0, "answers": {}}),
                                    repeats)
