@@ -28,6 +28,8 @@ Around a nominal control sequence ``u_bar`` the true cost
     the ``trace`` cost and a terrain with third derivatives: the built-in maps and
     :class:`~sqp_tan.dem.GridTerrain`), recomputed at every
     accepted point;
+  - ``auto``: ``exact`` where the problem has the exact Fisher Hessian, else
+    ``hessian`` (:attr:`SCPResult.fisher_model` says which ran);
   - ``bfgs``: ``+ du^T B du / 2`` with ``B`` a damped-BFGS estimate of the Fisher
     Hessian (Powell damping keeps it positive definite, so it cannot represent
     negative curvature);
@@ -63,7 +65,7 @@ import numpy as np
 
 from ._validation import as_array
 from .errors import SolverFailure, SolverWarning
-from .fisher_models import get_fisher_model
+from .fisher_models import resolve_fisher_model
 from .scp_options import SCPOptions
 from .solvers import solver_defaults
 from .subproblem import get_subproblem, reset_solver_state
@@ -156,12 +158,9 @@ class SCPResult:
     solver_statuses : dict
         Count of every subproblem status over all starts (``"optimal"``,
         ``"optimal_inaccurate"``, ``"solver_error"``, ...).
-    polish : dict or None
-        With ``polish="ipopt"``: ``kept`` (``"ipopt"`` or ``"scp"``, the answer with
-        the lower true cost, which is ``u``), ``scp_cost``, ``ipopt_cost``,
-        ``ipopt_success``, ``ipopt_status``, ``ipopt_nit`` and ``time_s`` (the IPOPT
-        build and solve, also in ``timings["polish_s"]``). ``status``, ``success``,
-        ``nit`` and ``history`` describe the SCP. ``None`` without a polish.
+    fisher_model : str
+        The Fisher model that ran (``"auto"`` resolved to ``"exact"`` or
+        ``"hessian"``; ``"linear"`` when ``beta = 0``).
     """
 
     u: np.ndarray
@@ -176,7 +175,7 @@ class SCPResult:
     timings: dict
     initial_cost: float
     solver_statuses: dict = field(default_factory=dict)
-    polish: dict | None = None
+    fisher_model: str = ""
 
     @property
     def x(self) -> np.ndarray:
@@ -208,7 +207,7 @@ def _run(ocp, u0, opts: SCPOptions):
     radius = min(tr.radius0 if tr.radius0 is not None else 0.5 * sig, radius_max)
     solver_opts = solver_defaults(opts.solver)
     solver_opts.update(opts.solver_options)
-    model = get_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear")
+    model = resolve_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear", ocp)
     u = ocp.clip(u0)
     t0 = time.perf_counter()
     ev = ocp.evaluate(u, derivatives=True)
@@ -390,4 +389,5 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
                      message=reason, nit=len(hist), history=hist, start=best_name,
                      start_costs={k: float(v[1]) for k, v in results.items()}, timings=tot,
                      initial_cost=float(initial_cost), solver_statuses=statuses,
-                     polish=polish)
+                     fisher_model=resolve_fisher_model(
+                         opts.fisher_model if ocp.beta > 0 else "linear", ocp).name)
