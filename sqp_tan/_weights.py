@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
 from ._validation import as_array
-from .errors import ParameterError
+from .errors import FilterWarning, MeasurementWarning, ParameterError, ShapeError
 
 
 def logsumexp(a: np.ndarray) -> float:
@@ -78,11 +79,76 @@ def floor_cov(C: np.ndarray, scale: np.ndarray, floor: float) -> tuple[np.ndarra
 
 
 class WeightedCloud:
-    """The read-only weight views both particle filters expose.
+    """The read-only weight views and the update bookkeeping both particle filters share.
 
     A subclass keeps normalised log-weights ``_lw``, weights ``_w``, a cached
-    ``_ess`` (``None`` when stale), counters ``_diag`` and a ``_require()`` check.
+    ``_ess`` (``None`` when stale), counters ``_diag``, a ``_warned_collapse``
+    flag, ``last_info`` and a ``_require()`` check; it names itself in
+    ``_label`` and its advice after a collapse in ``_collapse_advice()``.
     """
+
+    _label = "particle filter"
+
+    def _start_counters(self) -> None:
+        self._warned_collapse = False
+        self.last_info = None
+        self._diag = {"updates": 0, "skipped": 0, "resamples": 0, "tempered_updates": 0,
+                      "tempering_stages": 0, "collapses": 0, "jitter_floor_applied": 0}
+
+    def _collapse_advice(self) -> str:
+        return "consider more particles"
+
+    def _skipped_moments(self):
+        """``(mean, cov)`` reported by a skipped update (``None``: the caller's own)."""
+        return None, None
+
+    def _read_measurement(self, z):
+        """Start an update: check ``z`` and the ESS before it.
+
+        Returns ``(zf, ess0, None)`` for a finite reading, else ``(None, ess0, info)``
+        after warning (:class:`~sqp_tan.errors.MeasurementWarning`), counting the
+        skip and storing the skipped update's ``info`` as ``last_info``.
+        """
+        from .filter import UpdateInfo
+
+        self._require()
+        try:
+            z_arr = np.asarray(z, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"z must be a scalar measurement (a number); got {z!r}") from exc
+        if z_arr.size != 1:
+            raise ShapeError(f"z must be a scalar measurement; got shape {z_arr.shape}")
+        zf = float(z_arr.reshape(()))
+        ess0 = self.ess
+        if math.isfinite(zf):
+            return zf, ess0, None
+        warnings.warn(f"measurement z={zf!r} is not finite: update skipped "
+                      "(prediction only)", MeasurementWarning, stacklevel=3)
+        self._diag["skipped"] += 1
+        mean, cov = self._skipped_moments()
+        info = UpdateInfo(ess0, ess0, False, 0, False, True, 0.0, ess0, mean=mean, cov=cov)
+        self.last_info = info
+        return None, ess0, info
+
+    def _count_update(self, stages: int, resampled: bool, floor_used: bool,
+                      collapse: bool, ess_after: float) -> None:
+        """Count a finished update; warn once on the first collapse detection."""
+        d = self._diag
+        d["updates"] += 1
+        d["resamples"] += stages + int(resampled)
+        if stages:
+            d["tempered_updates"] += 1
+            d["tempering_stages"] += stages
+        d["jitter_floor_applied"] += int(floor_used)
+        if collapse:
+            d["collapses"] += 1
+            if not self._warned_collapse:
+                self._warned_collapse = True
+                warnings.warn(
+                    f"{self._label} degeneracy detected (ESS {ess_after:.1f} of "
+                    f"{self.n_particles} after the update, {stages} tempering stages): "
+                    f"{self._collapse_advice()}. Further detections are only counted in "
+                    "diagnostics['collapses'].", FilterWarning, stacklevel=3)
 
     @property
     def log_weights(self) -> np.ndarray:

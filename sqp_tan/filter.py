@@ -48,7 +48,6 @@ never warns.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -60,8 +59,6 @@ from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
 from .errors import (
     FilterCollapseError,
-    FilterWarning,
-    MeasurementWarning,
     ParameterError,
     ShapeError,
 )
@@ -303,6 +300,14 @@ class ParticleFilter(WeightedCloud):
     :meth:`predict`.
     """
 
+    def _collapse_advice(self) -> str:
+        return (f"the cloud was resampled {'with' if self.options.regularize else 'without'} "
+                "floored jitter; consider more particles, tempering=True or a larger "
+                "jitter_floor")
+
+    def _skipped_moments(self):
+        return self._wcov(self._x, self._w)
+
     def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
                  options: FilterOptions | None = None) -> None:
         self.dynamics = dynamics
@@ -323,10 +328,7 @@ class ParticleFilter(WeightedCloud):
         self._lw: np.ndarray | None = None
         self._w: np.ndarray | None = None
         self._ess: float | None = None
-        self._warned_collapse = False
-        self.last_info: UpdateInfo | None = None
-        self._diag = {"updates": 0, "skipped": 0, "resamples": 0, "tempered_updates": 0,
-                      "tempering_stages": 0, "collapses": 0, "jitter_floor_applied": 0}
+        self._start_counters()
 
     # ------------------------------------------------------------------ state
     def initialize(self, m0, P0) -> None:
@@ -541,24 +543,9 @@ class ParticleFilter(WeightedCloud):
         ShapeError
             If ``z`` is not a scalar.
         """
-        self._require()
-        try:
-            z_arr = np.asarray(z, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ShapeError(f"z must be a scalar measurement (a number); got {z!r}") from exc
-        if z_arr.size != 1:
-            raise ShapeError(f"z must be a scalar measurement; got shape {z_arr.shape}")
-        zf = float(z_arr.reshape(()))
-        ess0 = self.ess
-        if not math.isfinite(zf):
-            warnings.warn(f"measurement z={zf!r} is not finite: update skipped "
-                          "(prediction only)", MeasurementWarning, stacklevel=2)
-            self._diag["skipped"] += 1
-            m_, C_ = self._wcov(self._x, self._w)
-            info = UpdateInfo(ess0, ess0, False, 0, False, True, 0.0, ess0,
-                              mean=m_, cov=C_)
-            self.last_info = info
-            return info
+        zf, ess0, skipped = self._read_measurement(z)
+        if skipped is not None:
+            return skipped
 
         opt = self.options
         n = self.n_particles
@@ -615,24 +602,7 @@ class ParticleFilter(WeightedCloud):
 
         # commit
         self._set(x, lw_post, w_post)
-        d = self._diag
-        d["updates"] += 1
-        d["resamples"] += stages + int(resample_now)
-        if stages:
-            d["tempered_updates"] += 1
-            d["tempering_stages"] += stages
-        d["jitter_floor_applied"] += int(floor_used)
-        if collapse:
-            d["collapses"] += 1
-            if not self._warned_collapse:
-                self._warned_collapse = True
-                warnings.warn(
-                    f"particle filter degeneracy detected (ESS {ess_after:.1f} of {n} after "
-                    f"the update, {stages} tempering stages): the cloud was resampled "
-                    f"{'with' if opt.regularize else 'without'} floored jitter. Further "
-                    "detections are only counted in ParticleFilter.diagnostics['collapses']; "
-                    "consider more particles, tempering=True or a larger jitter_floor.",
-                    FilterWarning, stacklevel=2)
+        self._count_update(stages, resample_now, floor_used, collapse, ess_after)
         info = UpdateInfo(ess0, ess_after, bool(resample_now), stages, bool(collapse), False,
                           float(log_ev), ess_full if stages else ess_after, bool(floor_used),
                           mean=post[0], cov=post[1])

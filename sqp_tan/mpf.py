@@ -87,7 +87,6 @@ linear part from each particle's conditional Gaussian.
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 
@@ -98,8 +97,6 @@ from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
 from .errors import (
     FilterCollapseError,
-    FilterWarning,
-    MeasurementWarning,
     ParameterError,
     ShapeError,
 )
@@ -187,6 +184,23 @@ class MarginalizedParticleFilter(WeightedCloud):
 
     nx = 6
     nu = 3
+    _label = "marginalised particle filter"
+
+    def extra_diagnostics(self) -> dict:
+        """The linear part's record: ``linear_std`` (the standard deviations of
+        ``(x3, v1, v2, v3)`` from the shared Riccati covariance ``P``, one 4 x 4
+        recursion for every particle) and ``linear_cov`` (``P`` itself), now.
+
+        Returns
+        -------
+        dict
+        """
+        if self._P is None:
+            return {"riccati": "one shared 4 x 4 recursion", "linear_std": None,
+                    "linear_cov": None}
+        return {"riccati": "one shared 4 x 4 recursion",
+                "linear_std": np.sqrt(np.clip(np.diag(self._P), 0.0, None)).tolist(),
+                "linear_cov": self._P.tolist()}
 
     def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
                  options: FilterOptions | None = None) -> None:
@@ -226,10 +240,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         self._lw: np.ndarray | None = None
         self._w: np.ndarray | None = None
         self._ess: float | None = None
-        self._warned_collapse = False
-        self.last_info: UpdateInfo | None = None
-        self._diag = {"updates": 0, "skipped": 0, "resamples": 0, "tempered_updates": 0,
-                      "tempering_stages": 0, "collapses": 0, "jitter_floor_applied": 0}
+        self._start_counters()
 
     # ------------------------------------------------------------------ state
     def initialize(self, m0, P0) -> None:
@@ -546,22 +557,9 @@ class MarginalizedParticleFilter(WeightedCloud):
         ShapeError
             If ``z`` is not a scalar.
         """
-        self._require()
-        try:
-            z_arr = np.asarray(z, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ShapeError(f"z must be a scalar measurement (a number); got {z!r}") from exc
-        if z_arr.size != 1:
-            raise ShapeError(f"z must be a scalar measurement; got shape {z_arr.shape}")
-        zf = float(z_arr.reshape(()))
-        ess0 = self.ess
-        if not math.isfinite(zf):
-            warnings.warn(f"measurement z={zf!r} is not finite: update skipped "
-                          "(prediction only)", MeasurementWarning, stacklevel=2)
-            self._diag["skipped"] += 1
-            info = UpdateInfo(ess0, ess0, False, 0, False, True, 0.0, ess0)
-            self.last_info = info
-            return info
+        zf, ess0, skipped = self._read_measurement(z)
+        if skipped is not None:
+            return skipped
 
         opt = self.options
         n = self.n_particles
@@ -622,22 +620,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         self._set(xn, ml, P, lw_post, w_post)
         if not resample_now:
             self._cov = post_cov
-        d = self._diag
-        d["updates"] += 1
-        d["resamples"] += stages + int(resample_now)
-        if stages:
-            d["tempered_updates"] += 1
-            d["tempering_stages"] += stages
-        d["jitter_floor_applied"] += int(floor_used)
-        if collapse:
-            d["collapses"] += 1
-            if not self._warned_collapse:
-                self._warned_collapse = True
-                warnings.warn(
-                    f"marginalised particle filter degeneracy detected (ESS {ess_after:.1f} "
-                    f"of {n} after the update, {stages} tempering stages); further detections "
-                    "are only counted in diagnostics['collapses']; consider more particles.",
-                    FilterWarning, stacklevel=2)
+        self._count_update(stages, resample_now, floor_used, collapse, ess_after)
         info = UpdateInfo(ess0, ess_after, bool(resample_now), stages, bool(collapse), False,
                           float(log_ev), ess_full if stages else ess_after, bool(floor_used),
                           mean=post_mean, cov=post_cov)
