@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sqp_tan.closed_loop import scenario_terrain
+from sqp_tan.estimators import planning_set_rule
 from sqp_tan.experiments import load_runs, run_campaign
 from sqp_tan.plots import save_campaign_figures
 from sqp_tan.scenario import Scenario, load_scenario
@@ -62,7 +63,8 @@ def section(label: str, sc: Scenario, summary: dict, wall: float, cmd: str, figs
              f"Scenario: terrain `{sc.terrain}`, T={sc.T}, dt={sc.dt:g} s, N={sc.N}, "
              f"Ns={sc.Ns}, runs={sc.runs} per policy, alpha={sc.alpha:g}, beta={sc.beta:g}, "
              f"gamma={sc.gamma:g}, R={sc.R:g} m^2, solver {sc.solver}, Fisher model "
-             f"{sc.fisher_model}, seed {sc.seed}, planning set {sc.planning_set}, horizon "
+             f"{sc.fisher_model}, seed {sc.seed}, planning set {planning_set_rule(sc)} "
+             f"({sc.planning_set}), horizon "
              f"{sc.horizon}, estimator {sc.estimator}.", "",
              f"Wall time of the whole campaign (both policies): **{wall:.1f} s**.", "",
              "| policy | RMSE_h time-avg (m) | RMSE_h final (m) | target miss mean / median (m) "

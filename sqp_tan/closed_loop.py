@@ -79,6 +79,7 @@ import numpy as np
 
 from ._validation import as_generator, positive, positive_int
 from .errors import ParameterError, SolverWarning
+from .estimators import estimator_record, planning_set_rule
 from .geo import georef_record
 from .loop_parts import MeasurementGate, Recorder, World, choose_control, plan_is_finite
 from .measurement import Altimeter
@@ -338,7 +339,7 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
     """
     from . import __version__
 
-    d = sc.to_dict()
+    d = _record_dict(sc)
     d.pop("runs", None)
     try:
         digest = terrain_digest(scenario_terrain(sc))
@@ -473,10 +474,11 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     observe(0)
     rec.J[0] = tracker.initialize(est.particles, est.weights, measured=bool(rec.measured[0]))
     prev_plan: np.ndarray | None = None
+    rule = planning_set_rule(sc)
     for l in range(T):
         t_step = time.perf_counter()
         n = sc.horizon_length(l)
-        ps, ws = _planning_particles(est, Ns, controller_rng, sc.planning_set)
+        ps, ws = _planning_particles(est, Ns, controller_rng, rule)
         noise = dyn.sample_noise(controller_rng, (n, Ns))
         warm = _shift(prev_plan, n)
         seeded = seeding_ok and _want_seed(options, l, warm, dyn, ter, ps, ws, noise)
@@ -505,8 +507,16 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
         provenance=run_provenance(sc, options),
         wall_time=time.perf_counter() - t_run, x_true=world.x, truth=truth,
         target=np.asarray(sc.target, float).copy(),
-        scenario={**sc.to_dict(), "terrain_source": str(getattr(ter, "source", sc.terrain)),
-                  **georef_record(ter)})
+        scenario={**_record_dict(sc),
+                  "terrain_source": str(getattr(ter, "source", sc.terrain)),
+                  **georef_record(ter)},
+        estimator=estimator_record(est, sc))
+
+
+def _record_dict(sc) -> dict:
+    """``sc.to_dict()`` with ``planning_set`` resolved (``"auto"``: the estimator's rule),
+    as hashed and recorded: a resolved rule and its ``"auto"`` spelling fly the same run."""
+    return {**sc.to_dict(), "planning_set": planning_set_rule(sc)}
 
 
 def _streams(sc, rng, truth, filter_rng, controller_rng):

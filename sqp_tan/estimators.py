@@ -27,6 +27,7 @@ and recovery rules of the closed loop.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,6 +50,9 @@ __all__ = [
     "make_estimator",
     "estimator_factory",
     "filter_options",
+    "planning_set_rule",
+    "estimator_record",
+    "AUTO_PLANNING_SET",
     "EstimateResult",
     "estimate",
     "ESTIMATE_EVENTS",
@@ -106,7 +110,7 @@ EstimatorFactory = Callable[..., Any]
 ESTIMATORS: dict[str, EstimatorFactory] = {}
 
 
-def register_estimator(name: str):
+def register_estimator(name: str, *, planning_set: str = "most_likely"):
     """Decorator registering ``factory(dynamics, measurement, n_particles, rng, options)``.
 
     ``options`` is a :class:`~sqp_tan.filter.FilterOptions`. The name can then be
@@ -118,6 +122,10 @@ def register_estimator(name: str):
     ----------
     name : str
         Registry key.
+    planning_set : str
+        The estimator's own planning-set rule (:mod:`sqp_tan.planning_set`),
+        stored as the factory's ``planning_set_rule`` attribute: the rule of
+        ``Scenario(planning_set="auto")`` (see :func:`planning_set_rule`).
 
     Returns
     -------
@@ -135,8 +143,12 @@ def register_estimator(name: str):
     """
     if not isinstance(name, str) or not name:
         raise ParameterError(f"an estimator name must be a non-empty string; got {name!r}")
+    from .planning_set import get_planning_set
+
+    get_planning_set(planning_set)  # UnknownNameError listing the valid rules
 
     def deco(factory):
+        factory.planning_set_rule = planning_set
         ESTIMATORS[name] = factory
         return factory
 
@@ -177,16 +189,89 @@ def estimator_names() -> list[str]:
     return sorted(ESTIMATORS)
 
 
-@register_estimator("pf")
+# the pf keeps the paper's most likely particles; the mpf's weights stay uneven
+# between its rare resamplings, so its heaviest particles are a biased sample of
+# the posterior and it plans with a systematic draw (docs/theory.md)
+@register_estimator("pf", planning_set="most_likely")
 def _make_pf(dynamics, measurement, n_particles, rng, options):
     return ParticleFilter(dynamics, measurement, n_particles, rng, options)
 
 
-@register_estimator("mpf")
+@register_estimator("mpf", planning_set="systematic")
 def _make_mpf(dynamics, measurement, n_particles, rng, options):
     from .mpf import MarginalizedParticleFilter
 
     return MarginalizedParticleFilter(dynamics, measurement, n_particles, rng, options)
+
+
+#: the ``Scenario.planning_set`` value that means "the estimator's own rule"
+AUTO_PLANNING_SET = "auto"
+
+
+def planning_set_rule(sc) -> str:
+    """The planning-set rule a scenario plans with: ``sc.planning_set``, or for
+    ``"auto"`` the rule its estimator declares (``planning_set_rule`` of the
+    registered factory: ``"most_likely"`` for ``"pf"``, ``"systematic"`` for
+    ``"mpf"``).
+
+    Parameters
+    ----------
+    sc : Scenario
+
+    Returns
+    -------
+    str
+        A registered rule of :mod:`sqp_tan.planning_set`.
+
+    Examples
+    --------
+    >>> from sqp_tan import Scenario
+    >>> planning_set_rule(Scenario.default()), planning_set_rule(Scenario.default(estimator="mpf"))
+    ('most_likely', 'systematic')
+    >>> planning_set_rule(Scenario.default(estimator="mpf", planning_set="most_likely"))
+    'most_likely'
+    """
+    rule = getattr(sc, "planning_set", AUTO_PLANNING_SET)
+    if rule != AUTO_PLANNING_SET:
+        return rule
+    factory = get_estimator(getattr(sc, "estimator", "pf"))
+    return getattr(factory, "planning_set_rule", "most_likely")
+
+
+def estimator_record(est, sc) -> dict:
+    """What a run file records about its estimator (``RunResult.estimator``).
+
+    Parameters
+    ----------
+    est : Estimator
+        The run's estimator, after the run.
+    sc : Scenario
+        The scenario it ran in.
+
+    Returns
+    -------
+    dict
+        ``name`` (``sc.estimator``), ``class`` (the estimator's type),
+        ``n_particles``, ``planning_set`` (the rule planned with,
+        :func:`planning_set_rule`), ``options`` (its
+        :class:`~sqp_tan.filter.FilterOptions` as a dict, when it has one),
+        ``diagnostics`` (its counters at the end of the run) and, when the
+        estimator has them, ``extra`` (:meth:`extra_diagnostics`, e.g. the
+        marginalised filter's Riccati recursion).
+    """
+    opts = getattr(est, "options", None)
+    out = {
+        "name": str(getattr(sc, "estimator", "pf")),
+        "class": type(est).__name__,
+        "n_particles": int(est.n_particles),
+        "planning_set": planning_set_rule(sc),
+        "options": dataclasses.asdict(opts) if dataclasses.is_dataclass(opts) else {},
+        "diagnostics": {k: int(v) for k, v in dict(getattr(est, "diagnostics", {})).items()},
+    }
+    extra = getattr(est, "extra_diagnostics", None)
+    if callable(extra):
+        out["extra"] = extra()
+    return out
 
 
 def filter_options(sc) -> FilterOptions:

@@ -571,6 +571,7 @@ def _policy_summary(runs: list[RunResult], models=None) -> dict[str, Any]:
             "median_of_run_medians": np.median(run_median),
         },
         "events": events,
+        "estimator": _estimator_summary(runs, events),
         "health": {
             "definition": "share of measurement steps where the filter collapsed or "
                           "rejected the measurement; share of control steps that fell back",
@@ -585,6 +586,37 @@ def _policy_summary(runs: list[RunResult], models=None) -> dict[str, Any]:
             "solver_total": float(np.nansum(solver_t)),
         },
     }
+
+
+def _estimator_summary(runs: list[RunResult], events: dict) -> dict[str, Any]:
+    """The estimator of a policy's runs: what it was (the first run's record) and
+    what it did (counters summed over the runs, ESS after the updates)."""
+    recs = [r.estimator for r in runs if r.estimator]
+    first = recs[0] if recs else {}
+    diag: dict[str, int] = {}
+    for rec in recs:
+        for k, v in rec.get("diagnostics", {}).items():
+            diag[k] = diag.get(k, 0) + int(v)
+    ess = np.concatenate([r.ess for r in runs])
+    n = first.get("n_particles") or runs[0].scenario.get("N")
+    out: dict[str, Any] = {
+        "name": first.get("name", runs[0].scenario.get("estimator", "pf")),
+        "class": first.get("class"),
+        "n_particles": n,
+        "planning_set": first.get("planning_set", runs[0].scenario.get("planning_set")),
+        "options": first.get("options", {}),
+        "diagnostics": diag,
+        "ess_after_update": {"min": float(np.nanmin(ess)), "median": float(np.nanmedian(ess)),
+                             "min_fraction": float(np.nanmin(ess)) / n if n else None},
+        "resampled_steps": int(sum(int(np.sum(r.resampled)) for r in runs)),
+        "collapse_detections": int(events.get("filter_collapse_detected", 0)),
+        "reinitializations": int(events.get("filter_reinitialized", 0)),
+    }
+    stds = [rec["extra"]["linear_std"] for rec in recs
+            if (rec.get("extra") or {}).get("linear_std") is not None]
+    if stds:
+        out["linear_std_final_median"] = np.median(np.asarray(stds, float), axis=0)
+    return out
 
 
 #: events that mean a measurement did not inform the filter as it should

@@ -95,6 +95,10 @@ class RunResult:
         :func:`~sqp_tan.closed_loop.run_provenance`: digests of the scenario, the
         terrain's data, the options and the package version (empty for a file
         written by a version that did not record them).
+    estimator : dict
+        :func:`~sqp_tan.estimators.estimator_record`: the estimator's name,
+        class, particles, planning-set rule, options and end-of-run counters
+        (empty for a file written by a version that did not record them).
     """
 
     policy: str
@@ -135,6 +139,7 @@ class RunResult:
     events: dict
     scenario: dict
     provenance: dict = field(default_factory=dict)
+    estimator: dict = field(default_factory=dict)
 
     # -------------------------------------------------------------- derived
     @property
@@ -178,6 +183,7 @@ class RunResult:
         arrays["events_json"] = np.array(json.dumps(self.events, sort_keys=True))
         arrays["scenario_json"] = np.array(json.dumps(self.scenario, sort_keys=True))
         arrays["provenance_json"] = np.array(json.dumps(self.provenance, sort_keys=True))
+        arrays["estimator_json"] = np.array(json.dumps(self.estimator, sort_keys=True))
         arrays["complete"] = np.array(True)
         atomic_write(path, lambda fh: np.savez(fh, **arrays), binary=True, suffix=".npz")
         return path
@@ -202,4 +208,6 @@ class RunResult:
             kw["scenario"] = json.loads(str(f["scenario_json"]))
             kw["provenance"] = (json.loads(str(f["provenance_json"]))
                                 if "provenance_json" in f.files else {})
+            kw["estimator"] = (json.loads(str(f["estimator_json"]))
+                               if "estimator_json" in f.files else {})
         return cls(**kw)

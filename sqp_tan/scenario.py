@@ -161,8 +161,11 @@ class Scenario:
         at ``l + w``).
     planning_set : str
         How the planner's ``Ns`` particles are taken from the filter
-        (:mod:`sqp_tan.planning_set`): ``"most_likely"`` (the paper's rule, ties
-        broken at random) or ``"systematic"`` (a systematic draw from the weights).
+        (:mod:`sqp_tan.planning_set`): ``"auto"`` (default: the estimator's own
+        rule, :func:`~sqp_tan.estimators.planning_set_rule`: ``"most_likely"``
+        for ``"pf"``, ``"systematic"`` for ``"mpf"``), ``"most_likely"`` (the
+        paper's rule, ties broken at random) or ``"systematic"`` (a systematic
+        draw from the weights).
     dynamics : str
         A registered dynamics model (:func:`~sqp_tan.dynamics.register_dynamics`):
         ``"double-integrator"`` (the paper) or ``"drag"`` (quadratic drag, nonlinear),
@@ -213,7 +216,7 @@ class Scenario:
     solver: str = "osqp-raw"
     horizon: Any = "shrinking"
     receding_window: Any = None
-    planning_set: str = "most_likely"
+    planning_set: str = "auto"
     dynamics: str = "double-integrator"
     drag: float = 1e-4
     resampling: str = "systematic"
@@ -277,7 +280,12 @@ class Scenario:
             s(self, "receding_window", positive_int("receding_window", self.receding_window))
         from .planning_set import get_planning_set
 
-        get_planning_set(self.planning_set)  # UnknownNameError listing the valid rules
+        if self.planning_set != "auto":  # "auto": the estimator's rule, checked at registration
+            try:
+                get_planning_set(self.planning_set)
+            except UnknownNameError as exc:
+                raise UnknownNameError(
+                    f"{exc} (or 'auto': the estimator's own rule)") from None
         if not isinstance(self.terrain, (str, os.PathLike)):
             raise ParameterError(
                 f"terrain must be a name or a file path; got {type(self.terrain).__name__}")
