@@ -7,8 +7,8 @@ import warnings
 
 import numpy as np
 import pytest
+from _filter_cases import H0, H_LIN, M0, P0, SLOPE, R, make_filter, planar_dynamics
 
-from sqp_tan.dynamics import DoubleIntegrator, acceleration_noise_cov
 from sqp_tan.errors import (
     FilterCollapseError,
     FilterWarning,
@@ -23,25 +23,9 @@ from sqp_tan.measurement import Altimeter
 from sqp_tan.resampling import RESAMPLERS
 from sqp_tan.terrain import DefaultTerrain, PlanarTerrain
 
-DT = 10.0
-SLOPE = (0.1, -0.05)
-H0 = 20.0
-R = 100.0
-M0 = np.array([0.0, 0.0, 1000.0, 50.0, 0.0, 0.0])
-P0 = np.diag([100.0, 100.0, 10.0, 1.0, 1.0, 0.3]) ** 2
-H_LIN = np.array([-SLOPE[0], -SLOPE[1], 1.0, 0.0, 0.0, 0.0])  # z = H x - h0 + eta
-
-
-def _dyn(sigma_a=0.05):
-    return DoubleIntegrator(DT, acceleration_noise_cov(DT, sigma_a, "discrete"))
-
 
 def _pf(n=500, seed=0, options=None, terrain=None, R_=R, dyn=None):
-    meas = Altimeter(terrain if terrain is not None else PlanarTerrain(SLOPE, H0), R_)
-    pf = ParticleFilter(dyn or _dyn(), meas, n, np.random.default_rng(seed),
-                        options or FilterOptions())
-    pf.initialize(M0, P0)
-    return pf
+    return make_filter(ParticleFilter, n, seed, options, terrain, R_, dyn)
 
 
 class _ConstLik:
@@ -79,7 +63,7 @@ def _kalman_comparison(seed, R_filter=R, options=None, n=10_000, T=10):
     ``(var_pf / var_kf - 1) / sqrt(2 sum 1/ESS_j)`` (relative error of a variance
     estimate ~ sqrt(2 / ESS)), shape (T+1, 6) each.
     """
-    dyn = _dyn()
+    dyn = planar_dynamics()
     rs = np.random.default_rng(seed)
     x = M0 + np.sqrt(np.diag(P0)) * rs.standard_normal(6)
     u = 0.1 * rs.standard_normal((T, 3))
@@ -204,7 +188,7 @@ def test_set_particles_normalises_and_resizes():
 
 
 def test_predict_noise_lives_in_the_range_of_singular_Q():
-    dyn = _dyn(sigma_a=0.2)
+    dyn = planar_dynamics(sigma_a=0.2)
     pf = _pf(n=40_000, seed=5, dyn=dyn)
     before = pf.particles.copy()
     u = np.array([0.1, -0.2, 0.05])
@@ -330,7 +314,7 @@ def test_regularisation_jitter_bandwidth(shrinkage):
     n = 40_000
     C = np.diag([100.0, 50.0, 10.0, 1.0, 2.0, 0.5]) ** 2
     C[0, 3] = C[3, 0] = 0.5 * 100.0 * 1.0
-    pf = ParticleFilter(_dyn(), _ConstLik(lambda x: np.zeros(x.shape[0])), n,
+    pf = ParticleFilter(planar_dynamics(), _ConstLik(lambda x: np.zeros(x.shape[0])), n,
                         np.random.default_rng(11),
                         FilterOptions(ess_threshold=1.0, shrinkage=shrinkage))
     pf.initialize(np.zeros(6), C)
@@ -386,7 +370,7 @@ def test_mean_and_cov_are_weighted():
 
 # ---------------------------------------------------------------- bad input
 def _make(**kw):
-    args = dict(dynamics=_dyn(), measurement=Altimeter(PlanarTerrain(), R),
+    args = dict(dynamics=planar_dynamics(), measurement=Altimeter(PlanarTerrain(), R),
                 n_particles=10, rng=np.random.default_rng(0))
     args.update(kw)
     return ParticleFilter(**args)

@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from _filter_cases import DT, H0, H_LIN, M0, P0, SLOPE, R, make_filter, planar_dynamics
 
 from sqp_tan.dynamics import DoubleIntegrator, DragDoubleIntegrator, acceleration_noise_cov
 from sqp_tan.errors import (
@@ -23,25 +24,9 @@ from sqp_tan.measurement import Altimeter
 from sqp_tan.mpf import MarginalizedParticleFilter
 from sqp_tan.terrain import DefaultTerrain, PlanarTerrain
 
-DT = 10.0
-SLOPE = (0.1, -0.05)
-H0 = 20.0
-R = 100.0
-M0 = np.array([0.0, 0.0, 1000.0, 50.0, 0.0, 0.0])
-P0 = np.diag([100.0, 100.0, 10.0, 1.0, 1.0, 0.3]) ** 2
-H_LIN = np.array([-SLOPE[0], -SLOPE[1], 1.0, 0.0, 0.0, 0.0])  # z = H x - h0 + eta
-
-
-def _dyn(sigma_a=0.05):
-    return DoubleIntegrator(DT, acceleration_noise_cov(DT, sigma_a, "discrete"))
-
 
 def _mpf(n=500, seed=0, options=None, terrain=None, R_=R, dyn=None):
-    meas = Altimeter(terrain if terrain is not None else PlanarTerrain(SLOPE, H0), R_)
-    f = MarginalizedParticleFilter(dyn or _dyn(), meas, n, np.random.default_rng(seed),
-                                   options or FilterOptions())
-    f.initialize(M0, P0)
-    return f
+    return make_filter(MarginalizedParticleFilter, n, seed, options, terrain, R_, dyn)
 
 
 # ---------------------------------------------------------------- Kalman check
@@ -69,7 +54,7 @@ def _kalman_comparison(seed, R_filter=R, options=None, n=10_000, T=10):
     C_jj + C_ij^2) sum)`` (the standard deviation of a Gaussian sample covariance
     from ESS draws), in absolute value. The ESS fractions use the KF's exact ``a``.
     """
-    dyn = _dyn()
+    dyn = planar_dynamics()
     rs = np.random.default_rng(seed)
     x = M0 + np.sqrt(np.diag(P0)) * rs.standard_normal(6)
     u = 0.1 * rs.standard_normal((T, 3))
@@ -134,7 +119,7 @@ def test_shared_riccati_is_the_kalman_covariance_on_a_flat_map():
     # covariance must follow the exact Riccati recursion of the KF restricted to
     # (x3, v) conditioned on the sampled trajectory: compare the full 6-D KF with a
     # deterministic recursion run by hand (altimeter on x3, transition measurement).
-    dyn = _dyn()
+    dyn = planar_dynamics()
     f = _mpf(n=50, terrain=PlanarTerrain((0.0, 0.0), H0))
     P = P0[2:, 2:].copy()  # P0 is diagonal: no xn/xl coupling
     np.testing.assert_allclose(f.linear_cov, P, rtol=1e-12)
@@ -262,7 +247,7 @@ def test_sharp_likelihood_is_tempered_and_collapse_counted():
     m0 = [5000.0, 3500.0, 1500.0, 50.0, 0.0, 0.0]
     x_true = np.array([5030.0, 3480.0, 1500.2, 50.0, 0.0, 0.0])
     z = float(Altimeter(DefaultTerrain(), 1.0).predict(x_true))
-    f = MarginalizedParticleFilter(_dyn(), Altimeter(DefaultTerrain(), 1.0), 2000,
+    f = MarginalizedParticleFilter(planar_dynamics(), Altimeter(DefaultTerrain(), 1.0), 2000,
                                    np.random.default_rng(2), FilterOptions())
     f.initialize(m0, np.diag([100.0, 100.0, 0.5, 1.0, 1.0, 0.3]) ** 2)
     info = f.update(z)
@@ -271,7 +256,7 @@ def test_sharp_likelihood_is_tempered_and_collapse_counted():
     assert f.diagnostics["tempered_updates"] == 1
     assert f.diagnostics["resamples"] == info.tempering_stages + int(info.resampled)
     # plain SIR with a near-exact reading collapses: detected, warned once, counted
-    plain = MarginalizedParticleFilter(_dyn(), Altimeter(DefaultTerrain(), 1e-4), 2000,
+    plain = MarginalizedParticleFilter(planar_dynamics(), Altimeter(DefaultTerrain(), 1e-4), 2000,
                                        np.random.default_rng(2), FilterOptions.plain_sir())
     plain.initialize(m0, np.diag([100.0, 100.0, 0.01, 1.0, 1.0, 0.3]) ** 2)
     with pytest.warns(FilterWarning, match="degeneracy"):
@@ -280,7 +265,7 @@ def test_sharp_likelihood_is_tempered_and_collapse_counted():
 
 
 def test_diagnostics_keys_match_the_particle_filter():
-    pf = ParticleFilter(_dyn(), Altimeter(PlanarTerrain(SLOPE, H0), R), 10,
+    pf = ParticleFilter(planar_dynamics(), Altimeter(PlanarTerrain(SLOPE, H0), R), 10,
                         np.random.default_rng(0))
     assert set(_mpf().diagnostics) == set(pf.diagnostics)
 
@@ -314,7 +299,7 @@ def test_refuses_dynamics_that_are_not_linear(dyn, match):
 
 def test_refuses_other_measurement_models():
     with pytest.raises(ParameterError, match="Altimeter"):
-        MarginalizedParticleFilter(_dyn(), object(), 10, 0)
+        MarginalizedParticleFilter(planar_dynamics(), object(), 10, 0)
 
 
 @pytest.mark.parametrize("call, exc", [
