@@ -34,7 +34,7 @@ def build_scenario(args) -> Scenario:
     over = dict(beta=args.beta, runs=args.runs, terrain=args.terrain, R=args.R, N=args.N,
                 Ns=args.Ns, seed=args.seed, fisher_model=args.fisher_model,
                 planning_set=args.planning_set, receding_window=args.receding_window,
-                estimator=args.estimator,
+                estimator=args.estimator, converged_n=args.converged_n,
                 horizon=(None if args.horizon is None else
                          args.horizon if args.horizon == "shrinking" else int(args.horizon)))
     over = {k: v for k, v in over.items() if v is not None}
@@ -110,6 +110,10 @@ def main(argv=None) -> int:
     ap.add_argument("--estimator", help="registered estimator (pf, mpf)")
     ap.add_argument("--horizon", help="'shrinking' (CL) or the m of m-MF")
     ap.add_argument("--receding-window", dest="receding_window", type=int)
+    ap.add_argument("--converged-n", dest="converged_n", type=int,
+                    help="particles of the converged-filter yardstick (off by default)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the finished run files of the same scenario in --out")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", required=True)
     ap.add_argument("--label", default="campaign")
@@ -118,7 +122,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     sc = build_scenario(args)
     t0 = time.perf_counter()
-    res = run_campaign(sc, ("fisher", "straight"), args.out, jobs=args.jobs, resume=False,
+    res = run_campaign(sc, ("fisher", "straight"), args.out, jobs=args.jobs, resume=args.resume,
                        progress=False)
     wall = time.perf_counter() - t0
     runs = load_runs(f for files in res.run_files.values() for f in files)

@@ -195,6 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="state estimator: pf (regularised particle filter) or mpf "
                         "(marginalised particle filter, linear dynamics only) "
                         f"[{d.estimator}]")
+    c.add_argument("--converged-n", type=_pos_int, metavar="N", dest="converged_n",
+                   help="also re-run the estimator with N particles on every run's "
+                        "recorded controls and readings and report its RMSE (the "
+                        "converged-filter yardstick, e.g. 100000; drawn in rmse.png) [off]")
     c.add_argument("--ns", type=_pos_int, metavar="NS",
                    help=f"most likely particles used by the controller (<= N) [{d.Ns}]")
     c.add_argument("--alpha", type=_pos_float, metavar="A",
@@ -369,7 +373,7 @@ def _scenario(args):
                      terrain=args.terrain, start=args.start, target_xy=args.target,
                      start_lonlat=args.start_lonlat, target_lonlat=args.target_lonlat,
                      solver=args.solver, fisher_model=args.fisher_model, R=args.R,
-                     estimator=args.estimator)
+                     estimator=args.estimator, converged_n=args.converged_n)
     sc = load_scenario(args.config, **overrides)
     ter = scenario_terrain(sc)
     if sc.terrain in terrain_names() and getattr(ter, "extent", None) is not None:

@@ -331,7 +331,7 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
     Returns
     -------
     dict
-        ``scenario`` (every field but ``runs``: the number of runs does not change
+        ``scenario`` (every field but ``runs`` and ``converged_n``: neither changes
         run ``r``, so a campaign can be extended and resumed), ``terrain``
         (:func:`terrain_digest` of the loaded map), ``options`` (the closed-loop
         options and the defaults of the SCP, trust-region and filter options) and
@@ -341,6 +341,7 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
 
     d = _record_dict(sc)
     d.pop("runs", None)
+    d.pop("converged_n", None)  # a campaign option: the runs do not depend on it
     try:
         digest = terrain_digest(scenario_terrain(sc))
     except Exception:  # noqa: BLE001 - the hash must not fail where the terrain does

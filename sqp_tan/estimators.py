@@ -52,6 +52,9 @@ __all__ = [
     "filter_options",
     "planning_set_rule",
     "estimator_record",
+    "converged_stream",
+    "converged_errors",
+    "CONVERGED_STREAM",
     "AUTO_PLANNING_SET",
     "EstimateResult",
     "estimate",
@@ -475,3 +478,64 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
                           events=events,
                           estimator=name, n_particles=int(est.n_particles),
                           diagnostics=dict(est.diagnostics))
+
+
+# ----------------------------------------------------------------------------- yardstick
+#: the child of a run's seed (:func:`~sqp_tan.experiments.run_seed`) that drives the
+#: converged-filter re-run of that run: after its truth, filter and controller
+#: streams, children 0, 1 and 2 (:func:`~sqp_tan.closed_loop.run_streams`)
+CONVERGED_STREAM = 3
+
+
+def converged_stream(seed: int, run_index: int) -> np.random.Generator:
+    """The generator of the converged-filter re-run of run ``run_index``.
+
+    ``SeedSequence(seed, spawn_key=(run_index, CONVERGED_STREAM))``: a child of the
+    run's seed of its own, independent of the run's three streams, the same for
+    every policy of that run index (common random numbers).
+
+    Parameters
+    ----------
+    seed : int
+        The campaign's root seed (``Scenario.seed``).
+    run_index : int
+
+    Returns
+    -------
+    numpy.random.Generator
+
+    Examples
+    --------
+    >>> a = converged_stream(0, 3).standard_normal(2)
+    >>> b = converged_stream(0, 3).standard_normal(2)
+    >>> bool((a == b).all())
+    True
+    """
+    ss = np.random.SeedSequence(int(seed), spawn_key=(int(run_index), CONVERGED_STREAM))
+    return np.random.default_rng(ss)
+
+
+def converged_errors(scenario, run, n_particles: int, *, options=None) -> np.ndarray:
+    """Error of the converged filter re-run on one closed-loop run's flight.
+
+    :func:`estimate` with ``n_particles`` particles of the scenario's estimator on
+    the run's recorded controls ``run.u`` and readings ``run.z`` (``z[0]`` as
+    ``z0``), with its own stream (:func:`converged_stream`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario that flew the run.
+    run : RunResult
+    n_particles : int
+    options : ClosedLoopOptions, optional
+        The gate's settings (default the closed loop's defaults).
+
+    Returns
+    -------
+    numpy.ndarray (T+1, 6)
+        The re-run's estimate minus the true state, ``k = 0..T``.
+    """
+    res = estimate(scenario, run.u, run.z[1:], z0=float(run.z[0]), n_particles=n_particles,
+                   rng=converged_stream(scenario.seed, run.run_index), options=options)
+    return res.mean - np.asarray(run.x_true, dtype=np.float64)

@@ -424,7 +424,10 @@ def _campaign_locked(sc, policies, out: Path, K: int, jobs, dask_address, resume
         if bar is not None:
             bar.close()
     all_files = [f for p in policies for f in files[p]]
-    summary = summarize(all_files)
+    n_conv = getattr(sc, "converged_n", None)
+    converged = (converged_summary(sc, files, n_conv, jobs=jobs, options=options)
+                 if n_conv else None)
+    summary = summarize(all_files, converged=converged)
     for msg in summary.get("warnings", []):
         warnings.warn(msg, SqpTanWarning, stacklevel=3)
     write_json_atomic(out / "summary.json", summary)
@@ -641,7 +644,79 @@ def _health_warnings(policies: dict) -> list[str]:
     return out
 
 
-def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, Any]:
+def _converged_one(sc, path, n: int, options):
+    """One run's converged re-run (module level: joblib pickles it)."""
+    from .estimators import converged_errors
+
+    run = RunResult.load(path)
+    return run.policy, run.run_index, converged_errors(sc, run, n, options=options)
+
+
+def converged_summary(sc, run_files: dict, n_particles: int, *, jobs: int = 1,
+                      options: ClosedLoopOptions | None = None) -> dict[str, Any]:
+    """The converged-filter yardstick of a campaign, per policy.
+
+    Every run's recorded controls and readings are filtered again by the
+    scenario's estimator with ``n_particles`` particles
+    (:func:`~sqp_tan.estimators.converged_errors`: :func:`~sqp_tan.estimators.estimate`,
+    the closed loop's gate, a stream of its own per run index); the RMSE of those
+    estimates over the runs is what a filter that has converged in ``N`` would
+    reach on the same flights.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The campaign's scenario.
+    run_files : dict
+        ``policy -> [run file]`` (as :attr:`CampaignResult.run_files`).
+    n_particles : int
+        Particles of the re-run (e.g. 10^5).
+    jobs : int
+        Local parallel processes (joblib; 1: in-process).
+    options : ClosedLoopOptions, optional
+        The gate's settings.
+
+    Returns
+    -------
+    dict
+        ``policy -> {"estimator", "n_particles", "runs", "rmse": {"x1", "x2",
+        "horizontal"}, "rmse_horizontal_time_avg", "rmse_horizontal_final",
+        "definition"}`` (the ``converged`` entry of ``summary.json``'s policies).
+    """
+    from joblib import Parallel, delayed
+
+    n = positive_int("converged_n", n_particles)
+    calls = [delayed(_converged_one)(sc, f, n, options)
+             for files in run_files.values() for f in files]
+    if jobs == 1 or len(calls) <= 1:
+        done = [fn(*a, **kw) for fn, a, kw in calls]
+    else:
+        done = Parallel(n_jobs=jobs)(calls)
+    errors: dict[str, list] = {}
+    for policy, _r, e in sorted(done, key=lambda t: (t[0], t[1])):
+        errors.setdefault(policy, []).append(e)
+    out = {}
+    for policy, es in errors.items():
+        E = np.stack(es)                                            # (K, T+1, 6)
+        rmse_h = np.sqrt(np.mean(E[..., 0] ** 2 + E[..., 1] ** 2, axis=0))
+        out[policy] = {
+            "definition": "RMSE over the runs of the scenario's estimator re-run with "
+                          "n_particles particles on each run's recorded controls and "
+                          "readings (its own random stream)",
+            "estimator": str(sc.estimator),
+            "n_particles": n,
+            "runs": int(E.shape[0]),
+            "rmse": {"x1": np.sqrt(np.mean(E[..., 0] ** 2, axis=0)),
+                     "x2": np.sqrt(np.mean(E[..., 1] ** 2, axis=0)),
+                     "horizontal": rmse_h},
+            "rmse_horizontal_time_avg": rmse_h.mean(),
+            "rmse_horizontal_final": rmse_h[-1],
+        }
+    return out
+
+
+def summarize(run_files: Iterable, scenario: dict | None = None, *,
+              converged: dict | None = None) -> dict[str, Any]:
     """The campaign summary (the content of ``summary.json``) from run files alone.
 
     Parameters
@@ -652,6 +727,9 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
     scenario : dict, optional
         Scenario dict to report; default the one stored in the run files, with
         ``runs`` set to the number of runs found per policy.
+    converged : dict, optional
+        :func:`converged_summary` of the same runs: each policy's block goes in
+        as its ``converged`` entry.
 
     Returns
     -------
@@ -687,6 +765,9 @@ def summarize(run_files: Iterable, scenario: dict | None = None) -> dict[str, An
     scen["scenario_hash"] = first.scenario_hash
     models = _flight_models(first.scenario)
     policies = {p: _policy_summary(groups[p], models) for p in sorted(groups)}
+    for p, block in (converged or {}).items():
+        if p in policies:
+            policies[p]["converged"] = block
     summary: dict[str, Any] = {"scenario": scen, "policies": policies}
     alarms = _health_warnings(policies)
     from .scenario import implausible_speed

@@ -206,7 +206,9 @@ def plot_rmse(summary: Mapping, path=None, *, log: bool = True, ax=None) -> Figu
 
     The dashed "PCRB" is the Monte Carlo posterior CRB over the runs' true states
     (``pcrb_mc_std``); the dotted line is the filter-conditioned recursion
-    (``pcrb_std``), drawn for comparison and labelled as such.
+    (``pcrb_std``), drawn for comparison and labelled as such. Where the summary
+    has the converged-filter yardstick (``converged``, campaign option
+    ``converged_n``), its RMSE is the dash-dotted "converged filter (N=...)" line.
 
     Parameters
     ----------
@@ -238,6 +240,10 @@ def plot_rmse(summary: Mapping, path=None, *, log: bool = True, ax=None) -> Figu
                        label=f"{name} PCRB")
             a.plot(t, np.asarray(p["pcrb_std"][coord], dtype=float), ":", color=c, lw=1,
                    label=f"{name} filter-conditioned bound")
+            conv = p.get("converged")
+            if conv:
+                a.plot(t, np.asarray(conv["rmse"][coord], dtype=float), "-.", color=c, lw=1.5,
+                       label=f"{name} converged filter (N={conv['n_particles']:,})")
         a.set_title(f"${coord[0]}_{coord[1]}$")
         a.set_xlabel("time (s)")
         if log:

@@ -187,6 +187,12 @@ class Scenario:
         State estimator, a name of :func:`~sqp_tan.estimators.estimator_names`:
         ``"pf"`` (the regularised particle filter) or ``"mpf"`` (the marginalised
         particle filter, linear dynamics only).
+    converged_n : int or None
+        A campaign option, not part of a run: ``None`` (default) or the
+        particles ``N`` of the converged-filter yardstick, the scenario's
+        estimator re-run with ``N`` particles on every run's recorded controls
+        and readings (:func:`~sqp_tan.experiments.converged_summary`; e.g.
+        10^5). Not in the run hash.
     """
 
     dt: float = _DT
@@ -225,6 +231,7 @@ class Scenario:
     scp_max_iter: int = 30
     seeded_starts: bool = True
     estimator: str = "pf"
+    converged_n: Any = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -314,6 +321,8 @@ class Scenario:
             raise ParameterError(
                 f"estimator 'mpf' needs linear dynamics; dynamics {self.dynamics!r} is not "
                 "linear: use estimator 'pf'")
+        if self.converged_n is not None:
+            s(self, "converged_n", positive_int("converged_n", self.converged_n))
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -517,7 +526,7 @@ def implausible_speed(m0, target, T: int, dt: float) -> str | None:
 
 _TERRAIN_CACHE: dict[Any, Any] = {}
 #: fields left out of :meth:`Scenario.to_dict` while unset
-_OPTIONAL_KEYS = ("start_lonlat", "target_lonlat")
+_OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
 
 
 def _lonlat_geometry(sc) -> None:
