@@ -5,9 +5,10 @@ One *run* flies a simulated drone from a true initial state drawn from
 first control (the paper's ``I_0 = Z_0``); then at every step ``l = 0..T-1``:
 
 1. take the planner's ``Ns`` particles from the filter (the scenario's
-   ``planning_set`` rule, default the paper's most likely particles with ties
-   broken at random by the controller's generator, see
-   :mod:`sqp_tan.planning_set`), draw fresh fixed noise samples
+   ``planning_set`` rule, default ``"auto"``: the estimator's own,
+   :func:`~sqp_tan.estimators.planning_set_rule`, the paper's most likely
+   particles for the particle filter, with ties broken at random by the
+   controller's generator, see :mod:`sqp_tan.planning_set`), draw fresh fixed noise samples
    ``noise (n, Ns, 6) ~ N(0, Q)`` with the controller's own generator, and set
    ``P_l`` to the covariance of the current estimate;
 2. solve the deterministic problem ``P_CF^l`` (a *planner*, one per policy),

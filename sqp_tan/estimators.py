@@ -6,9 +6,17 @@ and the read-only properties ``particles``, ``weights``, ``ess``,
 ``n_particles``, ``diagnostics``, ``last_info``. Two are registered:
 
 * ``"pf"``: the regularised particle filter
-  (:class:`~sqp_tan.filter.ParticleFilter`, the default);
+  (:class:`~sqp_tan.filter.ParticleFilter`, the default), planning set
+  ``"most_likely"``;
 * ``"mpf"``: the marginalised particle filter
-  (:class:`~sqp_tan.mpf.MarginalizedParticleFilter`), linear dynamics only.
+  (:class:`~sqp_tan.mpf.MarginalizedParticleFilter`), linear dynamics only,
+  planning set ``"systematic"``.
+
+Each declares the planning-set rule it pairs with (the rule of
+``Scenario(planning_set="auto")``, :func:`planning_set_rule`).
+:func:`estimator_record` is what a run file records about its estimator, and
+:func:`converged_errors` re-runs an estimator with many particles on a recorded
+flight (the converged-filter yardstick, ``Scenario.converged_n``).
 
 :func:`make_estimator` builds the scenario's estimator (``Scenario.estimator``,
 TOML key ``estimator``, CLI ``--estimator``), and :func:`estimate` runs one on
