@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ._validation import positive_int
-from .errors import ParameterError
+from .errors import ParameterError, UnknownNameError
 
 __all__ = ["Campaign", "HORIZONS"]
 
@@ -55,12 +55,21 @@ class Campaign:
         at ``l + w``).
     planning_set : str
         How the planner's ``Ns`` particles are taken from the estimator
-        (:mod:`sqp_tan.planning_set`): ``"most_likely"`` (the paper's rule, ties
-        broken at random) or ``"systematic"`` (a systematic draw from the weights).
+        (:mod:`sqp_tan.planning_set`): ``"auto"`` (default: the estimator's own
+        rule, :func:`~sqp_tan.estimators.planning_set_rule`: ``"most_likely"``
+        for ``"pf"``, ``"systematic"`` for ``"mpf"``), ``"most_likely"`` (the
+        paper's rule, ties broken at random) or ``"systematic"`` (a systematic
+        draw from the weights).
     estimator : str
         State estimator, a name of :func:`~sqp_tan.estimators.estimator_names`:
         ``"pf"`` (the regularised particle filter) or ``"mpf"`` (the marginalised
         particle filter, linear dynamics only).
+    converged_n : int or None
+        A campaign option, not part of a run: ``None`` (default) or the
+        particles ``N`` of the converged-filter yardstick, the scenario's
+        estimator re-run with ``N`` particles on every run's recorded controls
+        and readings (:func:`~sqp_tan.experiments.converged_summary`; e.g.
+        10^5). Not in the run hash.
     """
 
     T: int = 20
@@ -70,8 +79,9 @@ class Campaign:
     runs: int = 4
     horizon: Any = "shrinking"
     receding_window: Any = None
-    planning_set: str = "most_likely"
+    planning_set: str = "auto"
     estimator: str = "pf"
+    converged_n: Any = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -91,10 +101,17 @@ class Campaign:
             s(self, "receding_window", positive_int("receding_window", self.receding_window))
         from .planning_set import get_planning_set
 
-        get_planning_set(self.planning_set)  # UnknownNameError listing the valid rules
+        if self.planning_set != "auto":  # "auto": the estimator's rule, checked at registration
+            try:
+                get_planning_set(self.planning_set)
+            except UnknownNameError as exc:
+                raise UnknownNameError(
+                    f"{exc} (or 'auto': the estimator's own rule)") from None
         from .estimators import get_estimator
 
         get_estimator(self.estimator)  # UnknownNameError listing the valid names
+        if self.converged_n is not None:
+            s(self, "converged_n", positive_int("converged_n", self.converged_n))
 
     def horizon_length(self, l: int) -> int:
         """Number of controls planned at receding step ``l``: ``T - l``, or

@@ -5,9 +5,10 @@ One *run* flies a simulated drone from a true initial state drawn from
 first control (the paper's ``I_0 = Z_0``); then at every step ``l = 0..T-1``:
 
 1. take the planner's ``Ns`` particles from the filter (the scenario's
-   ``planning_set`` rule, default the paper's most likely particles with ties
-   broken at random by the controller's generator, see
-   :mod:`sqp_tan.planning_set`), draw fresh fixed noise samples
+   ``planning_set`` rule, default ``"auto"``: the estimator's own,
+   :func:`~sqp_tan.estimators.planning_set_rule`, the paper's most likely
+   particles for the particle filter, with ties broken at random by the
+   controller's generator, see :mod:`sqp_tan.planning_set`), draw fresh fixed noise samples
    ``noise (n, Ns, 6) ~ N(0, Q)`` with the controller's own generator, and set
    ``P_l`` to the covariance of the current estimate;
 2. solve the deterministic problem ``P_CF^l`` (a *planner*, one per policy),
@@ -79,6 +80,7 @@ import numpy as np
 
 from ._validation import as_generator, positive, positive_int
 from .errors import ParameterError, SolverWarning
+from .estimators import estimator_record, planning_set_rule
 from .geo import georef_record
 from .loop_parts import MeasurementGate, Recorder, World, choose_control, plan_is_finite
 from .measurement import Altimeter
@@ -330,7 +332,7 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
     Returns
     -------
     dict
-        ``scenario`` (every field but ``runs``: the number of runs does not change
+        ``scenario`` (every field but ``runs`` and ``converged_n``: neither changes
         run ``r``, so a campaign can be extended and resumed), ``terrain``
         (:func:`terrain_digest` of the loaded map), ``options`` (the closed-loop
         options and the defaults of the SCP, trust-region and filter options) and
@@ -338,8 +340,9 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
     """
     from . import __version__
 
-    d = sc.to_dict()
+    d = _record_dict(sc)
     d.pop("runs", None)
+    d.pop("converged_n", None)  # a campaign option: the runs do not depend on it
     try:
         digest = terrain_digest(scenario_terrain(sc))
     except Exception:  # noqa: BLE001 - the hash must not fail where the terrain does
@@ -494,10 +497,11 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     observe(0)
     rec.J[0] = tracker.initialize(est.particles, est.weights, measured=bool(rec.measured[0]))
     prev_plan: np.ndarray | None = None
+    rule = planning_set_rule(sc)
     for l in range(T):
         t_step = time.perf_counter()
         n = sc.horizon_length(l)
-        ps, ws = _planning_particles(est, Ns, controller_rng, sc.planning_set)
+        ps, ws = _planning_particles(est, Ns, controller_rng, rule)
         noise = dyn.sample_noise(controller_rng, (n, Ns))
         warm = _shift(prev_plan, n)
         seeded = seeding_ok and _want_seed(options, l, warm, dyn, ter, ps, ws, noise)
@@ -526,8 +530,16 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
         provenance=run_provenance(sc, options),
         wall_time=time.perf_counter() - t_run, x_true=world.x, truth=truth,
         target=np.asarray(sc.target, float).copy(),
-        scenario={**sc.to_dict(), "terrain_source": str(getattr(ter, "source", sc.terrain)),
-                  **georef_record(ter)})
+        scenario={**_record_dict(sc),
+                  "terrain_source": str(getattr(ter, "source", sc.terrain)),
+                  **georef_record(ter)},
+        estimator=estimator_record(est, sc))
+
+
+def _record_dict(sc) -> dict:
+    """``sc.to_dict()`` with ``planning_set`` resolved (``"auto"``: the estimator's rule),
+    as hashed and recorded: a resolved rule and its ``"auto"`` spelling fly the same run."""
+    return {**sc.to_dict(), "planning_set": planning_set_rule(sc)}
 
 
 def _streams(sc, rng, truth, filter_rng, controller_rng):

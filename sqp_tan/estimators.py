@@ -6,9 +6,17 @@ and the read-only properties ``particles``, ``weights``, ``ess``,
 ``n_particles``, ``diagnostics``, ``last_info``. Two are registered:
 
 * ``"pf"``: the regularised particle filter
-  (:class:`~sqp_tan.filter.ParticleFilter`, the default);
+  (:class:`~sqp_tan.filter.ParticleFilter`, the default), planning set
+  ``"most_likely"``;
 * ``"mpf"``: the marginalised particle filter
-  (:class:`~sqp_tan.mpf.MarginalizedParticleFilter`), linear dynamics only.
+  (:class:`~sqp_tan.mpf.MarginalizedParticleFilter`), linear dynamics only,
+  planning set ``"systematic"``.
+
+Each declares the planning-set rule it pairs with (the rule of
+``Scenario(planning_set="auto")``, :func:`planning_set_rule`).
+:func:`estimator_record` is what a run file records about its estimator, and
+:func:`converged_errors` re-runs an estimator with many particles on a recorded
+flight (the converged-filter yardstick, ``Scenario.converged_n``).
 
 :func:`make_estimator` builds the scenario's estimator (``Scenario.estimator``,
 TOML key ``estimator``, CLI ``--estimator``), and :func:`estimate` runs one on
@@ -27,6 +35,7 @@ and recovery rules of the closed loop.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,6 +58,12 @@ __all__ = [
     "make_estimator",
     "estimator_factory",
     "filter_options",
+    "planning_set_rule",
+    "estimator_record",
+    "converged_stream",
+    "converged_errors",
+    "CONVERGED_STREAM",
+    "AUTO_PLANNING_SET",
     "EstimateResult",
     "estimate",
     "ESTIMATE_EVENTS",
@@ -106,7 +121,7 @@ EstimatorFactory = Callable[..., Any]
 ESTIMATORS = Registry("estimator")
 
 
-def register_estimator(name: str):
+def register_estimator(name: str, *, planning_set: str = "most_likely"):
     """Decorator registering ``factory(dynamics, measurement, n_particles, rng, options)``.
 
     ``options`` is a :class:`~sqp_tan.filter.FilterOptions`. The name can then be
@@ -118,6 +133,10 @@ def register_estimator(name: str):
     ----------
     name : str
         Registry key.
+    planning_set : str
+        The estimator's own planning-set rule (:mod:`sqp_tan.planning_set`),
+        stored as the factory's ``planning_set_rule`` attribute: the rule of
+        ``Scenario(planning_set="auto")`` (see :func:`planning_set_rule`).
 
     Returns
     -------
@@ -133,7 +152,15 @@ def register_estimator(name: str):
     True
     >>> del ESTIMATORS["pf-every-step"]
     """
-    return ESTIMATORS.register(name)
+    from .planning_set import get_planning_set
+
+    get_planning_set(planning_set)  # UnknownNameError listing the valid rules
+
+    def deco(factory):
+        factory.planning_set_rule = planning_set
+        return ESTIMATORS.register(name, factory)
+
+    return deco
 
 
 def get_estimator(name: str) -> EstimatorFactory:
@@ -165,16 +192,89 @@ def estimator_names() -> list[str]:
     return ESTIMATORS.names()
 
 
-@register_estimator("pf")
+# the pf keeps the paper's most likely particles; the mpf's weights stay uneven
+# between its rare resamplings, so its heaviest particles are a biased sample of
+# the posterior and it plans with a systematic draw (docs/theory.md)
+@register_estimator("pf", planning_set="most_likely")
 def _make_pf(dynamics, measurement, n_particles, rng, options):
     return ParticleFilter(dynamics, measurement, n_particles, rng, options)
 
 
-@register_estimator("mpf")
+@register_estimator("mpf", planning_set="systematic")
 def _make_mpf(dynamics, measurement, n_particles, rng, options):
     from .mpf import MarginalizedParticleFilter
 
     return MarginalizedParticleFilter(dynamics, measurement, n_particles, rng, options)
+
+
+#: the ``Scenario.planning_set`` value that means "the estimator's own rule"
+AUTO_PLANNING_SET = "auto"
+
+
+def planning_set_rule(sc) -> str:
+    """The planning-set rule a scenario plans with: ``sc.planning_set``, or for
+    ``"auto"`` the rule its estimator declares (``planning_set_rule`` of the
+    registered factory: ``"most_likely"`` for ``"pf"``, ``"systematic"`` for
+    ``"mpf"``).
+
+    Parameters
+    ----------
+    sc : Scenario
+
+    Returns
+    -------
+    str
+        A registered rule of :mod:`sqp_tan.planning_set`.
+
+    Examples
+    --------
+    >>> from sqp_tan import Scenario
+    >>> planning_set_rule(Scenario.default()), planning_set_rule(Scenario.default(estimator="mpf"))
+    ('most_likely', 'systematic')
+    >>> planning_set_rule(Scenario.default(estimator="mpf", planning_set="most_likely"))
+    'most_likely'
+    """
+    rule = getattr(sc, "planning_set", AUTO_PLANNING_SET)
+    if rule != AUTO_PLANNING_SET:
+        return rule
+    factory = get_estimator(getattr(sc, "estimator", "pf"))
+    return getattr(factory, "planning_set_rule", "most_likely")
+
+
+def estimator_record(est, sc) -> dict:
+    """What a run file records about its estimator (``RunResult.estimator``).
+
+    Parameters
+    ----------
+    est : Estimator
+        The run's estimator, after the run.
+    sc : Scenario
+        The scenario it ran in.
+
+    Returns
+    -------
+    dict
+        ``name`` (``sc.estimator``), ``class`` (the estimator's type),
+        ``n_particles``, ``planning_set`` (the rule planned with,
+        :func:`planning_set_rule`), ``options`` (its
+        :class:`~sqp_tan.filter.FilterOptions` as a dict, when it has one),
+        ``diagnostics`` (its counters at the end of the run) and, when the
+        estimator has them, ``extra`` (:meth:`extra_diagnostics`, e.g. the
+        marginalised filter's Riccati recursion).
+    """
+    opts = getattr(est, "options", None)
+    out = {
+        "name": str(getattr(sc, "estimator", "pf")),
+        "class": type(est).__name__,
+        "n_particles": int(est.n_particles),
+        "planning_set": planning_set_rule(sc),
+        "options": dataclasses.asdict(opts) if dataclasses.is_dataclass(opts) else {},
+        "diagnostics": {k: int(v) for k, v in dict(getattr(est, "diagnostics", {})).items()},
+    }
+    extra = getattr(est, "extra_diagnostics", None)
+    if callable(extra):
+        out["extra"] = extra()
+    return out
 
 
 def filter_options(sc) -> FilterOptions:
@@ -377,3 +477,64 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
                           events=events,
                           estimator=name, n_particles=int(est.n_particles),
                           diagnostics=dict(est.diagnostics))
+
+
+# ----------------------------------------------------------------------------- yardstick
+#: the child of a run's seed (:func:`~sqp_tan.experiments.run_seed`) that drives the
+#: converged-filter re-run of that run: after its truth, filter and controller
+#: streams, children 0, 1 and 2 (:func:`~sqp_tan.closed_loop.run_streams`)
+CONVERGED_STREAM = 3
+
+
+def converged_stream(seed: int, run_index: int) -> np.random.Generator:
+    """The generator of the converged-filter re-run of run ``run_index``.
+
+    ``SeedSequence(seed, spawn_key=(run_index, CONVERGED_STREAM))``: a child of the
+    run's seed of its own, independent of the run's three streams, the same for
+    every policy of that run index (common random numbers).
+
+    Parameters
+    ----------
+    seed : int
+        The campaign's root seed (``Scenario.seed``).
+    run_index : int
+
+    Returns
+    -------
+    numpy.random.Generator
+
+    Examples
+    --------
+    >>> a = converged_stream(0, 3).standard_normal(2)
+    >>> b = converged_stream(0, 3).standard_normal(2)
+    >>> bool((a == b).all())
+    True
+    """
+    ss = np.random.SeedSequence(int(seed), spawn_key=(int(run_index), CONVERGED_STREAM))
+    return np.random.default_rng(ss)
+
+
+def converged_errors(scenario, run, n_particles: int, *, options=None) -> np.ndarray:
+    """Error of the converged filter re-run on one closed-loop run's flight.
+
+    :func:`estimate` with ``n_particles`` particles of the scenario's estimator on
+    the run's recorded controls ``run.u`` and readings ``run.z`` (``z[0]`` as
+    ``z0``), with its own stream (:func:`converged_stream`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario that flew the run.
+    run : RunResult
+    n_particles : int
+    options : ClosedLoopOptions, optional
+        The gate's settings (default the closed loop's defaults).
+
+    Returns
+    -------
+    numpy.ndarray (T+1, 6)
+        The re-run's estimate minus the true state, ``k = 0..T``.
+    """
+    res = estimate(scenario, run.u, run.z[1:], z0=float(run.z[0]), n_particles=n_particles,
+                   rng=converged_stream(scenario.seed, run.run_index), options=options)
+    return res.mean - np.asarray(run.x_true, dtype=np.float64)

@@ -89,7 +89,7 @@ KEYS: dict[str, tuple[str, str]] = {
     "drag": ("world", "drag"), "resampling": ("filter", "resampling"),
     "ess_threshold": ("filter", "ess_threshold"), "regularize": ("filter", "regularize"),
     "scp_max_iter": ("scp", "max_iter"), "seeded_starts": ("scp", "seeded_starts"),
-    "estimator": ("campaign", "estimator"),
+    "estimator": ("campaign", "estimator"), "converged_n": ("campaign", "converged_n"),
 }
 
 #: keys a run record and ``summary.json`` add to a scenario's keys (what was flown,
@@ -454,7 +454,7 @@ def _same(a, b) -> bool:
 
 _TERRAIN_CACHE: dict[Any, Any] = {}
 #: fields left out of :meth:`Scenario.to_dict` while unset
-_OPTIONAL_KEYS = ("start_lonlat", "target_lonlat")
+_OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
 
 
 def _cached_terrain(key, loader):

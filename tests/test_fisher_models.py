@@ -24,7 +24,7 @@ def test_registry_names_and_errors():
                                     "inv-pos", "linear"]
     with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: auto, "):
         SCPOptions(fisher_model="newton")
-    with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: auto, bfgs, "):
+    with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: auto, bfgs"):
         Scenario(fisher_model="newton")  # validated once, by the scenario's SCPOptions
     with pytest.raises(ParameterError, match="'inv-pos' is an SOCP"):
         SCPOptions(fisher_model="inv-pos", solver="osqp")

@@ -134,7 +134,10 @@ def test_summary_scenario_round_trips(tmp_path):
     scen = json.loads((tmp_path / "out" / "summary.json").read_text())["scenario"]
     assert {"terrain_source", "scenario_hash"} <= set(scen)
     back = load_scenario(**scen)
-    assert back == sc
+    # the summary records the planning-set rule "auto" resolved to (the pf's own rule)
+    assert scen["planning_set"] == "most_likely" and sc.planning_set == "auto"
+    assert back == sc.replace(planning_set="most_likely")
+    assert scenario_hash(back) == scenario_hash(sc)
     assert back.to_dict() == {k: v for k, v in scen.items() if k not in RECORDED_KEYS}
     assert scenario_hash(back) == scen["scenario_hash"]
     with pytest.raises(ParameterError, match="unknown scenario key"):
