@@ -84,10 +84,14 @@ class WeightedCloud:
     A subclass keeps normalised log-weights ``_lw``, weights ``_w``, a cached
     ``_ess`` (``None`` when stale), counters ``_diag``, a ``_warned_collapse``
     flag, ``last_info`` and a ``_require()`` check; it names itself in
-    ``_label`` and its advice after a collapse in ``_collapse_advice()``.
+    ``_label`` and its advice after a collapse in ``_collapse_advice()``, and
+    gives the class of its update records in ``_info_type``
+    (:class:`~sqp_tan.filter.UpdateInfo`; a class attribute, so that this module
+    needs nothing from the filters).
     """
 
     _label = "particle filter"
+    _info_type: type
 
     def _start_counters(self) -> None:
         self._warned_collapse = False
@@ -109,8 +113,6 @@ class WeightedCloud:
         after warning (:class:`~sqp_tan.errors.MeasurementWarning`), counting the
         skip and storing the skipped update's ``info`` as ``last_info``.
         """
-        from .filter import UpdateInfo
-
         self._require()
         try:
             z_arr = np.asarray(z, dtype=np.float64)
@@ -126,7 +128,7 @@ class WeightedCloud:
                       "(prediction only)", MeasurementWarning, stacklevel=3)
         self._diag["skipped"] += 1
         mean, cov = self._skipped_moments()
-        info = UpdateInfo(ess0, ess0, False, 0, False, True, 0.0, ess0, mean=mean, cov=cov)
+        info = self._info_type(ess0, ess0, False, 0, False, True, 0.0, ess0, mean=mean, cov=cov)
         self.last_info = info
         return None, ess0, info
 

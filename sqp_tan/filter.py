@@ -311,6 +311,8 @@ class ParticleFilter(WeightedCloud):
     :meth:`predict`.
     """
 
+    _info_type = UpdateInfo
+
     def _collapse_advice(self) -> str:
         return (f"the cloud was resampled {'with' if self.options.regularize else 'without'} "
                 "floored jitter; consider more particles, tempering=True or a larger "

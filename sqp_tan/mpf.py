@@ -182,6 +182,8 @@ class MarginalizedParticleFilter(WeightedCloud):
         What the latest :meth:`update` did.
     """
 
+    _info_type = UpdateInfo
+
     nx = 6
     nu = 3
     _label = "marginalised particle filter"

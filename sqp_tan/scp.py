@@ -161,6 +161,12 @@ class SCPResult:
     fisher_model : str
         The Fisher model that ran (``"auto"`` resolved to ``"exact"`` or
         ``"hessian"``; ``"linear"`` when ``beta = 0``).
+    polish : dict or None
+        With ``polish="ipopt"``: ``kept`` (``"ipopt"`` or ``"scp"``, the answer with
+        the lower true cost, which is ``u``), ``scp_cost``, ``ipopt_cost``,
+        ``ipopt_success``, ``ipopt_status``, ``ipopt_nit`` and ``time_s`` (the IPOPT
+        build and solve, also in ``timings["polish_s"]``). ``status``, ``success``,
+        ``nit`` and ``history`` describe the SCP. ``None`` without a polish.
     """
 
     u: np.ndarray
@@ -176,6 +182,7 @@ class SCPResult:
     initial_cost: float
     solver_statuses: dict = field(default_factory=dict)
     fisher_model: str = ""
+    polish: dict | None = None
 
     @property
     def x(self) -> np.ndarray:
@@ -390,4 +397,5 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
                      start_costs={k: float(v[1]) for k, v in results.items()}, timings=tot,
                      initial_cost=float(initial_cost), solver_statuses=statuses,
                      fisher_model=resolve_fisher_model(
-                         opts.fisher_model if ocp.beta > 0 else "linear", ocp).name)
+                         opts.fisher_model if ocp.beta > 0 else "linear", ocp).name,
+                     polish=polish)
