@@ -17,8 +17,8 @@ The layers, in the order data flows through them:
   :mod:`~sqp_tan.resampling`,
   :mod:`~sqp_tan.fisher` (PCRB and its control derivatives), :mod:`~sqp_tan.kalman`;
 * control: :mod:`~sqp_tan.problem` (``ParticleOCP``), :mod:`~sqp_tan.scp`
-  (``solve_scp``) with :mod:`~sqp_tan.trust_region`, :mod:`~sqp_tan.subproblem` and
-  :mod:`~sqp_tan.qp_osqp`;
+  (``solve_scp``) with :mod:`~sqp_tan.trust_region`, :mod:`~sqp_tan.subproblem`,
+  :mod:`~sqp_tan.solvers` and :mod:`~sqp_tan.scp_options`;
 * studies: :mod:`~sqp_tan.scenario`, :mod:`~sqp_tan.policies`,
   :mod:`~sqp_tan.closed_loop`, :mod:`~sqp_tan.run_record`,
   :mod:`~sqp_tan.experiments`, :mod:`~sqp_tan.plots`, :mod:`~sqp_tan.cli`,
@@ -46,7 +46,7 @@ _MODULES = (
     "fisher", "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement",
     "mpf", "pcrb", "planning_set", "plots", "policies", "registry",
     "problem",
-    "qp_osqp", "resampling",
+    "resampling",
     "run_record", "scenario", "scp", "subproblem", "terrain", "terrain_io",
     "trust_region", "analysis", "compare", "world", "campaign", "scp_options", "solvers",
     "raster",
@@ -113,7 +113,7 @@ __all__ = [
     "closed_loop", "dem", "dynamics", "errors", "estimators", "experiments", "filter",
     "fisher", "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement",
     "mpf", "pcrb", "planning_set", "policies", "registry", "problem",
-    "qp_osqp", "resampling", "run_record",
+    "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region", "analysis",
     "world", "campaign", "scp_options", "solvers", "raster",
 ]

@@ -42,7 +42,7 @@ class SCPOptions:
     ----------
     solver : str
         ``"osqp-raw"`` (OSQP called directly on the condensed QP, bypassing CVXPY,
-        :mod:`sqp_tan.qp_osqp`; the same QPs and iterates as ``"osqp"``),
+        ``sqp_tan._qp_osqp``; the same QPs and iterates as ``"osqp"``),
         ``"osqp"``, ``"clarabel"`` or any installed CVXPY solver name.
     fisher_model : str
         A registered Fisher model (:func:`~sqp_tan.fisher_models.fisher_model_names`).

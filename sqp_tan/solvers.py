@@ -43,7 +43,7 @@ class Solver:
     via_cvxpy : bool
         The subproblem is a compiled CVXPY problem solved by CVXPY's interface to
         this solver; ``False``: the solver is called directly on the condensed QP
-        (:mod:`sqp_tan.qp_osqp`).
+        (``sqp_tan._qp_osqp``).
     qp_only : bool
         Solves QPs only, so it refuses the SOCP Fisher models (``inv-pos``).
     module : str

@@ -3,7 +3,7 @@
 
 :class:`ConvexSubproblem` is the CVXPY problem, built **once** per shape with
 ``cvxpy.Parameter`` s (DPP) and re-solved with new values; the raw-OSQP fast
-path (:mod:`sqp_tan.qp_osqp`) solves the same QPs without CVXPY. Both are cached
+path (the private module ``sqp_tan._qp_osqp``) solves the same QPs without CVXPY. Both are cached
 per thread (:func:`get_subproblem`) and their warm-start state is dropped by
 :func:`reset_solver_state`. The data ``P, q, c`` (and, for ``inv-pos``, ``a, G``)
 come from a :class:`~sqp_tan.fisher_models.ConvexModel`.
@@ -124,7 +124,7 @@ def get_subproblem(p: int, m: int, n_inv: int, solver: str) -> ConvexSubproblem:
     if solver in SOLVERS and not SOLVERS.get(solver).via_cvxpy:
         key = (p, 0, 0, solver)
         if key not in cache:
-            from .qp_osqp import RawOSQPSubproblem
+            from ._qp_osqp import RawOSQPSubproblem
 
             cache[key] = RawOSQPSubproblem(p)
         return cache[key]

@@ -18,8 +18,8 @@ import warnings
 import numpy as np
 import pytest
 
+import sqp_tan._qp_osqp as qp_osqp
 import sqp_tan.closed_loop as cl
-import sqp_tan.qp_osqp as qp_osqp
 import sqp_tan.scp as scp
 import sqp_tan.subproblem as subproblem
 from sqp_tan.closed_loop import ClosedLoopOptions, draw_truth, run_closed_loop, run_streams

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sqp_tan.qp_osqp import RawOSQPSubproblem
+from sqp_tan._qp_osqp import RawOSQPSubproblem
 from sqp_tan.scp import solve_scp
 from sqp_tan.subproblem import ConvexSubproblem
 
