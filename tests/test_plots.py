@@ -17,7 +17,7 @@ from sqp_tan.terrain import DefaultTerrain  # noqa: E402
 
 @pytest.fixture(scope="module")
 def camp(tmp_path_factory):
-    sc = Scenario.default(T=2, N=60, Ns=5, runs=1, seed=4)
+    sc = Scenario.default(T=2, dt=20.0, N=60, Ns=5, runs=1, seed=4)  # 250 m/s
     res = run_campaign(sc, out=tmp_path_factory.mktemp("p"), progress=False)
     groups = load_runs(f for fs in res.run_files.values() for f in fs)
     return res.summary, groups
