@@ -49,8 +49,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
 
 from sqp_tan.closed_loop import draw_truth, run_streams  # noqa: E402
-from sqp_tan.estimators import estimate  # noqa: E402
 from sqp_tan.fisher import PCRBTracker  # noqa: E402
+from sqp_tan.fixed_flight import estimate  # noqa: E402
 from sqp_tan.measurement import Altimeter  # noqa: E402
 from sqp_tan.scenario import Scenario  # noqa: E402
 

@@ -13,7 +13,8 @@ The layers, in the order data flows through them:
   :mod:`~sqp_tan.terrain_io`, :mod:`~sqp_tan.geo` (geo-referenced rasters),
   :mod:`~sqp_tan.infomap` (the information map), :mod:`~sqp_tan.measurement`;
 * estimation: :mod:`~sqp_tan.filter`, :mod:`~sqp_tan.mpf`,
-  :mod:`~sqp_tan.estimators` (registry, :func:`~sqp_tan.estimators.estimate`),
+  :mod:`~sqp_tan.estimators` (registry), :mod:`~sqp_tan.fixed_flight`
+  (:func:`~sqp_tan.fixed_flight.estimate`),
   :mod:`~sqp_tan.resampling`,
   :mod:`~sqp_tan.fisher` (PCRB and its control derivatives), :mod:`~sqp_tan.kalman`;
 * control: :mod:`~sqp_tan.problem` (``ParticleOCP``), :mod:`~sqp_tan.scp`
@@ -43,6 +44,7 @@ from ._version import __version__
 # Dask are imported only by the modules that need them, when they are first used.
 _MODULES = (
     "closed_loop", "dem", "dynamics", "errors", "estimators", "experiments", "filter",
+    "fixed_flight",
     "fisher", "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement",
     "mpf", "pcrb", "planning_set", "plots", "policies", "registry",
     "problem",
@@ -64,7 +66,8 @@ _NAMES = {
     "experiments": ("CampaignResult", "run_campaign", "summarize"),
     "analysis": ("open_campaign",),
     "filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
-    "estimators": ("EstimateResult", "Estimator", "estimate", "estimator_names",
+    "fixed_flight": ("EstimateResult", "estimate"),
+    "estimators": ("Estimator", "estimator_names",
                    "get_estimator", "register_estimator"),
     "mpf": ("MarginalizedParticleFilter",),
     "fisher": ("FisherInformation", "fisher_hessian", "fisher_information"),
@@ -111,6 +114,7 @@ __all__ = [
     "SqpTanWarning", "MeasurementWarning", "FilterWarning", "SolverWarning",
     # modules
     "closed_loop", "dem", "dynamics", "errors", "estimators", "experiments", "filter",
+    "fixed_flight",
     "fisher", "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement",
     "mpf", "pcrb", "planning_set", "policies", "registry", "problem",
     "resampling", "run_record",

@@ -645,7 +645,7 @@ def _health_warnings(policies: dict) -> list[str]:
 
 def _converged_one(sc, path, n: int, options):
     """One run's converged re-run (module level: joblib pickles it)."""
-    from .estimators import converged_errors
+    from .fixed_flight import converged_errors
 
     run = RunResult.load(path)
     return run.policy, run.run_index, converged_errors(sc, run, n, options=options)
@@ -657,7 +657,7 @@ def converged_summary(sc, run_files: dict, n_particles: int, *, jobs: int = 1,
 
     Every run's recorded controls and readings are filtered again by the
     scenario's estimator with ``n_particles`` particles
-    (:func:`~sqp_tan.estimators.converged_errors`: :func:`~sqp_tan.estimators.estimate`,
+    (:func:`~sqp_tan.fixed_flight.converged_errors`: :func:`~sqp_tan.fixed_flight.estimate`,
     the closed loop's gate, a stream of its own per run index); the RMSE of those
     estimates over the runs is what a filter that has converged in ``N`` would
     reach on the same flights.

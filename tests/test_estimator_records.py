@@ -16,14 +16,9 @@ import pytest
 from sqp_tan import cli, run_campaign
 from sqp_tan.closed_loop import run_closed_loop, scenario_hash
 from sqp_tan.errors import ParameterError, UnknownNameError
-from sqp_tan.estimators import (
-    ESTIMATORS,
-    converged_errors,
-    converged_stream,
-    planning_set_rule,
-    register_estimator,
-)
+from sqp_tan.estimators import ESTIMATORS, planning_set_rule, register_estimator
 from sqp_tan.experiments import run_seed
+from sqp_tan.fixed_flight import converged_errors, converged_stream
 from sqp_tan.plots import plot_rmse
 from sqp_tan.run_record import RunResult
 from sqp_tan.scenario import Scenario, load_scenario

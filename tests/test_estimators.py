@@ -12,15 +12,9 @@ import sqp_tan
 from sqp_tan import cli
 from sqp_tan.closed_loop import run_closed_loop
 from sqp_tan.errors import ParameterError, ShapeError, UnknownNameError
-from sqp_tan.estimators import (
-    ESTIMATE_EVENTS,
-    Estimator,
-    estimate,
-    estimator_names,
-    get_estimator,
-    make_estimator,
-)
+from sqp_tan.estimators import Estimator, estimator_names, get_estimator, make_estimator
 from sqp_tan.filter import ParticleFilter
+from sqp_tan.fixed_flight import ESTIMATE_EVENTS, estimate
 from sqp_tan.measurement import Altimeter
 from sqp_tan.mpf import MarginalizedParticleFilter
 from sqp_tan.scenario import Scenario, load_scenario

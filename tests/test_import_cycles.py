@@ -134,9 +134,10 @@ def cycles(graph: dict[str, set[str]]) -> list[set[str]]:
     return out
 
 
-#: deferred-import cycles known when this test was written, to be untangled by
-#: their owners; a new one fails the test, and so does a listed one that is gone
-KNOWN_DEFERRED_CYCLES = [{"sqp_tan.closed_loop", "sqp_tan.estimators"}]
+#: deferred-import cycles still allowed (none: the last one, closed_loop <->
+#: estimators, went when ``estimate`` moved to ``sqp_tan.fixed_flight``); a new one
+#: fails the test
+KNOWN_DEFERRED_CYCLES: list[set] = []
 
 
 def test_no_import_cycle():
