@@ -172,7 +172,7 @@ def plot(results: dict, path: str) -> None:
     ax.bar(c["label"], c["wall_s"])
     ax.set(ylabel="s", title=f"campaign, {c['runs']} paired runs")
     axes[0].legend(fontsize=7)
-    fig.suptitle("Scaling (loaded machine: 2 cores shared with other jobs)", fontsize=9)
+    fig.suptitle(f"Scaling (2 cores, load average {results['load']} at the start)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -181,7 +181,8 @@ def plot(results: dict, path: str) -> None:
 def markdown(results: dict) -> str:
     pf, c = results["pf"], results["campaign"]
     lines = [f"Machine: {platform.machine()}, {os.cpu_count()} cores, load average "
-             f"{results['load']} at the start (**loaded machine**); "
+             f"{results['load']} at the start (a first value near or above the "
+             f"core count means other jobs shared the cores); "
              f"`{results['command']}`", "",
              "| N | PF step ms |", "|---:|---:|"]
     lines += [f"| {n:.0e} | {t * 1e3:.3f} |" for n, t in zip(pf["N"], pf["step_s"],
