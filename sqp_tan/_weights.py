@@ -7,8 +7,9 @@ import warnings
 
 import numpy as np
 
-from ._validation import as_array
+from ._validation import as_array, as_generator, positive_int
 from .errors import FilterWarning, MeasurementWarning, ParameterError, ShapeError
+from .resampling import get_resampler
 
 
 def logsumexp(a: np.ndarray) -> float:
@@ -48,6 +49,23 @@ def normalized_log_weights(log_weights, m: int) -> np.ndarray:
     if not np.isfinite(s):
         raise ParameterError("every log-weight is -inf: no particle has weight")
     return lw - s
+
+
+def largest_phi(ess_at, hi: float, target: float) -> float:
+    """Largest tempering fraction ``phi`` in ``(0, hi]`` with ``ess_at(phi) >= target``.
+
+    Bisection, 20 halvings (``phi`` to 1e-6 relative: plenty for an ESS target),
+    never below ``1e-6 hi``. ``ess_at(phi)`` is the ESS after applying the fraction
+    ``phi`` of the likelihood, decreasing in ``phi``.
+    """
+    lo_p, hi_p = 0.0, hi
+    for _ in range(20):
+        mid = 0.5 * (lo_p + hi_p)
+        if ess_at(mid) >= target:
+            lo_p = mid
+        else:
+            hi_p = mid
+    return max(lo_p, 1e-6 * hi)
 
 
 def spread_collapsed(C: np.ndarray, scale: np.ndarray, threshold: float) -> bool:
@@ -92,6 +110,57 @@ class WeightedCloud:
 
     _label = "particle filter"
     _info_type: type
+
+    def _init_cloud(self, dynamics, measurement, n_particles: int, rng, options,
+                    options_type: type) -> None:
+        """The constructor's common part: models, size, generator, options, resampler.
+
+        ``options`` ``None`` gives ``options_type()``; another type is a TypeError.
+        """
+        self.dynamics = dynamics
+        self.measurement = measurement
+        self.n_particles = positive_int("n_particles", n_particles)
+        self.rng = as_generator(rng)
+        if options is None:
+            options = options_type()
+        if not isinstance(options, options_type):
+            raise TypeError(
+                f"options must be a {options_type.__name__}; got {type(options).__name__}")
+        self.options = options
+        self._resample = get_resampler(options.resampling)
+
+    def _check_ns(self, ns: int) -> int:
+        """``ns`` checked as a planning-set size, ``1 <= ns <= N``."""
+        self._require()
+        ns = positive_int("ns", ns)
+        if ns > self.n_particles:
+            raise ParameterError(
+                f"ns must be <= the number of particles {self.n_particles}; got {ns}")
+        return ns
+
+    def _should_resample(self, ess_after: float) -> bool:
+        """Resample after an update: always at ``ess_threshold = 1``, else below it."""
+        opt = self.options
+        return opt.ess_threshold >= 1.0 or ess_after < opt.ess_threshold * self.n_particles
+
+    def _collapsed(self, ess_after: float, cov: np.ndarray, prior_scale: np.ndarray) -> bool:
+        """Weight degeneracy (ESS below ``collapse_ess N``) or spread collapse."""
+        opt = self.options
+        if ess_after < opt.collapse_ess * self.n_particles:
+            return True
+        return opt.collapse_spread > 0 and spread_collapsed(cov, prior_scale,
+                                                            opt.collapse_spread)
+
+    def _finish_update(self, ess0: float, ess_after: float, ess_full: float, resampled: bool,
+                       stages: int, collapse: bool, log_ev: float, floor_used: bool,
+                       mean: np.ndarray, cov: np.ndarray):
+        """Count a finished update and return (and keep) its record."""
+        self._count_update(stages, resampled, floor_used, collapse, ess_after)
+        info = self._info_type(ess0, ess_after, bool(resampled), stages, bool(collapse), False,
+                               float(log_ev), ess_full if stages else ess_after,
+                               bool(floor_used), mean=mean, cov=cov)
+        self.last_info = info
+        return info
 
     def _start_counters(self) -> None:
         self._warned_collapse = False

@@ -52,8 +52,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ._validation import as_array, as_generator, covariance, number, positive_int, short
-from ._weights import WeightedCloud, floor_cov, normalized_log_weights, spread_collapsed
+from ._validation import as_array, covariance, number, positive_int, short
+from ._weights import WeightedCloud, floor_cov, largest_phi, normalized_log_weights
 from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
@@ -323,16 +323,7 @@ class ParticleFilter(WeightedCloud):
 
     def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
                  options: FilterOptions | None = None) -> None:
-        self.dynamics = dynamics
-        self.measurement = measurement
-        self.n_particles = positive_int("n_particles", n_particles)
-        self.rng = as_generator(rng)
-        if options is None:
-            options = FilterOptions()
-        if not isinstance(options, FilterOptions):
-            raise TypeError(f"options must be a FilterOptions; got {type(options).__name__}")
-        self.options = options
-        self._resample = get_resampler(options.resampling)
+        self._init_cloud(dynamics, measurement, n_particles, rng, options, FilterOptions)
         self.nx = int(getattr(dynamics, "nx", 6))
         self.nu = int(getattr(dynamics, "nu", 3))
         Q = covariance("dynamics.Q", dynamics.Q, self.nx)
@@ -493,12 +484,7 @@ class ParticleFilter(WeightedCloud):
         """
         from .planning_set import planning_set
 
-        self._require()
-        ns = positive_int("ns", ns)
-        if ns > self.n_particles:
-            raise ParameterError(
-                f"ns must be <= the number of particles {self.n_particles}; got {ns}")
-        return planning_set(self._x, self._lw, ns, rng, rule)
+        return planning_set(self._x, self._lw, self._check_ns(ns), rng, rule)
 
     # ------------------------------------------------------------- prediction
     def predict(self, u) -> None:
@@ -581,7 +567,9 @@ class ParticleFilter(WeightedCloud):
                 target = opt.stage_ess * ess_start
                 if _ess_of(lw + remaining * ll) >= opt.tempering_ess * n:
                     break  # the rest can be applied in one step
-                phi = self._bisect_phi(lw, ll, remaining, target)
+                llc = ll - ll[np.isfinite(ll)].max()  # shift: the weights do not change
+                phi = largest_phi(lambda p, lw=lw, llc=llc: _ess_of(lw + p * llc),
+                                  remaining, target)
                 lw_s = lw + phi * ll
                 s = _logsumexp(lw_s)
                 log_ev += s
@@ -600,14 +588,12 @@ class ParticleFilter(WeightedCloud):
         ess_after = float(1.0 / np.dot(w_post, w_post))
 
         collapse = False
-        resample_now = opt.ess_threshold >= 1.0 or ess_after < opt.ess_threshold * n
+        resample_now = self._should_resample(ess_after)
         post = self._wcov(x, w_post)   # the estimate: before resampling and jitter
         if resample_now:
             if prior_scale is None:
                 prior_scale = self._prior_scale(self._x, self._w)
-            collapse = ess_after < opt.collapse_ess * n
-            if not collapse and opt.collapse_spread > 0:
-                collapse = self._spread_collapsed(post[1], prior_scale)
+            collapse = self._collapsed(ess_after, post[1], prior_scale)
             x, flo = self._resample_move(x, lw_post, prior_scale, w_post, post)
             floor_used |= flo
             lw_post = np.full(n, -math.log(n))
@@ -615,12 +601,8 @@ class ParticleFilter(WeightedCloud):
 
         # commit
         self._set(x, lw_post, w_post)
-        self._count_update(stages, resample_now, floor_used, collapse, ess_after)
-        info = UpdateInfo(ess0, ess_after, bool(resample_now), stages, bool(collapse), False,
-                          float(log_ev), ess_full if stages else ess_after, bool(floor_used),
-                          mean=post[0], cov=post[1])
-        self.last_info = info
-        return info
+        return self._finish_update(ess0, ess_after, ess_full, resample_now, stages, collapse,
+                                   log_ev, floor_used, post[0], post[1])
 
     # --------------------------------------------------------------- helpers
     def _loglik(self, z: float, x: np.ndarray) -> np.ndarray:
@@ -638,28 +620,11 @@ class ParticleFilter(WeightedCloud):
             ll = np.where(ok, ll, -np.inf)
         return ll
 
-    @staticmethod
-    def _bisect_phi(lw: np.ndarray, ll: np.ndarray, hi: float, target: float) -> float:
-        """Largest ``phi`` in ``(0, hi]`` with ``ESS(lw + phi ll) >= target`` (bisection)."""
-        ok = np.isfinite(ll)
-        llc = ll - ll[ok].max()  # shift: the normalised weights do not change
-        lo_p, hi_p = 0.0, hi
-        for _ in range(20):  # phi to 1e-6 relative: plenty for an ESS target
-            mid = 0.5 * (lo_p + hi_p)
-            if _ess_of(lw + mid * llc) >= target:
-                lo_p = mid
-            else:
-                hi_p = mid
-        return max(lo_p, 1e-6 * hi)
-
     def _prior_scale(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Standard deviations of the cloud before the update, per state component."""
         m = w @ x
         d = x - m
         return np.sqrt(np.clip(w @ (d * d), 0.0, None))
-
-    def _spread_collapsed(self, C, scale) -> bool:
-        return spread_collapsed(C, scale, self.options.collapse_spread)
 
     def _resample_move(self, x: np.ndarray, lw: np.ndarray, scale: np.ndarray,
                        w: np.ndarray | None = None, post=None) -> tuple[np.ndarray, bool]:

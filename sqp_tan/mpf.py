@@ -90,8 +90,8 @@ import math
 
 import numpy as np
 
-from ._validation import as_array, as_generator, covariance, positive_int
-from ._weights import WeightedCloud, floor_cov, normalized_log_weights, spread_collapsed
+from ._validation import as_array, as_generator, covariance
+from ._weights import WeightedCloud, floor_cov, largest_phi, normalized_log_weights
 from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
@@ -102,7 +102,6 @@ from .errors import (
 )
 from .filter import FilterOptions, UpdateInfo, silverman_bandwidth
 from .measurement import Altimeter
-from .resampling import get_resampler
 
 __all__ = ["MarginalizedParticleFilter", "NONLINEAR", "LINEAR"]
 
@@ -212,16 +211,7 @@ class MarginalizedParticleFilter(WeightedCloud):
                 "the marginalised particle filter needs the altimeter model "
                 f"z = x3 - h_map(x1, x2) + eta (sqp_tan.Altimeter); got "
                 f"{type(measurement).__name__}")
-        self.dynamics = dynamics
-        self.measurement = measurement
-        self.n_particles = positive_int("n_particles", n_particles)
-        self.rng = as_generator(rng)
-        if options is None:
-            options = FilterOptions()
-        if not isinstance(options, FilterOptions):
-            raise TypeError(f"options must be a FilterOptions; got {type(options).__name__}")
-        self.options = options
-        self._resample = get_resampler(options.resampling)
+        self._init_cloud(dynamics, measurement, n_particles, rng, options, FilterOptions)
         Q = covariance("dynamics.Q", dynamics.Q, 6)
         self._Fnn, self._An = F[np.ix_(_N, _N)], F[np.ix_(_N, _L)]
         self._Fln, self._Al = F[np.ix_(_L, _N)], F[np.ix_(_L, _L)]
@@ -386,14 +376,6 @@ class MarginalizedParticleFilter(WeightedCloud):
         if self._cov is None:
             self._cov = self._moments(self._xn, self._ml, self._P, self._w)[1]
         return self._cov.copy()
-
-    def _check_ns(self, ns: int) -> int:
-        self._require()
-        ns = positive_int("ns", ns)
-        if ns > self.n_particles:
-            raise ParameterError(
-                f"ns must be <= the number of particles {self.n_particles}; got {ns}")
-        return ns
 
     def most_likely(self, ns: int, rng=None) -> tuple[np.ndarray, np.ndarray]:
         """The ``ns`` pairs ``(xn_i, m_i)`` of largest weight, weights renormalised
@@ -582,7 +564,9 @@ class MarginalizedParticleFilter(WeightedCloud):
             while stages < opt.max_stages - 1:
                 if _ess_of(lw + self._loglik(r, P[0, 0], remaining)) >= opt.tempering_ess * n:
                     break  # the rest can be applied in one step
-                phi = self._bisect_phi(lw, r, P[0, 0], remaining, opt.stage_ess * _ess_of(lw))
+                phi = largest_phi(lambda p, lw=lw, r=r, p00=P[0, 0]:
+                                  _ess_of(lw + self._loglik(r, p00, p)),
+                                  remaining, opt.stage_ess * _ess_of(lw))
                 lw_s = lw + self._loglik(r, P[0, 0], phi)
                 s = _logsumexp(lw_s)
                 log_ev += s
@@ -609,11 +593,9 @@ class MarginalizedParticleFilter(WeightedCloud):
         post_cov.flags.writeable = False
 
         collapse = False
-        resample_now = opt.ess_threshold >= 1.0 or ess_after < opt.ess_threshold * n
+        resample_now = self._should_resample(ess_after)
         if resample_now:
-            collapse = ess_after < opt.collapse_ess * n
-            if not collapse and opt.collapse_spread > 0:
-                collapse = spread_collapsed(post_cov, prior_scale, opt.collapse_spread)
+            collapse = self._collapsed(ess_after, post_cov, prior_scale)
             xn, ml, flo = self._resample_move(xn, ml, P, lw_post, prior_scale, w_post)
             floor_used |= flo
             lw_post = np.full(n, -math.log(n))
@@ -622,25 +604,10 @@ class MarginalizedParticleFilter(WeightedCloud):
         self._set(xn, ml, P, lw_post, w_post)
         if not resample_now:
             self._cov = post_cov
-        self._count_update(stages, resample_now, floor_used, collapse, ess_after)
-        info = UpdateInfo(ess0, ess_after, bool(resample_now), stages, bool(collapse), False,
-                          float(log_ev), ess_full if stages else ess_after, bool(floor_used),
-                          mean=post_mean, cov=post_cov)
-        self.last_info = info
-        return info
+        return self._finish_update(ess0, ess_after, ess_full, resample_now, stages, collapse,
+                                   log_ev, floor_used, post_mean, post_cov)
 
     # --------------------------------------------------------------- helpers
-    def _bisect_phi(self, lw, r, P00, hi, target) -> float:
-        """Largest ``phi`` in ``(0, hi]`` with ``ESS(lw + ll_phi) >= target`` (bisection)."""
-        lo_p, hi_p = 0.0, hi
-        for _ in range(20):
-            mid = 0.5 * (lo_p + hi_p)
-            if _ess_of(lw + self._loglik(r, P00, mid)) >= target:
-                lo_p = mid
-            else:
-                hi_p = mid
-        return max(lo_p, 1e-6 * hi)
-
     def _resample_move(self, xn, ml, P, lw, scale, w=None):
         """Resample the pairs by the normalised ``lw``, then regularise ``xn``.
 
