@@ -11,6 +11,7 @@ import numpy as np
 
 from sqp_tan.dynamics import DoubleIntegrator, acceleration_noise_cov
 from sqp_tan.filter import FilterOptions
+from sqp_tan.kalman import kalman_filter
 from sqp_tan.measurement import Altimeter
 from sqp_tan.terrain import PlanarTerrain
 
@@ -36,3 +37,43 @@ def make_filter(cls, n=500, seed=0, options=None, terrain=None, R_=R, dyn=None):
             options or FilterOptions())
     f.initialize(M0, P0)
     return f
+
+
+def ideal_ess_fraction(a, r, s=R):
+    """ESS / N of importance sampling from a Gaussian prior to the exact posterior.
+
+    Prior predicted measurement ``N(mu, a)``, each particle's likelihood
+    ``N(z; ., s)`` (``s = R`` for the particle filter, ``P_33 + R`` for the
+    marginalised one), innovation ``r = z - mu``: ``ESS/N = E[L]^2 / E[L^2]`` with
+    ``E[L] = N(r; 0, a + s)`` and ``E[L^2] = N(r; 0, a + s/2) / (2 sqrt(pi s))``. It
+    comes from the Kalman filter, not from the filter tested, so a wrong filter
+    cannot widen its own tolerance.
+    """
+    el = np.exp(-0.5 * r * r / (a + s)) / np.sqrt(2 * np.pi * (a + s))
+    el2 = np.exp(-0.5 * r * r / (a + s / 2)) / np.sqrt(2 * np.pi * (a + s / 2))
+    return el * el / (el2 / (2 * np.sqrt(np.pi * s)))
+
+
+def planar_flight(seed, T):
+    """A seeded flight over the plane: ``(dyn, u, zs, kf)``, the controls ``(T, 3)``,
+    the readings at k = 0..T and the exact Kalman filter on them."""
+    dyn = planar_dynamics()
+    rs = np.random.default_rng(seed)
+    x = M0 + np.sqrt(np.diag(P0)) * rs.standard_normal(6)
+    u = 0.1 * rs.standard_normal((T, 3))
+    meas_true = Altimeter(PlanarTerrain(SLOPE, H0), R)
+    zs = []
+    for k in range(T + 1):
+        if k:
+            x = dyn.step(x, u[k - 1], dyn.sample_noise(rs, ()))
+        zs.append(float(meas_true.sample(x, rs)))
+    kf = kalman_filter(dyn.F, dyn.B, dyn.Q, H_LIN, -H0, R, M0, P0, u, np.array(zs))
+    return dyn, u, zs, kf
+
+
+def kalman_predicted(dyn, kf, u, k):
+    """The Kalman filter's predicted mean and covariance at step ``k`` (the prior at 0)."""
+    if not k:
+        return M0, P0
+    return (dyn.F @ kf.mean[k - 1] + dyn.B @ u[k - 1],
+            dyn.F @ kf.cov[k - 1] @ dyn.F.T + dyn.Q)

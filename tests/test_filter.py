@@ -7,7 +7,19 @@ import warnings
 
 import numpy as np
 import pytest
-from _filter_cases import H0, H_LIN, M0, P0, SLOPE, R, make_filter, planar_dynamics
+from _filter_cases import (
+    H0,
+    H_LIN,
+    M0,
+    P0,
+    SLOPE,
+    R,
+    ideal_ess_fraction,
+    kalman_predicted,
+    make_filter,
+    planar_dynamics,
+    planar_flight,
+)
 
 from sqp_tan.errors import (
     FilterCollapseError,
@@ -18,7 +30,6 @@ from sqp_tan.errors import (
     UnknownNameError,
 )
 from sqp_tan.filter import FilterOptions, ParticleFilter, UpdateInfo, silverman_bandwidth
-from sqp_tan.kalman import kalman_filter
 from sqp_tan.measurement import Altimeter
 from sqp_tan.resampling import RESAMPLERS
 from sqp_tan.terrain import DefaultTerrain, PlanarTerrain
@@ -39,19 +50,6 @@ class _ConstLik:
 
 
 # ---------------------------------------------------------------- Kalman check
-def _ideal_ess_fraction(a, r):
-    """ESS / N of importance sampling from a Gaussian prior to the exact posterior.
-
-    Prior predicted measurement ``N(mu, a)``, likelihood ``N(z; ., R)``, innovation
-    ``r = z - mu``: ``ESS/N = E[L]^2 / E[L^2]`` with ``E[L] = N(r; 0, a + R)`` and
-    ``E[L^2] = N(r; 0, a + R/2) / (2 sqrt(pi R))``. It comes from the Kalman filter,
-    not from the particle filter, so a wrong filter cannot widen its own tolerance.
-    """
-    el = np.exp(-0.5 * r * r / (a + R)) / np.sqrt(2 * np.pi * (a + R))
-    el2 = np.exp(-0.5 * r * r / (a + R / 2)) / np.sqrt(2 * np.pi * (a + R / 2))
-    return el * el / (el2 / (2 * np.sqrt(np.pi * R)))
-
-
 def _kalman_comparison(seed, R_filter=R, options=None, n=10_000, T=10):
     """Normalised PF-vs-KF errors of the mean and of the variances, at k = 0..T.
 
@@ -63,17 +61,7 @@ def _kalman_comparison(seed, R_filter=R, options=None, n=10_000, T=10):
     ``(var_pf / var_kf - 1) / sqrt(2 sum 1/ESS_j)`` (relative error of a variance
     estimate ~ sqrt(2 / ESS)), shape (T+1, 6) each.
     """
-    dyn = planar_dynamics()
-    rs = np.random.default_rng(seed)
-    x = M0 + np.sqrt(np.diag(P0)) * rs.standard_normal(6)
-    u = 0.1 * rs.standard_normal((T, 3))
-    meas_true = Altimeter(PlanarTerrain(SLOPE, H0), R)
-    zs = []
-    for k in range(T + 1):
-        if k:
-            x = dyn.step(x, u[k - 1], dyn.sample_noise(rs, ()))
-        zs.append(float(meas_true.sample(x, rs)))
-    kf = kalman_filter(dyn.F, dyn.B, dyn.Q, H_LIN, -H0, R, M0, P0, u, np.array(zs))
+    dyn, u, zs, kf = planar_flight(seed, T)
     pf = ParticleFilter(dyn, Altimeter(PlanarTerrain(SLOPE, H0), R_filter), n,
                         np.random.default_rng(seed + 1),
                         options or FilterOptions(regularize=False))
@@ -83,11 +71,8 @@ def _kalman_comparison(seed, R_filter=R, options=None, n=10_000, T=10):
     for k in range(T + 1):
         if k:
             pf.predict(u[k - 1])
-            mp = dyn.F @ kf.mean[k - 1] + dyn.B @ u[k - 1]
-            Pp = dyn.F @ kf.cov[k - 1] @ dyn.F.T + dyn.Q
-        else:
-            mp, Pp = M0, P0
-        acc += 1.0 / (n * _ideal_ess_fraction(H_LIN @ Pp @ H_LIN, zs[k] - (H_LIN @ mp - H0)))
+        mp, Pp = kalman_predicted(dyn, kf, u, k)
+        acc += 1.0 / (n * ideal_ess_fraction(H_LIN @ Pp @ H_LIN, zs[k] - (H_LIN @ mp - H0)))
         pf.update(zs[k])
         sd = np.sqrt(np.diag(kf.cov[k]))
         zm.append((pf.mean() - kf.mean[k]) / (sd * np.sqrt(acc)))

@@ -8,7 +8,20 @@ import warnings
 
 import numpy as np
 import pytest
-from _filter_cases import DT, H0, H_LIN, M0, P0, SLOPE, R, make_filter, planar_dynamics
+from _filter_cases import (
+    DT,
+    H0,
+    H_LIN,
+    M0,
+    P0,
+    SLOPE,
+    R,
+    ideal_ess_fraction,
+    kalman_predicted,
+    make_filter,
+    planar_dynamics,
+    planar_flight,
+)
 
 from sqp_tan.dynamics import DoubleIntegrator, DragDoubleIntegrator, acceleration_noise_cov
 from sqp_tan.errors import (
@@ -19,7 +32,6 @@ from sqp_tan.errors import (
     ShapeError,
 )
 from sqp_tan.filter import FilterOptions, ParticleFilter
-from sqp_tan.kalman import kalman_filter
 from sqp_tan.measurement import Altimeter
 from sqp_tan.mpf import MarginalizedParticleFilter
 from sqp_tan.terrain import DefaultTerrain, PlanarTerrain
@@ -30,41 +42,17 @@ def _mpf(n=500, seed=0, options=None, terrain=None, R_=R, dyn=None):
 
 
 # ---------------------------------------------------------------- Kalman check
-def _ideal_ess_fraction(a, r, s):
-    """ESS / N of importance sampling, Gaussian prior ``N(mu, a)`` to the exact posterior.
-
-    For the marginalised filter the sampled part carries only the part ``a`` of the
-    predicted-measurement variance that varies between particles (the mixture's
-    ``H C H`` minus the shared ``P_33``), and each particle's likelihood has
-    variance ``s = P_33 + R``. ``ESS/N = E[L]^2 / E[L^2]`` with ``E[L] = N(r; 0, a +
-    s)`` and ``E[L^2] = N(r; 0, a + s/2) / (2 sqrt(pi s))``.
-    """
-    el = np.exp(-0.5 * r * r / (a + s)) / np.sqrt(2 * np.pi * (a + s))
-    el2 = np.exp(-0.5 * r * r / (a + s / 2)) / np.sqrt(2 * np.pi * (a + s / 2))
-    return el * el / (el2 / (2 * np.sqrt(np.pi * s)))
-
-
 def _kalman_comparison(seed, R_filter=R, options=None, n=10_000, T=10):
     """Normalised MPF-vs-KF errors of the mean ``(T+1, 6)`` and covariance ``(T+1, 6, 6)``.
 
     Tolerance model (as for the particle filter in test_filter.py): after k updates
     the Monte Carlo error has relative variance about ``sum_{j<=k} 1/ESS_j``, with
-    ``ESS_j = N f_j`` and ``f_j`` the ideal fraction of :func:`_ideal_ess_fraction`.
+    ``ESS_j = N f_j`` and ``f_j`` the ideal fraction (``_filter_cases.ideal_ess_fraction``).
     Returned are ``(m - m_kf) / (sigma_kf sqrt(sum))`` and ``(C - C_kf) / sqrt((C_ii
     C_jj + C_ij^2) sum)`` (the standard deviation of a Gaussian sample covariance
     from ESS draws), in absolute value. The ESS fractions use the KF's exact ``a``.
     """
-    dyn = planar_dynamics()
-    rs = np.random.default_rng(seed)
-    x = M0 + np.sqrt(np.diag(P0)) * rs.standard_normal(6)
-    u = 0.1 * rs.standard_normal((T, 3))
-    meas_true = Altimeter(PlanarTerrain(SLOPE, H0), R)
-    zs = []
-    for k in range(T + 1):
-        if k:
-            x = dyn.step(x, u[k - 1], dyn.sample_noise(rs, ()))
-        zs.append(float(meas_true.sample(x, rs)))
-    kf = kalman_filter(dyn.F, dyn.B, dyn.Q, H_LIN, -H0, R, M0, P0, u, np.array(zs))
+    dyn, u, zs, kf = planar_flight(seed, T)
     f = MarginalizedParticleFilter(dyn, Altimeter(PlanarTerrain(SLOPE, H0), R_filter), n,
                                    np.random.default_rng(seed + 1),
                                    options or FilterOptions(regularize=False))
@@ -74,13 +62,13 @@ def _kalman_comparison(seed, R_filter=R, options=None, n=10_000, T=10):
     for k in range(T + 1):
         if k:
             f.predict(u[k - 1])
-            mp = dyn.F @ kf.mean[k - 1] + dyn.B @ u[k - 1]
-            Pp = dyn.F @ kf.cov[k - 1] @ dyn.F.T + dyn.Q
-        else:
-            mp, Pp = M0, P0
+        mp, Pp = kalman_predicted(dyn, kf, u, k)
         p33 = f.linear_cov[0, 0]
         a = max(H_LIN @ Pp @ H_LIN - p33, 1e-12)
-        acc += 1.0 / (n * _ideal_ess_fraction(a, zs[k] - (H_LIN @ mp - H0), p33 + R))
+        # the sampled part carries only the part ``a`` of the predicted-measurement
+        # variance that varies between particles (the mixture's H C H minus the shared
+        # P_33), and each particle's likelihood has variance P_33 + R
+        acc += 1.0 / (n * ideal_ess_fraction(a, zs[k] - (H_LIN @ mp - H0), p33 + R))
         f.update(zs[k])
         Ck = kf.cov[k]
         v = np.diag(Ck)
