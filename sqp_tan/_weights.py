@@ -99,9 +99,11 @@ def floor_cov(C: np.ndarray, scale: np.ndarray, floor: float) -> tuple[np.ndarra
 class WeightedCloud:
     """The read-only weight views and the update bookkeeping both particle filters share.
 
-    A subclass keeps normalised log-weights ``_lw``, weights ``_w``, a cached
-    ``_ess`` (``None`` when stale), counters ``_diag``, a ``_warned_collapse``
-    flag, ``last_info`` and a ``_require()`` check; it names itself in
+    A subclass starts with ``_lw = None`` (no particles yet) and stores its
+    weights with ``_set_weights`` (normalised log-weights ``_lw``, weights ``_w``,
+    a cached ``_ess``, ``None`` when stale); the counters ``_diag``, the
+    ``_warned_collapse`` flag and ``last_info`` come from ``_start_counters``;
+    it names itself in
     ``_label`` and its advice after a collapse in ``_collapse_advice()``, and
     gives the class of its update records in ``_info_type``
     (:class:`~sqp_tan.filter.UpdateInfo`; a class attribute, so that this module
@@ -128,6 +130,20 @@ class WeightedCloud:
                 f"options must be a {options_type.__name__}; got {type(options).__name__}")
         self.options = options
         self._resample = get_resampler(options.resampling)
+
+    def _set_weights(self, lw: np.ndarray, w: np.ndarray | None = None) -> None:
+        """Store normalised log-weights ``lw`` and weights ``w`` (``exp(lw)`` when not
+        given), read-only; the cached ESS is stale."""
+        self._lw = lw
+        self._w = np.exp(lw) if w is None else w
+        self._lw.flags.writeable = False
+        self._w.flags.writeable = False
+        self._ess = None
+
+    def _require(self) -> None:
+        if self._lw is None:
+            raise RuntimeError("the filter has no particles: call initialize(m0, P0) "
+                               "or set_particles(...) first")
 
     def _check_ns(self, ns: int) -> int:
         """``ns`` checked as a planning-set size, ``1 <= ns <= N``."""

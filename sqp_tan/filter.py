@@ -385,16 +385,7 @@ class ParticleFilter(WeightedCloud):
 
     def _set(self, x: np.ndarray, lw: np.ndarray, w: np.ndarray | None = None) -> None:
         self._x = x
-        self._lw = lw
-        self._w = np.exp(lw) if w is None else w
-        self._w.flags.writeable = False
-        self._lw.flags.writeable = False
-        self._ess = None
-
-    def _require(self) -> None:
-        if self._x is None:
-            raise RuntimeError("the filter has no particles: call initialize(m0, P0) "
-                               "or set_particles(...) first")
+        self._set_weights(lw, w)
 
     @property
     def particles(self) -> np.ndarray:

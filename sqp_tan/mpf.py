@@ -302,17 +302,8 @@ class MarginalizedParticleFilter(WeightedCloud):
 
     def _set(self, xn, ml, P, lw, w=None) -> None:
         self._xn, self._ml, self._P = xn, ml, P
-        self._lw = lw
-        self._w = np.exp(lw) if w is None else w
-        self._lw.flags.writeable = False
-        self._w.flags.writeable = False
-        self._ess = None
+        self._set_weights(lw, w)
         self._cov = None  # mixture covariance, computed on demand
-
-    def _require(self) -> None:
-        if self._xn is None:
-            raise RuntimeError("the filter has no particles: call initialize(m0, P0) "
-                               "or set_particles(...) first")
 
     @property
     def particles(self) -> np.ndarray:
