@@ -5,7 +5,8 @@ The subproblem of :mod:`sqp_tan.scp` in scaled variables ``d``::
     minimize |P d + q|^2 + c^T d   subject to  lo <= d <= hi
 
 is handed to OSQP directly as ``1/2 d^T (2 P^T P) d + (2 P^T q + c)^T d`` with
-the identity as constraint matrix. The sparse structure (the upper triangle of
+the identity as constraint matrix (and, for the position trust region, the rows
+``-r <= Gpos d <= r`` below it). The sparse structure (the upper triangle of
 a dense ``p x p`` matrix) is built once with :mod:`scipy.sparse`; each
 iteration updates the solver object in place: the vectors ``q, l, u`` always
 together, and the matrix values ``Px`` only when they changed. This bypasses
@@ -40,31 +41,46 @@ class RawOSQPSubproblem:
     ----------
     p : int
         Number of (scaled) decision variables.
+    n_pos : int
+        Rows of the position trust region ``|Gpos d| <= rpos`` (0: none; then the
+        values need no ``Gpos``, ``rpos``).
     """
 
-    def __init__(self, p: int) -> None:
-        self.p = p
+    def __init__(self, p: int, n_pos: int = 0) -> None:
+        self.p, self.n_pos = p, n_pos
         iu = np.triu_indices(p)
         # column-major (CSC) order of the upper triangle
         order = np.lexsort((iu[0], iu[1]))
         self._rows, self._cols = iu[0][order], iu[1][order]
         self._solver = None
         self._Px = None
+        self._Ax = None
         self._x = self._y = None
         self.last_duals: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> None:
         """Forget the OSQP object and its warm start; the next solve sets up afresh."""
         self._solver = None
-        self._Px = None
+        self._Px = self._Ax = None
         self._x = self._y = None
 
     def _matrix(self, H: np.ndarray) -> sp.csc_matrix:
         return sp.csc_matrix((H[self._rows, self._cols], (self._rows, self._cols)),
                              shape=(self.p, self.p))
 
+    def _constraints(self, Gpos) -> tuple[sp.csc_matrix, np.ndarray | None]:
+        """The constraint matrix ``[I; Gpos]`` (dense ``Gpos`` block) and its CSC values."""
+        if not self.n_pos:
+            return sp.identity(self.p, format="csc"), None
+        A = sp.csc_matrix(np.vstack([np.eye(self.p), np.ones((self.n_pos, self.p))]))
+        # CSC order: per column, the identity's entry then the rows of Gpos
+        Ax = np.column_stack([np.ones(self.p), np.asarray(Gpos, float).T]).ravel()
+        A.data = Ax.copy()
+        return A, Ax
+
     def solve(self, values: dict, solver: str, options: dict):
-        """Solve for ``values`` (``P, q, c, lo, hi``); returns ``(d, status, setup_s, solve_s)``.
+        """Solve for ``values`` (``P, q, c, lo, hi``, and ``Gpos, rpos`` with ``n_pos``);
+        returns ``(d, status, setup_s, solve_s)``.
 
         ``setup_s`` is the time spent outside OSQP's own solve (forming ``P^T P``,
         updating the solver object), ``solve_s`` OSQP's reported solve time.
@@ -74,6 +90,10 @@ class RawOSQPSubproblem:
         t0 = time.perf_counter()
         P, q, c = values["P"], values["q"], values["c"]
         lo, hi = values["lo"], values["hi"]
+        A, Ax = self._constraints(values.get("Gpos"))
+        if self.n_pos:
+            r = np.asarray(values["rpos"], float)
+            lo, hi = np.concatenate([lo, -r]), np.concatenate([hi, r])
         H = 2.0 * (P.T @ P)
         g = 2.0 * (P.T @ q) + c
         Px = H[self._rows, self._cols]
@@ -82,16 +102,17 @@ class RawOSQPSubproblem:
         opts.update({k: v for k, v in options.items() if k != "polish"})
         if self._solver is None:
             self._solver = osqp.OSQP()
-            self._solver.setup(self._matrix(H), g, sp.identity(self.p, format="csc"),
-                               lo, hi, **opts)
+            self._solver.setup(self._matrix(H), g, A, lo, hi, **opts)
         else:
             kw = dict(q=g, l=lo, u=hi)
             if not np.array_equal(Px, self._Px):
                 kw["Px"] = Px
+            if Ax is not None and not np.array_equal(Ax, self._Ax):
+                kw["Ax"] = Ax
             self._solver.update(**kw)
             if self._x is not None:
                 self._solver.warm_start(x=self._x, y=self._y)
-        self._Px = Px
+        self._Px, self._Ax = Px, Ax
         t1 = time.perf_counter()
         res = self._solver.solve(raise_error=False)
         t2 = time.perf_counter()
@@ -102,6 +123,7 @@ class RawOSQPSubproblem:
             self._x = self._y = None
             return None, status, overhead, solve_s
         self._x, self._y = np.array(res.x), np.array(res.y)
-        # y > 0: upper bound active, y < 0: lower bound active (OSQP convention)
+        # y > 0: upper bound active, y < 0: lower bound active (OSQP convention); the
+        # first p rows are the box, the rest the position trust region
         self.last_duals = (np.maximum(-self._y, 0.0), np.maximum(self._y, 0.0))
         return np.array(res.x, dtype=float), status, overhead, solve_s

@@ -378,12 +378,17 @@ def _option_defaults() -> dict[str, str]:
 
 #: option fields added after the hash was defined, with the value at which they change
 #: nothing: left out of the hashed text at that value, so that old runs still resume
-_ADDED_NOOP = {"polish": None}
+#: (``metric`` is a field of the nested ``TrustRegionOptions``)
+_ADDED_NOOP = {"polish": None, "metric": "control"}
 
 
 def _repr_without(options, noop: dict) -> str:
-    """The dataclass ``repr`` of ``options`` without the fields at their no-op value."""
-    parts = [f"{f.name}={getattr(options, f.name)!r}" for f in dataclasses.fields(options)
+    """The dataclass ``repr`` of ``options`` without the fields at their no-op value
+    (nested option dataclasses likewise)."""
+    def text(v):
+        return _repr_without(v, noop) if dataclasses.is_dataclass(v) else repr(v)
+
+    parts = [f"{f.name}={text(getattr(options, f.name))}" for f in dataclasses.fields(options)
              if f.repr and not (f.name in noop and getattr(options, f.name) == noop[f.name])]
     return f"{type(options).__name__}({', '.join(parts)})"
 

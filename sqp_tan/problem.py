@@ -362,6 +362,7 @@ class ParticleOCP:
         self.linear = bool(getattr(self.dynamics, "is_linear", False))
         self.n_evaluations = 0
         self._cache: tuple[bytes, bool, OCPEvaluation] | None = None
+        self._position_jac: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -469,6 +470,31 @@ class ParticleOCP:
         H = np.zeros((3 * self.n, 3 * self.n))
         H[:p, :p] = Hm
         return H
+
+    def position_jacobian(self, u) -> np.ndarray:
+        """Sensitivity of the planned horizontal positions to the controls, ``(2n, 3n)``.
+
+        Row ``2 (k - 1) + a`` is ``d E_w[x_k^(i)]_a / d u.ravel()`` for step
+        ``k = 1..n`` and horizontal coordinate ``a`` (x, y): the weighted mean over
+        the planning set under the fixed noise. For linear dynamics every particle
+        has the same sensitivity and it does not depend on ``u`` (computed once);
+        the position trust region of the SCP
+        (:attr:`~sqp_tan.trust_region.TrustRegionOptions.metric`) bounds it times
+        the step.
+        """
+        u = self.check_u(u)
+        if self.linear and self._position_jac is not None:
+            return self._position_jac
+        _, S = propagate_particles(self.dynamics, self.particles, self.noise, u)
+        if self.linear:
+            G = np.array(S[1:, :2, :])
+        else:
+            G = np.einsum("i,kiap->kap", self.weights, S[1:, :, :2, :])
+        G = G.reshape(2 * self.n, 3 * self.n)
+        G.flags.writeable = False
+        if self.linear:
+            self._position_jac = G
+        return G
 
     def straight_guidance(self) -> np.ndarray:
         """Straight-line guidance to the target: the ``beta = 0`` optimum, clipped.

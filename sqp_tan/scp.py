@@ -106,8 +106,11 @@ def _polish(ocp, u, f, opts) -> tuple[np.ndarray, float, dict]:
 class IterationRecord:
     """One SCP iteration: the model step and the ratio test.
 
-    Times in seconds: ``linearize_s`` (true cost, Fisher information and its
-    Jacobian), ``cvxpy_s`` (CVXPY's own work around the solver), ``solver_s``
+    ``radius`` is the radius after the step, in the units of the trust region's
+    metric (m/s^2 for ``"control"``, m for ``"position"``); ``step`` is the inf-norm
+    of the control step (m/s^2) and ``hit_boundary`` says whether the step reached
+    the radius. Times in seconds: ``linearize_s`` (true cost, Fisher information
+    and its Jacobian), ``cvxpy_s`` (CVXPY's own work around the solver), ``solver_s``
     (the solver as reported by it).
     """
 
@@ -210,8 +213,11 @@ def _run(ocp, u0, opts: SCPOptions):
     """One SCP from one start. Returns (u, cost, reason, history, times)."""
     tr = opts.trust_region
     sig = ocp.u_max
-    radius_max = tr.radius_max * sig
-    radius = min(tr.radius0 if tr.radius0 is not None else 0.5 * sig, radius_max)
+    position = tr.metric == "position"
+    sigma_h = float(np.sqrt(0.5 * (ocp.P_l[0, 0] + ocp.P_l[1, 1])))
+    unit = tr.unit(sig, sigma_h)
+    radius_max = tr.radius_max * unit
+    radius = tr.initial_radius(sig, sigma_h)
     solver_opts = solver_defaults(opts.solver)
     solver_opts.update(opts.solver_options)
     model = resolve_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear", ocp)
@@ -235,15 +241,18 @@ def _run(ocp, u0, opts: SCPOptions):
     while reason is None:
         it += 1
         m = model.build(ocp, ev, state)
-        sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver)
+        Gpos = ocp.position_jacobian(u) * sig if position else None  # metres per unit d
+        sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver,
+                             0 if Gpos is None else Gpos.shape[0])
         ubar = u.ravel()
-        lo = np.maximum(-sig - ubar, -radius) / sig
-        hi = np.minimum(sig - ubar, radius) / sig
-        lo = np.minimum(lo, 0.0)
-        hi = np.maximum(hi, 0.0)
+        box = np.inf if position else radius
+        lo = np.minimum(np.maximum(-sig - ubar, -box) / sig, 0.0)
+        hi = np.maximum(np.minimum(sig - ubar, box) / sig, 0.0)
         vals = dict(P=m.P, q=m.q, c=m.c, lo=lo, hi=hi)
         if m.a is not None:
             vals.update(a=m.a, G=m.G)
+        if position:
+            vals.update(Gpos=Gpos, rpos=np.full(Gpos.shape[0], radius))
         d, status, cv_s, so_s = sub.solve(vals, opts.solver, solver_opts)
         times["cvxpy_s"] += cv_s
         times["solver_s"] += so_s
@@ -261,7 +270,9 @@ def _run(ocp, u0, opts: SCPOptions):
         pred = m.c0 * (m.value(np.zeros(p)) - m.value(d))
         du = sig * d
         step = float(np.max(np.abs(du))) if du.size else 0.0
-        hit = step >= radius * (1 - 1e-6)
+        # the step in the trust region's metric: controls (m/s^2) or positions (m)
+        tr_step = float(np.max(np.abs(Gpos @ d))) if position else step
+        hit = tr_step >= radius * (1 - 1e-6)
         if not np.isfinite(pred):
             # a model value that is not finite (e.g. inv_pos outside its domain): a
             # failed step, not convergence
@@ -284,7 +295,7 @@ def _run(ocp, u0, opts: SCPOptions):
         actual = ev.cost - f_new
         rho = actual / pred if np.isfinite(f_new) else -np.inf
         accepted = bool(np.isfinite(f_new) and rho > tr.rho0)
-        new_radius = update_radius(rho, radius, hit, tr, radius_max, step)
+        new_radius = update_radius(rho, radius, hit, tr, radius_max, tr_step)
         if np.isfinite(f_new):
             state = model.after_trial(state, ocp, (u, ev), (u_new, ev_new), accepted)
             lin_s = time.perf_counter() - t1
@@ -299,7 +310,7 @@ def _run(ocp, u0, opts: SCPOptions):
         reason = stopping_reason(
             pred if accepted else np.inf, ev.cost, step if accepted else np.inf, it, radius,
             tol_pred=opts.tol_pred, tol_step=opts.tol_step * sig, max_iter=opts.max_iter,
-            radius_min=tr.radius_min * sig, pgrad=pgrad(u, ev) if accepted else np.inf,
+            radius_min=tr.radius_min * unit, pgrad=pgrad(u, ev) if accepted else np.inf,
             tol_grad=gtol(ev))
     return u, ev.cost, reason, tuple(history), times
 

@@ -30,7 +30,8 @@ class ConvexSubproblem:
     """The convex SCP subproblem in scaled variables ``d = du / u_max``, built once.
 
     ``minimize |P d + q|^2 + c^T d [+ sum_k inv_pos(a_k + G_k d)]``
-    subject to ``lo <= d <= hi``, with every array a :class:`cvxpy.Parameter`.
+    subject to ``lo <= d <= hi`` [and ``-rpos <= Gpos d <= rpos``, the position trust
+    region], with every array a :class:`cvxpy.Parameter`.
 
     Parameters
     ----------
@@ -40,10 +41,12 @@ class ConvexSubproblem:
         Number of rows of ``P``.
     n_inv : int
         Number of ``inv_pos`` terms (0 for the QP models).
+    n_pos : int
+        Rows of the position trust region (0: none).
     """
 
-    def __init__(self, p: int, m: int, n_inv: int = 0) -> None:
-        self.p, self.m, self.n_inv = p, m, n_inv
+    def __init__(self, p: int, m: int, n_inv: int = 0, n_pos: int = 0) -> None:
+        self.p, self.m, self.n_inv, self.n_pos = p, m, n_inv, n_pos
         self.d = cp.Variable(p, name="d")
         self.P = cp.Parameter((m, p), name="P")
         self.q = cp.Parameter(m, name="q")
@@ -56,6 +59,11 @@ class ConvexSubproblem:
             self.G = cp.Parameter((n_inv, p), name="G")
             obj = obj + cp.sum(cp.inv_pos(self.a + self.G @ self.d))
         self.constraints = [self.d >= self.lo, self.d <= self.hi]
+        if n_pos:
+            self.Gpos = cp.Parameter((n_pos, p), name="Gpos")
+            self.rpos = cp.Parameter(n_pos, nonneg=True, name="rpos")
+            self.constraints += [self.Gpos @ self.d >= -self.rpos,
+                                 self.Gpos @ self.d <= self.rpos]
         self.problem = cp.Problem(cp.Minimize(obj), self.constraints)
         self._last = None
         if not self.problem.is_dcp(dpp=True):  # pragma: no cover - guarded by a test
@@ -118,17 +126,18 @@ def reset_solver_state() -> None:
         sub.reset()
 
 
-def get_subproblem(p: int, m: int, n_inv: int, solver: str) -> ConvexSubproblem:
+def get_subproblem(p: int, m: int, n_inv: int, solver: str,
+                   n_pos: int = 0) -> ConvexSubproblem:
     """This thread's cached subproblem of this shape for this solver (compiled on first use)."""
     cache = _cache()
     if solver in SOLVERS and not SOLVERS.get(solver).via_cvxpy:
-        key = (p, 0, 0, solver)
+        key = (p, 0, 0, solver) if not n_pos else (p, 0, 0, solver, n_pos)
         if key not in cache:
             from ._qp_osqp import RawOSQPSubproblem
 
-            cache[key] = RawOSQPSubproblem(p)
+            cache[key] = RawOSQPSubproblem(p, n_pos)
         return cache[key]
-    key = (p, m, n_inv, solver)
+    key = (p, m, n_inv, solver) if not n_pos else (p, m, n_inv, solver, n_pos)
     if key not in cache:
-        cache[key] = ConvexSubproblem(p, m, n_inv)
+        cache[key] = ConvexSubproblem(p, m, n_inv, n_pos)
     return cache[key]

@@ -20,21 +20,38 @@ import numpy as np
 from ._validation import positive
 from .errors import ParameterError
 
-__all__ = ["TrustRegionOptions", "update_radius", "projected_gradient", "stopping_reason"]
+__all__ = ["METRICS", "TrustRegionOptions", "update_radius", "projected_gradient",
+           "stopping_reason"]
+
+#: what a trust-region radius can bound (:attr:`TrustRegionOptions.metric`)
+METRICS = ("control", "position")
 
 
 @dataclass(frozen=True)
 class TrustRegionOptions:
-    """Trust-region parameters (radius in m/s^2, the units of ``u``).
+    """Trust-region parameters.
 
     Attributes
     ----------
+    metric : {"control", "position"}
+        What the radius bounds. ``"control"`` (default): the step of every control,
+        ``|du|_inf <= radius`` (m/s^2). ``"position"``: the change it makes to the
+        planned horizontal positions, ``|G_k du|_inf <= radius`` (m) at every step
+        ``k`` of the horizon, where ``G_k`` is the sensitivity of the planning set's
+        weighted mean position at step ``k`` to the controls
+        (:meth:`~sqp_tan.problem.ParticleOCP.position_jacobian`); the control bounds
+        still apply. The model of the Fisher term loses validity with the distance
+        the particles move over the terrain, which an early control moves more than a
+        late one by its lever arm.
     radius0 : float or None
-        Initial radius; ``None`` means ``0.5 * u_max``.
+        Initial radius in the metric's units; ``None`` means ``0.5 * u_max``
+        (``"control"``) or the prior's horizontal standard deviation
+        ``sigma_h = sqrt((P_l[0, 0] + P_l[1, 1]) / 2)`` (``"position"``).
     radius_min : float
-        Stop when the radius falls below this (relative to ``u_max``).
+        Stop when the radius falls below this (relative to the metric's unit:
+        ``u_max`` or ``sigma_h``).
     radius_max : float
-        Largest radius (relative to ``u_max``).
+        Largest radius (relative to ``u_max`` or ``sigma_h``).
     rho0 : float
         Accept a step when ``rho > rho0`` (a true decrease is then guaranteed).
     rho1 : float
@@ -53,8 +70,13 @@ class TrustRegionOptions:
     rho2: float = 0.75
     shrink: float = 0.5
     grow: float = 2.0
+    metric: str = "control"
 
     def __post_init__(self) -> None:
+        if self.metric not in METRICS:
+            raise ParameterError(
+                f"trust-region metric must be one of {', '.join(map(repr, METRICS))}; got "
+                f"{self.metric!r}")
         if self.radius0 is not None:
             positive("radius0", self.radius0)
         positive("radius_min", self.radius_min)
@@ -67,6 +89,17 @@ class TrustRegionOptions:
             raise ParameterError(f"shrink must be in (0, 1); got {self.shrink!r}")
         if not self.grow > 1.0:
             raise ParameterError(f"grow must be > 1; got {self.grow!r}")
+
+    def unit(self, u_max: float, sigma_h: float) -> float:
+        """The metric's unit: ``u_max`` (m/s^2) or ``sigma_h`` (m)."""
+        return u_max if self.metric == "control" else sigma_h
+
+    def initial_radius(self, u_max: float, sigma_h: float) -> float:
+        """``radius0``, or its default in the metric's units, at most ``radius_max``."""
+        unit = self.unit(u_max, sigma_h)
+        r0 = self.radius0 if self.radius0 is not None else (
+            0.5 * unit if self.metric == "control" else unit)
+        return min(r0, self.radius_max * unit)
 
 
 def update_radius(rho: float, radius: float, hit_boundary: bool,
