@@ -25,6 +25,9 @@ Cases (wall times, medians over repeats; every problem is seeded):
 Each series gets a fitted exponent ``p`` of ``time ~ size^p`` (least squares
 on the log-log points). ``--quick`` uses fewer sizes and repeats (N up to
 10^6 all the same, T up to 80, N_s up to 400, 4 runs per policy).
+``--campaign-only --campaign-runs R`` times only the campaign against the
+workers, with ``R`` paired runs, and prints its table (no figure; ``--out``
+gets the table).
 """
 
 from __future__ import annotations
@@ -201,9 +204,14 @@ def markdown(results: dict) -> str:
                          f"{s['cvxpy_s'][i] * 1e3:.2f} |")
         lines += ["", f"Exponents in {key}: " + ", ".join(
             f"{k[:-2]} **{v:.2f}**" for k, v in s["p"].items()), ""]
-    lines += ["| campaign | wall s |", "|---|---:|"]
-    lines += [f"| {lab} | {t:.1f} |" for lab, t in zip(c["label"], c["wall_s"], strict=True)]
+    lines += campaign_table(c)
     return "\n".join(lines) + "\n"
+
+
+def campaign_table(c: dict) -> list[str]:
+    """The campaign-against-workers table, as markdown lines."""
+    return ["| campaign | wall s |", "|---|---:|",
+            *(f"| {lab} | {t:.1f} |" for lab, t in zip(c["label"], c["wall_s"], strict=True))]
 
 
 def main(argv=None) -> dict:
@@ -213,6 +221,10 @@ def main(argv=None) -> dict:
     p.add_argument("--out", default="benchmarks/results/scaling.md")
     p.add_argument("--figure", default="docs/figures/scaling.png")
     p.add_argument("--skip-campaign", action="store_true")
+    p.add_argument("--campaign-only", action="store_true",
+                   help="only the campaign against the workers")
+    p.add_argument("--campaign-runs", type=int, default=None,
+                   help="paired runs of each timed campaign (default 4 with --quick, else 10)")
     p.add_argument("--replot", metavar="JSON",
                    help="only re-render the table and figure from a saved results file")
     args = p.parse_args(argv)
@@ -230,6 +242,18 @@ def main(argv=None) -> dict:
     quick = args.quick
     results = dict(load=", ".join(f"{v:.1f}" for v in os.getloadavg()),
                    command="python benchmarks/bench_scaling.py" + (" --quick" if quick else ""))
+    runs = args.campaign_runs or (4 if quick else 10)
+    if args.campaign_only:
+        results["campaign"] = campaign_series(runs)
+        text = "\n".join([f"Machine: {platform.machine()}, {os.cpu_count()} cores, load "
+                          f"average {results['load']} at the start; `python "
+                          f"benchmarks/bench_scaling.py --campaign-only --campaign-runs "
+                          f"{runs}`", "", *campaign_table(results["campaign"])]) + "\n"
+        print(text)
+        if args.out:
+            with open(args.out, "w") as fh:
+                fh.write(text)
+        return results
 
     Ns_pf = [10**3, 10**4, 10**5, 10**6]
     steps = {10**3: 20, 10**4: 20, 10**5: 6, 10**6: 3} if quick else \
@@ -254,16 +278,20 @@ def main(argv=None) -> dict:
         series["p"] = {k: fit_exponent(sizes, series[k]) for k in keys}
         results[key] = series
 
-    runs = 4 if quick else 10
-    labels, walls = [], []
-    if not args.skip_campaign:
-        for label, jobs, dask in (("jobs=1", 1, None), ("jobs=2", 2, None),
-                                  ("dask local:2", 1, "local:2")):
-            walls.append(campaign(jobs, dask, runs))
-            labels.append(label)
-            print(f"campaign {label}: {walls[-1]:.1f} s", flush=True)
-    results["campaign"] = dict(label=labels, wall_s=walls, runs=runs)
+    results["campaign"] = (dict(label=[], wall_s=[], runs=runs) if args.skip_campaign
+                           else campaign_series(runs))
     return _write(results, args)
+
+
+def campaign_series(runs: int) -> dict:
+    """Wall times of the default campaign with 1 and 2 processes and Dask local:2."""
+    labels, walls = [], []
+    for label, jobs, dask in (("jobs=1", 1, None), ("jobs=2", 2, None),
+                              ("dask local:2", 1, "local:2")):
+        walls.append(campaign(jobs, dask, runs))
+        labels.append(label)
+        print(f"campaign {label}: {walls[-1]:.1f} s", flush=True)
+    return dict(label=labels, wall_s=walls, runs=runs)
 
 
 def _write(results: dict, args) -> dict:

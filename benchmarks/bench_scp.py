@@ -36,6 +36,7 @@ from sqp_tan import Altimeter, ParticleOCP, Scenario
 from sqp_tan.fisher import fisher_information
 from sqp_tan.scp import SCPOptions, solve_scp
 from sqp_tan.terrain_io import save_terrain_npz
+from sqp_tan.trust_region import TrustRegionOptions
 
 
 def hills_map(path, seed: int = 7) -> str:
@@ -110,6 +111,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-fisher", action="store_true", help="skip the Fisher timing")
     ap.add_argument("--map", nargs="+", default=["default"], choices=["default", "hills"])
     ap.add_argument("--max-iter", type=int, default=60)
+    ap.add_argument("--metric", default="control", choices=["control", "position"],
+                    help="the trust region's metric (TrustRegionOptions.metric)")
     ap.add_argument("--compare-dir", default=None,
                     help="re-solve the recorded comparison instances under this folder")
     args = ap.parse_args(argv)
@@ -145,10 +148,13 @@ def main(argv=None) -> int:
                         "clarabel": ["hessian", "inv-pos"]}
                 for solver in args.solvers:
                     for model in args.models or plan.get(solver, ["hessian"]):
-                        solve_scp(ocp, u0, solver=solver, fisher_model=model, max_iter=2)
-                        t, r = median_time(lambda s=solver, m=model, o=ocp, u0=u0: solve_scp(
-                            o, u0, solver=s, fisher_model=m, max_iter=args.max_iter),
-                            args.repeats)
+                        kw = dict(seeded_starts=False,
+                                  trust_region=TrustRegionOptions(metric=args.metric))
+                        solve_scp(ocp, u0, solver=solver, fisher_model=model, max_iter=2, **kw)
+                        t, r = median_time(lambda s=solver, m=model, o=ocp, u0=u0, kw=kw:
+                                           solve_scp(o, u0, solver=s, fisher_model=m,
+                                                     max_iter=args.max_iter, **kw),
+                                           args.repeats)
                         tm = r.timings
                         rows.append((map_name, beta, seed, solver, model, r.nit, r.cost, t,
                                      r.success))
@@ -170,7 +176,7 @@ def compare_instances(folder, repeats: int, model: str) -> int:
     from sqp_tan.compare.instances import load_instances
     from sqp_tan.compare.methods import METHODS
     print(f"fisher_model: {model}; SCP runs with "
-          "solver='osqp-raw', max_iter=30 (the closed loop's); median of "
+          f"solver='osqp-raw', max_iter={SCPOptions().max_iter} (the closed loop's); median of "
           f"{repeats} timed calls after a warm-up")
     print()
     print("| instance | best known | SCP model | SCP nit | SCP gap | SCP ms | SCP+seeded gap | "
@@ -183,8 +189,10 @@ def compare_instances(folder, repeats: int, model: str) -> int:
         for ocp in load_instances(path):
             u0 = ocp.straight_guidance()
             out = {}
-            for key, kw in (("cold", {}), ("seeded", dict(seeded_starts=True))):
-                kw = dict(kw, solver="osqp-raw", max_iter=30, fisher_model=model)
+            for key, kw in (("cold", dict(seeded_starts=False)),
+                            ("seeded", dict(seeded_starts=True))):
+                kw = dict(kw, solver="osqp-raw", max_iter=SCPOptions().max_iter,
+                          fisher_model=model)
                 solve_scp(ocp, u0, **kw)
                 out[key] = median_time(lambda kw=kw, o=ocp, u0=u0: solve_scp(o, u0, **kw),
                                        repeats)

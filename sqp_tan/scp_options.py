@@ -8,7 +8,7 @@ CVXPY is asked only about any other solver name.
 Its defaults are the closed loop's: ``solve_scp(ocp, u0)`` solves as a campaign does.
 
 >>> SCPOptions().solver, SCPOptions().seeded_starts, SCPOptions().max_iter
-('osqp-raw', True, 30)
+('osqp-raw', True, 50)
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ class SCPOptions:
     TypeError).
 
     The defaults are those of the closed loop (and of a
-    :class:`~sqp_tan.scenario.Scenario`): ``osqp-raw``, seeded starts, 30 iterations.
+    :class:`~sqp_tan.scenario.Scenario`): ``osqp-raw``, seeded starts, 50 iterations.
 
     Attributes
     ----------
@@ -48,7 +48,9 @@ class SCPOptions:
         A registered Fisher model (:func:`~sqp_tan.fisher_models.fisher_model_names`).
     max_iter : int
         Iteration cap (one subproblem solve per iteration); the scenario key
-        ``scp_max_iter``.
+        ``scp_max_iter``. 50: the paper campaigns' longest first solves need 31-41
+        iterations (the cap was 30 before; a campaign with ``scp_max_iter = 30``
+        reproduces and resumes the earlier runs).
     tol_grad : float
         Stop when the projected gradient's inf-norm is below
         ``tol_grad * max(1, |cost|) / u_max`` (first-order stationarity, in the
@@ -80,7 +82,7 @@ class SCPOptions:
 
     solver: str = "osqp-raw"
     fisher_model: str = "hessian"
-    max_iter: int = 30
+    max_iter: int = 50
     tol_grad: float = 1e-6
     tol_pred: float = 1e-12
     tol_step: float = 1e-7

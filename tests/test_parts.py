@@ -146,10 +146,15 @@ def test_summary_scenario_round_trips(tmp_path):
 
 def test_the_run_digests_are_those_of_the_flat_scenario():
     # computed with the flat Scenario of the previous release (commit 487254f):
-    # run_provenance(Scenario.default(T=6, N=1500, Ns=20, runs=3, seed=5)); so run files
-    # written before the parts existed keep their hash and a campaign resumes them
-    p = run_provenance(Scenario.default(T=6, N=1500, Ns=20, runs=3, seed=5))
+    # run_provenance(Scenario.default(T=6, N=1500, Ns=20, runs=3, seed=5)), whose SCP cap
+    # was 30; so run files written before the parts existed keep their hash and a
+    # campaign with that cap resumes them
+    small = dict(T=6, N=1500, Ns=20, runs=3, seed=5)
+    p = run_provenance(Scenario.default(**small, scp_max_iter=30))
     assert (p["scenario"], p["options"]) == ("d408e43dc27a8222", "2d307aaea2f10b2c")
+    # the default cap is now 50: a changed setting, so a changed scenario digest
+    now = run_provenance(Scenario.default(**small))
+    assert now["scenario"] != p["scenario"] and now["options"] == p["options"]
     # the options digest does not move with the defaults of the keyed SCP fields
     assert run_provenance(Scenario.default(seeded_starts=False))["options"] == p["options"]
 

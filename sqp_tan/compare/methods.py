@@ -70,13 +70,15 @@ def _get_method(name: str) -> Method:
 def _scp_method(solver: str, model: str, seeded: bool) -> Callable:
     def run(ocp, context):
         from ..scp import solve_scp
+        from ..scp_options import SCPOptions
 
         u0 = context["u0"]
+        max_iter = context.get("scp_max_iter", SCPOptions().max_iter)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             t0 = time.perf_counter()
             res = solve_scp(ocp, u0, solver=solver, fisher_model=model,
-                            seeded_starts=seeded, max_iter=context.get("scp_max_iter", 30))
+                            seeded_starts=seeded, max_iter=max_iter)
             wall = time.perf_counter() - t0
         return MethodResult(u=np.asarray(res.u, float), cost=float(res.cost), time_s=wall,
                             nit=int(res.nit), success=bool(res.success),
