@@ -68,15 +68,18 @@ class RawOSQPSubproblem:
         return sp.csc_matrix((H[self._rows, self._cols], (self._rows, self._cols)),
                              shape=(self.p, self.p))
 
-    def _constraints(self, Gpos) -> tuple[sp.csc_matrix, np.ndarray | None]:
-        """The constraint matrix ``[I; Gpos]`` (dense ``Gpos`` block) and its CSC values."""
-        if not self.n_pos:
-            return sp.identity(self.p, format="csc"), None
+    def _constraint_values(self, Gpos) -> np.ndarray:
+        """The CSC values of ``[I; Gpos]`` (dense ``Gpos`` block): per column, the
+        identity's entry then the rows of ``Gpos``."""
+        return np.column_stack([np.ones(self.p), np.asarray(Gpos, float).T]).ravel()
+
+    def _constraint_matrix(self, Ax: np.ndarray | None) -> sp.csc_matrix:
+        """The constraint matrix: the identity, or ``[I; Gpos]`` with values ``Ax``."""
+        if Ax is None:
+            return sp.identity(self.p, format="csc")
         A = sp.csc_matrix(np.vstack([np.eye(self.p), np.ones((self.n_pos, self.p))]))
-        # CSC order: per column, the identity's entry then the rows of Gpos
-        Ax = np.column_stack([np.ones(self.p), np.asarray(Gpos, float).T]).ravel()
         A.data = Ax.copy()
-        return A, Ax
+        return A
 
     def solve(self, values: dict, solver: str, options: dict):
         """Solve for ``values`` (``P, q, c, lo, hi``, and ``Gpos, rpos`` with ``n_pos``);
@@ -90,7 +93,7 @@ class RawOSQPSubproblem:
         t0 = time.perf_counter()
         P, q, c = values["P"], values["q"], values["c"]
         lo, hi = values["lo"], values["hi"]
-        A, Ax = self._constraints(values.get("Gpos"))
+        Ax = self._constraint_values(values["Gpos"]) if self.n_pos else None
         if self.n_pos:
             r = np.asarray(values["rpos"], float)
             lo, hi = np.concatenate([lo, -r]), np.concatenate([hi, r])
@@ -102,7 +105,8 @@ class RawOSQPSubproblem:
         opts.update({k: v for k, v in options.items() if k != "polish"})
         if self._solver is None:
             self._solver = osqp.OSQP()
-            self._solver.setup(self._matrix(H), g, A, lo, hi, **opts)
+            self._solver.setup(self._matrix(H), g, self._constraint_matrix(Ax), lo, hi,
+                               **opts)
         else:
             kw = dict(q=g, l=lo, u=hi)
             if not np.array_equal(Px, self._Px):

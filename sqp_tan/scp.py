@@ -237,11 +237,15 @@ def _run(ocp, u0, opts: SCPOptions):
     def pgrad(u, ev):
         return float(np.max(np.abs(projected_gradient(u, ev.grad, sig))))
 
+    def position_rows(u):
+        # metres of planned position per unit of the scaled step d (at the nominal u)
+        return ocp.position_jacobian(u) * sig if position else None
+
+    Gpos = position_rows(u)
     reason = "converged: stationary" if pgrad(u, ev) <= gtol(ev) else None
     while reason is None:
         it += 1
         m = model.build(ocp, ev, state)
-        Gpos = ocp.position_jacobian(u) * sig if position else None  # metres per unit d
         sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver,
                              0 if Gpos is None else Gpos.shape[0])
         ubar = u.ravel()
@@ -302,6 +306,7 @@ def _run(ocp, u0, opts: SCPOptions):
         cost_before = ev.cost
         if accepted:
             u, ev = u_new, ev_new
+            Gpos = position_rows(u)
         times["linearize_s"] += lin_s
         history.append(IterationRecord(it, cost_before, float(f_new), float(pred),
                                        float(actual), float(rho), new_radius, step, accepted,
