@@ -32,6 +32,21 @@ import scipy.sparse as sp
 __all__ = ["RawOSQPSubproblem"]
 
 _STATUS = {1: "optimal", 2: "optimal_inaccurate"}
+OSQP_SIGINT = 10  # osqp.SolverStatus.OSQP_SIGINT (OSQP >= 1.0): a Ctrl-C during the solve
+
+
+def raise_if_interrupted(status_val) -> None:
+    """Raise ``KeyboardInterrupt`` when OSQP reports that a SIGINT arrived during its solve.
+
+    OSQP (built with its interrupt listener, as the PyPI wheels are) replaces the
+    SIGINT handler while it iterates and, on Ctrl-C, stops and returns the status
+    ``OSQP_SIGINT`` instead of letting Python raise ``KeyboardInterrupt``: the
+    signal never reaches the interpreter. Without this check a Ctrl-C that lands in
+    a QP solve would be taken for a failed subproblem and the campaign would go on
+    (and exit 0).
+    """
+    if status_val is not None and int(status_val) == OSQP_SIGINT:
+        raise KeyboardInterrupt("interrupted during an OSQP solve")
 
 
 class RawOSQPSubproblem:
@@ -120,6 +135,7 @@ class RawOSQPSubproblem:
         t1 = time.perf_counter()
         res = self._solver.solve(raise_error=False)
         t2 = time.perf_counter()
+        raise_if_interrupted(res.info.status_val)
         status = _STATUS.get(int(res.info.status_val), str(res.info.status))
         solve_s = float(res.info.solve_time or (t2 - t1))
         overhead = (t1 - t0) + max((t2 - t1) - solve_s, 0.0)

@@ -6,8 +6,8 @@
 >>> x = np.array([100.0, 0.0, 500.0, 0, 0, 0])
 >>> float(meas.predict(x))
 490.0
->>> meas.jacobian(x)
-array([-0.1, -0. ,  1. ,  0. ,  0. ,  0. ])
+>>> meas.jacobian(x) + 0.0      # + 0.0 prints a zero of either sign as 0.
+array([-0.1,  0. ,  1. ,  0. ,  0. ,  0. ])
 """
 
 from __future__ import annotations

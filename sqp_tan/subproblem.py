@@ -21,6 +21,7 @@ import time
 import cvxpy as cp
 import numpy as np
 
+from ._qp_osqp import raise_if_interrupted
 from .solvers import SOLVERS
 
 __all__ = ["ConvexSubproblem", "get_subproblem", "reset_solver_state"]
@@ -91,6 +92,13 @@ class ConvexSubproblem:
         try:
             self.problem.solve(solver=solver.upper(), warm_start=warm, **options)
         except cp.error.SolverError:
+            # CVXPY reports OSQP's "interrupted" status as a solver error; the raw result
+            # it keeps for warm starts says whether a Ctrl-C caused it (checked against
+            # CVXPY 1.9: ``_solver_cache["OSQP"] = (solver, data, results)``)
+            cached = self.problem._solver_cache.get("OSQP")
+            if solver.lower() == "osqp" and isinstance(cached, tuple) and len(cached) == 3:
+                raise_if_interrupted(getattr(getattr(cached[2], "info", None),
+                                             "status_val", None))
             return None, "solver_error", time.perf_counter() - t0, 0.0
         wall = time.perf_counter() - t0
         st = self.problem.solver_stats

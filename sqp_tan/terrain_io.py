@@ -15,7 +15,8 @@ for tests and examples.
 >>> ter = load_terrain(path)
 >>> ter.extent, ter.spacing
 ((0.0, 250.0, 0.0, 200.0), (50.0, 50.0))
->>> round(float(ter.height([125.0, 80.0])), 9), ter.gradient([125.0, 80.0]).round(12).tolist()
+>>> g = ter.gradient([125.0, 80.0]).round(12) + 0.0   # + 0.0: no signed zero in the output
+>>> round(float(ter.height([125.0, 80.0])), 9), g.tolist()
 (112.5, [0.1, 0.0])
 
 **Formats.**

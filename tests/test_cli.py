@@ -136,7 +136,7 @@ def test_help_documents_every_option(capsys):
 
 def test_python_dash_m():
     res = subprocess.run([sys.executable, "-m", "sqp_tan", "--help"], capture_output=True,
-                         text=True, timeout=60)
+                         text=True, timeout=600)  # a hang guard, not a speed check
     assert res.returncode == 0 and "run" in res.stdout
 
 

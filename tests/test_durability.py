@@ -35,18 +35,53 @@ ARGS = ["--T", "3", "--particles", "100", "--ns", "5", "--runs", "3", "--seed", 
 N_FILES = 6                                   # 3 runs x 2 policies
 TIMING = {"time_s"}
 
-# `sqp-tan run` with every run slowed down by a fixed delay, so that the signal
-# reliably lands while the campaign is still going (the runs themselves take ms)
-SLOW_CLI = """
-import sys, time
+# `sqp-tan run` with a gate at one phase of the campaign (env GATE_PHASE): on reaching
+# it the process writes GATE_DIR/reached and waits until GATE_DIR/release exists. The
+# test acts (signals, or starts a rival campaign) only once `reached` is there, so
+# "the campaign finished first" cannot happen, whatever the machine's speed or load.
+# Phases: startup (scenario built, no campaign yet), run (inside the second run, after
+# the first run file is written), between (a run file written, the next not started),
+# summary (all runs written, summary.json not yet), figures (summary written).
+GATED_CLI = """
+import os, sys, time
+from pathlib import Path
+gate, phase = Path(os.environ["GATE_DIR"]), os.environ["GATE_PHASE"]
+
+def wait_here():
+    (gate / "reached").write_text(phase)
+    deadline = time.monotonic() + 600
+    while not (gate / "release").exists():
+        if time.monotonic() > deadline:
+            raise SystemExit("gate never released")
+        time.sleep(0.01)
+
+def gated(fn, when=lambda n: True):
+    calls = [0]
+    def wrapper(*args, **kw):
+        calls[0] += 1
+        if when(calls[0]):
+            wait_here()
+        return fn(*args, **kw)
+    return wrapper
+
+import sqp_tan.cli as cli
 import sqp_tan.experiments as ex
-real = ex._run_one
-def slow(*args):
-    time.sleep(0.4)
-    return real(*args)
-ex._run_one = slow
-from sqp_tan.cli import main
-sys.exit(main(sys.argv[1:]))
+import sqp_tan.plots as plots
+if phase == "startup":
+    cli._scenario = gated(cli._scenario)
+elif phase == "run":
+    ex._run_one = gated(ex._run_one, when=lambda n: n == 2)
+elif phase == "between":
+    real_advance = ex.advance
+    def advance(bar, *a, **kw):
+        real_advance(bar, *a, **kw)
+        wait_here()
+    ex.advance = advance
+elif phase == "summary":
+    ex.write_json_atomic = gated(ex.write_json_atomic)
+elif phase == "figures":
+    plots.save_campaign_figures = gated(plots.save_campaign_figures)
+sys.exit(cli.main(sys.argv[1:]))
 """
 
 
@@ -72,18 +107,30 @@ def reference(tmp_path_factory):
     return json.loads((out / "summary.json").read_text()), out
 
 
-def interrupt(out: Path, sig) -> tuple[int, str]:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-c", SLOW_CLI, "run", *ARGS, "--out", str(out)],
+def start_gated(out: Path, phase: str, gate: Path, args=ARGS) -> subprocess.Popen:
+    gate.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, PYTHONUNBUFFERED="1", GATE_DIR=str(gate), GATE_PHASE=phase)
+    return subprocess.Popen([sys.executable, "-c", GATED_CLI, "run", *args, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def wait_for_gate(proc: subprocess.Popen, gate: Path) -> None:
+    """Block until the campaign has reached its gate (an event, not a timing)."""
+    deadline = time.monotonic() + 600  # a hang guard only: reaching the gate is the event
+    while not (gate / "reached").exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the campaign never reached its gate"
+        time.sleep(0.01)
+
+
+def interrupt(out: Path, sig, phase: str = "run", args=ARGS) -> tuple[int, str]:
+    """Start a gated campaign, signal it once it waits at ``phase``; (exit code, stderr)."""
+    gate = out.parent / f"gate_{out.name}"
+    proc = start_gated(out, phase, gate, args)
     try:
-        deadline = time.monotonic() + 60
-        while not finished(out):
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "no run file appeared"
-            time.sleep(0.01)
+        wait_for_gate(proc, gate)
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -92,11 +139,12 @@ def interrupt(out: Path, sig) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
-def test_interrupted_campaign_loses_nothing_and_resumes_exactly(sig, reference, tmp_path,
-                                                                capsys):
+@pytest.mark.parametrize("phase", ["run", "between"])
+def test_interrupted_campaign_loses_nothing_and_resumes_exactly(sig, phase, reference,
+                                                                tmp_path, capsys):
     ref_summary, ref_out = reference
     out = tmp_path / "camp"
-    code, err = interrupt(out, sig)
+    code, err = interrupt(out, sig, phase)
     if sig == signal.SIGINT:
         assert code == 130, err
         assert "interrupted; finished runs are kept" in err
@@ -106,7 +154,7 @@ def test_interrupted_campaign_loses_nothing_and_resumes_exactly(sig, reference, 
         assert code == -signal.SIGKILL
     assert not (out / "summary.json").exists()
     kept = finished(out)
-    assert 1 <= len(kept) < N_FILES, kept                   # really interrupted mid-way
+    assert len(kept) == 1, kept                             # the gate: one run file written
     # every file on disk is a complete run, identical to the uninterrupted one's
     for name in kept:
         run, ref = RunResult.load(out / "runs" / name), RunResult.load(ref_out / "runs" / name)
@@ -124,6 +172,23 @@ def test_interrupted_campaign_loses_nothing_and_resumes_exactly(sig, reference, 
     # a second rerun has nothing left to do
     assert cli.main(["run", *ARGS, "--out", str(out)]) == 0
     assert finished(out) == after
+
+
+@pytest.mark.parametrize("phase", ["startup", "summary", "figures"])
+def test_ctrl_c_at_every_phase_exits_130(phase, tmp_path):
+    """A SIGINT is never swallowed: at start-up, while writing the summary and while
+    drawing the figures the command exits 130 with its one-line message."""
+    out = tmp_path / "camp"
+    args = [a for a in ARGS if a != "--no-plots"] if phase == "figures" else ARGS
+    code, err = interrupt(out, signal.SIGINT, phase, args)
+    assert code == 130, err
+    assert "interrupted; finished runs are kept" in err
+    assert "Traceback" not in err
+    runs = out / "runs"
+    assert not list(runs.glob(".tmp_*")) and not list(out.glob(".tmp_*"))
+    n_files = len(finished(out)) if runs.exists() else 0
+    assert n_files == (0 if phase == "startup" else N_FILES)
+    assert (out / "summary.json").exists() == (phase == "figures")
 
 
 # ----------------------------------------------------------------------------- torn files
@@ -235,18 +300,12 @@ def test_second_writer_is_refused_naming_the_holder_and_loses_nothing(tmp_path, 
     """Two campaigns on one folder: the second one is refused at once with the
     holder's pid; the first finishes with every one of its runs."""
     out = tmp_path / "shared"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     one_run = [a if a != "3" else "1" for a in ARGS]          # --runs 1: 2 files
-    a = subprocess.Popen([sys.executable, "-c", SLOW_CLI.replace("0.4", "1.0"), "run",
-                          *one_run, "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    gate = tmp_path / "gate"
+    a = start_gated(out, "run", gate, one_run)     # holds the lock, waits inside its 2nd run
     try:
-        deadline = time.monotonic() + 60
-        lock = out / ".sqp_tan.lock"
-        while not (lock.exists() and lock.read_text()):
-            assert a.poll() is None, a.communicate()
-            assert time.monotonic() < deadline, "the first campaign never took the lock"
-            time.sleep(0.01)
+        wait_for_gate(a, gate)
+        assert (out / ".sqp_tan.lock").read_text()
         code = cli.main(["run", *ARGS[:-6], "--seed", "5", "--quiet", "--no-plots",
                          "--out", str(out)])
         b_err = capsys.readouterr().err
@@ -254,7 +313,8 @@ def test_second_writer_is_refused_naming_the_holder_and_loses_nothing(tmp_path, 
         assert code == 2, b_err
         assert f"in use by another campaign (pid {a.pid} " in b_err
         assert "Traceback" not in b_err and len(b_err.strip().splitlines()) == 1
-        _, err = a.communicate(timeout=120)
+        (gate / "release").write_text("")
+        _, err = a.communicate(timeout=600)
     finally:
         if a.poll() is None:
             a.kill()
