@@ -6,7 +6,7 @@ Run from the repository root::
         [--R 49] [--estimators pf mpf] [--out benchmarks/results/estimation.md]
     python benchmarks/bench_estimation.py --interleaved 10000 --runs 10
 
-Two fixed flights over :class:`~sqp_tan.terrain.DefaultTerrain` (the default
+Two fixed flights over :class:`~sqp_tan.world.terrain.DefaultTerrain` (the default
 scenario: start (0, 0), 50 m/s east, T = 20 steps of 10 s, prior standard
 deviations 300 m / 20 m / 2 m/s, acceleration noise 0.03 m/s^2, altimeter
 noise ``sqrt(R)``, 7 m by default):
@@ -17,7 +17,7 @@ noise ``sqrt(R)``, 7 m by default):
 
 Each flight has ``--runs`` true trajectories (initial state, process and
 altimeter noise from the closed loop's truth stream of run ``r``,
-:func:`sqp_tan.closed_loop.run_streams`); every estimator and every ``N`` sees
+:func:`sqp_tan.loop.closed_loop.run_streams`); every estimator and every ``N`` sees
 the same truths and readings, and its generator starts from the same seed
 (common random numbers). Each run is estimated with :func:`sqp_tan.estimate`.
 
@@ -48,11 +48,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
 
-from sqp_tan.closed_loop import draw_truth, run_streams  # noqa: E402
-from sqp_tan.fisher import PCRBTracker  # noqa: E402
-from sqp_tan.fixed_flight import estimate  # noqa: E402
-from sqp_tan.measurement import Altimeter  # noqa: E402
-from sqp_tan.scenario import Scenario  # noqa: E402
+from sqp_tan.campaign.scenario import Scenario  # noqa: E402
+from sqp_tan.estimation.fisher import PCRBTracker  # noqa: E402
+from sqp_tan.loop.fixed_flight import estimate  # noqa: E402
+from sqp_tan.loop.streams import draw_truth, run_streams  # noqa: E402
+from sqp_tan.world.measurement import Altimeter  # noqa: E402
 
 HILL_SLOPE = 0.05
 

@@ -6,7 +6,7 @@ Run from the repository root::
 
 Cases (each: median, 10th/90th percentile of the wall time of ``predict(u)`` +
 ``update(z)`` over ``--steps`` steps after 10 warm-up steps, the truth flying
-over the hills of :class:`~sqp_tan.terrain.DefaultTerrain` and the particles
+over the hills of :class:`~sqp_tan.world.terrain.DefaultTerrain` and the particles
 following it):
 
 * ``no resampling``  ``ess_threshold`` tiny, tempering off: the pure
@@ -33,10 +33,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
 
-from sqp_tan.dynamics import DoubleIntegrator, acceleration_noise_cov  # noqa: E402
-from sqp_tan.filter import FilterOptions, ParticleFilter  # noqa: E402
-from sqp_tan.measurement import Altimeter  # noqa: E402
-from sqp_tan.terrain import DefaultTerrain, PlanarTerrain  # noqa: E402
+from sqp_tan.estimation.filter import FilterOptions, ParticleFilter  # noqa: E402
+from sqp_tan.world.dynamics import DoubleIntegrator, acceleration_noise_cov  # noqa: E402
+from sqp_tan.world.measurement import Altimeter  # noqa: E402
+from sqp_tan.world.terrain import DefaultTerrain, PlanarTerrain  # noqa: E402
 
 DT = 10.0
 M0 = np.array([3000.0, 2000.0, 1500.0, 20.0, 15.0, 0.0])

@@ -4,7 +4,7 @@ Run:  python benchmarks/bench_polish.py [--seeds 0 1 2] [--beta 1e-3 1e-2]
 
 Instances: ``P_CF^0`` at paper size (``N = 10^4`` prior particles weighted by
 ``Z_0``, the ``N_s = 100`` most likely, ``T = 20``; ``bench_scp.first_step_instance``)
-on the default map and on the Jacksboro DEM (a :class:`~sqp_tan.dem.GridTerrain`,
+on the default map and on the Jacksboro DEM (a :class:`~sqp_tan.world.dem.GridTerrain`,
 start and target placed from its extent), for each beta and seed. For each:
 the SCP alone (default options) and with the IPOPT polish: costs, which answer
 was kept, IPOPT's iterations and the wall times (the polish time includes the
@@ -26,7 +26,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
 from bench_scp import first_step_instance  # noqa: E402
 
 from sqp_tan import Scenario  # noqa: E402
-from sqp_tan.scp import solve_scp  # noqa: E402
+from sqp_tan.planning.scp import solve_scp  # noqa: E402
 
 
 def scenarios(beta: float) -> dict:

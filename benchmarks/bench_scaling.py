@@ -8,9 +8,9 @@ Run from the repository root::
 Cases (wall times, medians over repeats; every problem is seeded):
 
 * **particle filter**: one ``predict`` + ``update`` of
-  :class:`~sqp_tan.filter.ParticleFilter` on the default map (default options)
+  :class:`~sqp_tan.estimation.filter.ParticleFilter` on the default map (default options)
   against ``N`` = 10^3 ... 10^6;
-* **SCP**: :func:`~sqp_tan.scp.solve_scp` with the default options on ``P_CF^0``
+* **SCP**: :func:`~sqp_tan.planning.scp.solve_scp` with the default options on ``P_CF^0``
   of the default scenario (``beta = 1e-2``, particles drawn from the prior,
   uniform weights) against the horizon ``T`` (10 ... 80, ``N_s = 100``) and
   against ``N_s`` (25 ... 400, ``T = 20``): the *first* solve from straight
@@ -18,7 +18,7 @@ Cases (wall times, medians over repeats; every problem is seeded):
   sample, started from the first answer, as a receding step is). Also the
   pieces: one true-cost evaluation with its gradient (``ocp.evaluate``: the
   Fisher recursion and its control Jacobian) and the QP time per iteration;
-* **campaign**: :func:`~sqp_tan.experiments.run_campaign` of the default
+* **campaign**: :func:`~sqp_tan.campaign.runner.run_campaign` of the default
   scenario (both policies) with 1 and 2 local processes (joblib) and on a
   Dask ``LocalCluster`` of 2 workers.
 
@@ -45,11 +45,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
 
-from sqp_tan.filter import FilterOptions, ParticleFilter  # noqa: E402
-from sqp_tan.measurement import Altimeter  # noqa: E402
-from sqp_tan.problem import ParticleOCP  # noqa: E402
-from sqp_tan.scenario import Scenario  # noqa: E402
-from sqp_tan.scp import solve_scp  # noqa: E402
+from sqp_tan.campaign.scenario import Scenario  # noqa: E402
+from sqp_tan.estimation.filter import FilterOptions, ParticleFilter  # noqa: E402
+from sqp_tan.planning.problem import ParticleOCP  # noqa: E402
+from sqp_tan.planning.scp import solve_scp  # noqa: E402
+from sqp_tan.world.measurement import Altimeter  # noqa: E402
 
 
 def fit_exponent(sizes, times) -> float:
@@ -134,7 +134,7 @@ def scp_case(T: int, ns: int, seeds) -> dict:
 # ----------------------------------------------------------------------------- campaign
 def campaign(jobs: int, dask: str | None, runs: int) -> float:
     """Wall time (s) of a fresh default campaign of ``runs`` paired runs."""
-    from sqp_tan.experiments import run_campaign
+    from sqp_tan.campaign.runner import run_campaign
 
     sc = Scenario.default(runs=runs)
     with tempfile.TemporaryDirectory() as out, warnings.catch_warnings():

@@ -33,10 +33,11 @@ import warnings
 import numpy as np
 
 from sqp_tan import Altimeter, ParticleOCP, Scenario
-from sqp_tan.fisher import fisher_information
-from sqp_tan.scp import SCPOptions, solve_scp
-from sqp_tan.terrain_io import save_terrain_npz
-from sqp_tan.trust_region import TrustRegionOptions
+from sqp_tan.estimation.fisher import fisher_information
+from sqp_tan.planning.options import SCPOptions
+from sqp_tan.planning.scp import solve_scp
+from sqp_tan.planning.trust_region import TrustRegionOptions
+from sqp_tan.world.grid_files import save_terrain_npz
 
 
 def hills_map(path, seed: int = 7) -> str:

@@ -33,7 +33,7 @@ tiled 512 x 512, a seeded synthetic terrain) unless ``--tile-path`` exists,
 then times, each in a fresh process (peak memory = the process's maximum
 resident set size): importing the packages alone; ``load_terrain`` of the
 window a default flight can reach (start and target 5 km either side of the
-tile centre, ``u_max`` from ``--u-max``, :func:`sqp_tan.geo.flight_window`),
+tile centre, ``u_max`` from ``--u-max``, :func:`sqp_tan.world.geo.flight_window`),
 the whole pipeline to a ready terrain; and reading the whole tile's band with
 rasterio (the I/O alone, a lower bound on any whole-tile load: the full
 pipeline on the whole tile would need the spline of 10^8 nodes, several GB).
@@ -54,8 +54,8 @@ from scipy.interpolate import RectBivariateSpline
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
 
 from sqp_tan import dem  # noqa: E402
-from sqp_tan.dem import GridTerrain  # noqa: E402
-from sqp_tan.terrain_io import load_terrain  # noqa: E402
+from sqp_tan.world.dem import GridTerrain  # noqa: E402
+from sqp_tan.world.terrain_io import load_terrain  # noqa: E402
 
 
 def cpu_name() -> str:
@@ -205,9 +205,9 @@ sys.path.insert(0, {root!r})
 t0 = time.perf_counter()
 import numpy as np, rasterio, pyproj
 from sqp_tan import Scenario
-from sqp_tan.geo import flight_window
-from sqp_tan.raster import raster_frame
-from sqp_tan.terrain_io import load_terrain
+from sqp_tan.world.geo import flight_window
+from sqp_tan.world.raster import raster_frame
+from sqp_tan.world.terrain_io import load_terrain
 t_import = time.perf_counter() - t0
 mode, path, u_max = {mode!r}, {path!r}, {u_max!r}
 info = {{}}

@@ -22,11 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from sqp_tan.closed_loop import scenario_terrain
-from sqp_tan.estimators import planning_set_rule
-from sqp_tan.experiments import load_runs, run_campaign
-from sqp_tan.plots import save_campaign_figures
-from sqp_tan.scenario import Scenario, load_scenario
+from sqp_tan.campaign.plots import save_campaign_figures
+from sqp_tan.campaign.runner import run_campaign
+from sqp_tan.campaign.scenario import Scenario, load_scenario
+from sqp_tan.campaign.summary import load_runs
+from sqp_tan.estimation.estimators import planning_set_rule
+from sqp_tan.loop.provenance import scenario_terrain
 
 
 def build_scenario(args) -> Scenario:

@@ -25,8 +25,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sqp_tan.experiments import load_runs  # noqa: E402
-from sqp_tan.raster import raster_frame, save_terrain_geotiff  # noqa: E402
+from sqp_tan.campaign.summary import load_runs  # noqa: E402
+from sqp_tan.world.raster import raster_frame, save_terrain_geotiff  # noqa: E402
 
 #: start and target (km, local frame of the lon/lat GeoTIFF)
 LINES = {"valley": ((3.0, 1.0), (12.0, 9.0)),

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from sqp_tan.experiments import load_runs
+from sqp_tan.campaign.summary import load_runs
 
 
 def squared_errors(folder: str) -> dict[str, dict[int, np.ndarray]]:

@@ -18,10 +18,11 @@ import json
 import os
 import warnings
 
-import sqp_tan.scp as scp
-from sqp_tan.closed_loop import run_closed_loop
-from sqp_tan.experiments import load_runs, run_seed
-from sqp_tan.scenario import Scenario
+import sqp_tan.planning.scp as scp
+from sqp_tan.campaign.runner import run_seed
+from sqp_tan.campaign.scenario import Scenario
+from sqp_tan.campaign.summary import load_runs
+from sqp_tan.loop.closed_loop import run_closed_loop
 
 
 class _Done(Exception):

@@ -76,7 +76,7 @@ html_theme_options = {
     "fixed_sidebar": True,
 }
 
-# Matplotlib must never try to open a window while autodoc imports sqp_tan.plots.
+# Matplotlib must never try to open a window while autodoc imports sqp_tan.campaign.plots.
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 

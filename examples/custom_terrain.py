@@ -2,7 +2,7 @@
 
 Builds a synthetic 12 km x 8 km map (flat plain with a field of rough hills in
 the north-east), saves it as ``.npz`` (arrays ``x``, ``y``, ``z`` in metres) with
-:func:`sqp_tan.terrain_io.save_terrain_npz`, and runs the command line on it.
+:func:`sqp_tan.world.terrain_io.save_terrain_npz`, and runs the command line on it.
 The start and target are placed from the map's extent automatically; ``--start``
 and ``--target`` override them. Small by default (2 runs, T=12); ``--full``
 flies the default size (4 runs, T=20).
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sqp_tan import cli
-from sqp_tan.terrain_io import save_terrain_npz
+from sqp_tan.world.grid_files import save_terrain_npz
 
 
 def make_map(path, seed: int = 0) -> Path:

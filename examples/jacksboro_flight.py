@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import argparse
 
-from sqp_tan.experiments import load_runs, run_campaign
-from sqp_tan.plots import save_campaign_figures
-from sqp_tan.scenario import Scenario
+from sqp_tan.campaign.plots import save_campaign_figures
+from sqp_tan.campaign.runner import run_campaign
+from sqp_tan.campaign.scenario import Scenario
+from sqp_tan.campaign.summary import load_runs
 
 
 def template_scenario(full: bool = False) -> Scenario:

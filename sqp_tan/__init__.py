@@ -37,55 +37,54 @@ The layers, in the order data flows through them:
 """
 
 from ._lazy import lazy_attributes
+from ._moved import MOVED, install
 from ._version import __version__
 
 # Every public name is imported on first use (PEP 562 module ``__getattr__``), so that
 # ``import sqp_tan`` and ``sqp-tan --help`` stay fast: CVXPY, Matplotlib, CasADi and
 # Dask are imported only by the modules that need them, when they are first used.
-_MODULES = (
-    "closed_loop", "dem", "dynamics", "errors", "estimators", "experiments", "filter",
-    "fixed_flight",
-    "fisher", "fisher_models", "geo", "infomap", "kalman", "loop_parts", "measurement",
-    "mpf", "pcrb", "planning_set", "plots", "policies", "registry",
-    "problem",
-    "resampling",
-    "run_record", "scenario", "scp", "subproblem", "terrain", "terrain_io",
-    "trust_region", "analysis", "compare", "world", "campaign", "scp_options", "solvers",
-    "raster",
-)
+# ``sqp_tan.scp`` and the other module names of the flat layout are attributes that
+# load the module at its new path (see ``sqp_tan._moved``); the stages are packages
+_MODULES = {**{old: new for old, new in MOVED.items() if old not in ("campaign", "world")},
+            "errors": "errors", "registry": "registry", "compare": "compare",
+            "world": "world", "estimation": "estimation", "planning": "planning",
+            "loop": "loop", "campaign": "campaign"}
 _NAMES = {
-    "closed_loop": ("ClosedLoopOptions", "run_closed_loop"),
-    "run_record": ("RunResult",),
-    "dem": ("GridTerrain",),
-    "dynamics": ("DoubleIntegrator", "DragDoubleIntegrator", "Dynamics",
+    "loop.closed_loop": ("ClosedLoop", "run_closed_loop"),
+    "loop.options": ("ClosedLoopOptions",),
+    "loop.record": ("RunResult",),
+    "world.dem": ("GridTerrain",),
+    "world.dynamics": ("DoubleIntegrator", "DragDoubleIntegrator", "Dynamics",
                  "acceleration_noise_cov", "register_dynamics"),
     "errors": ("FilterCollapseError", "FilterWarning", "MeasurementWarning", "OffMapError",
                "ParameterError", "ShapeError", "SolverFailure", "SolverWarning",
                "SqpTanError", "SqpTanWarning", "TerrainError", "TerrainFileError",
                "UnknownNameError"),
-    "experiments": ("CampaignResult", "run_campaign", "summarize"),
-    "analysis": ("open_campaign",),
-    "filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
-    "fixed_flight": ("EstimateResult", "estimate"),
-    "estimators": ("Estimator", "estimator_names",
+    "campaign.runner": ("CampaignResult", "run_campaign"),
+    "campaign.summary": ("summarize",),
+    "campaign.analysis": ("open_campaign",),
+    "estimation.filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
+    "loop.fixed_flight": ("EstimateResult", "estimate"),
+    "estimation.estimators": ("Estimator", "estimator_names",
                    "get_estimator", "register_estimator"),
-    "mpf": ("MarginalizedParticleFilter",),
-    "fisher": ("FisherInformation", "fisher_hessian", "fisher_information"),
-    "fisher_models": ("FisherModel", "register_fisher_model"),
-    "pcrb": ("PCRBTracker", "monte_carlo_pcrb"),
-    "infomap": ("InformationMap", "information_map"),
-    "kalman": ("kalman_filter",),
-    "measurement": ("Altimeter",),
-    "problem": ("Costs", "FisherCost", "ParticleOCP", "register_fisher_cost"),
-    "resampling": ("effective_sample_size", "register_resampler"),
-    "scenario": ("Scenario", "load_scenario"),
-    "scp": ("SCPResult", "solve_scp"),
-    "trust_region": ("TrustRegionOptions", "update_radius"),
-    "scp_options": ("SCPOptions",),
-    "world": ("WorldModel",),
-    "campaign": ("Campaign",),
-    "terrain": ("DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "Terrain"),
-    "terrain_io": ("load_terrain", "save_terrain_asc", "save_terrain_npz"),
+    "estimation.mpf": ("MarginalizedParticleFilter",),
+    "estimation.fisher": ("FisherInformation", "fisher_hessian", "fisher_information"),
+    "planning.fisher_models": ("FisherModel", "register_fisher_model"),
+    "estimation.pcrb": ("PCRBTracker", "monte_carlo_pcrb"),
+    "world.infomap": ("InformationMap", "information_map"),
+    "estimation.kalman": ("kalman_filter",),
+    "world.measurement": ("Altimeter",),
+    "planning.problem": ("Costs", "FisherCost", "ParticleOCP", "register_fisher_cost"),
+    "estimation.resampling": ("effective_sample_size", "register_resampler"),
+    "campaign.scenario": ("Scenario", "load_scenario"),
+    "planning.scp": ("SCPResult", "solve_scp"),
+    "planning.trust_region": ("TrustRegionOptions", "update_radius"),
+    "planning.options": ("SCPOptions",),
+    "world.model": ("WorldModel",),
+    "campaign.config": ("Campaign",),
+    "world.terrain": ("DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "Terrain"),
+    "world.terrain_io": ("load_terrain",),
+    "world.grid_files": ("save_terrain_asc", "save_terrain_npz"),
 }
 __all__ = [
     # models
@@ -105,7 +104,7 @@ __all__ = [
     "register_fisher_model", "solve_scp", "SCPOptions",
     "SCPResult", "TrustRegionOptions", "update_radius",
     # studies
-    "Scenario", "WorldModel", "Campaign", "load_scenario", "run_closed_loop",
+    "Scenario", "WorldModel", "Campaign", "load_scenario", "run_closed_loop", "ClosedLoop",
     "ClosedLoopOptions", "RunResult",
     "run_campaign", "CampaignResult", "summarize", "open_campaign",
     # errors and warnings
@@ -120,6 +119,9 @@ __all__ = [
     "resampling", "run_record",
     "scenario", "scp", "subproblem", "terrain", "terrain_io", "trust_region", "analysis",
     "world", "campaign", "scp_options", "solvers", "raster",
+    # the stages
+    "estimation", "planning", "loop",
 ]
 
+install()  # the flat layout's module paths stay importable
 __getattr__, __dir__ = lazy_attributes(__name__, _NAMES, _MODULES, __all__, globals())

@@ -17,8 +17,10 @@ def lazy_attributes(package: str, names: Mapping[str, Iterable[str]],
         The package's ``__name__``.
     names : mapping
         ``submodule -> names it defines`` that the package re-exports.
-    modules : iterable of str
-        Submodules that are attributes of the package.
+    modules : iterable of str, or mapping
+        Submodules that are attributes of the package; a mapping
+        ``attribute -> submodule path`` when an attribute names a module at
+        another path (``"scp" -> "planning.scp"``).
     public : iterable of str
         The package's ``__all__``.
     namespace : dict
@@ -31,14 +33,14 @@ def lazy_attributes(package: str, names: Mapping[str, Iterable[str]],
         ``(__getattr__, __dir__)`` to assign at module level.
     """
     home = {name: mod for mod, ns in names.items() for name in ns}
-    mods = frozenset(modules)
+    mods = dict(modules) if isinstance(modules, Mapping) else {m: m for m in modules}
     public = tuple(public)
 
     def __getattr__(name: str):
         if name in home:
             value = getattr(importlib.import_module(f".{home[name]}", package), name)
         elif name in mods:
-            value = importlib.import_module(f".{name}", package)
+            value = importlib.import_module(f".{mods[name]}", package)
         else:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
         namespace[name] = value

@@ -33,6 +33,28 @@ def short(value, limit: int = MAX_REPR) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def compact_repr(obj, fields: Sequence[str] | None = None, *, width: int = 96) -> str:
+    """A few lines that describe a result object: its class and its fields, each value
+    cut by :func:`short` (arrays by shape and dtype), wrapped at ``width``.
+
+    ``fields`` default to the dataclass fields of ``obj`` that have ``repr=True``.
+    """
+    import dataclasses
+
+    if fields is None:
+        fields = [f.name for f in dataclasses.fields(obj) if f.repr]
+    parts = [f"{name}={short(getattr(obj, name, None), 48)}" for name in fields]
+    lines, line = [], f"{type(obj).__name__}("
+    for i, part in enumerate(parts):
+        piece = part + (", " if i < len(parts) - 1 else ")")
+        if len(line) + len(piece) > width and line.strip():
+            lines.append(line.rstrip())
+            line = "    "
+        line += piece
+    lines.append(line if parts else line + ")")
+    return "\n".join(lines)
+
+
 def _is_bool(value) -> bool:
     return isinstance(value, (bool, np.bool_)) or (
         isinstance(value, np.ndarray) and value.dtype == np.bool_)

@@ -127,8 +127,8 @@ def _nonneg_float(text: str) -> float:
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sqp-tan`` (subcommand ``run``; room for more)."""
-    from .fisher_models import fisher_model_names
-    from .scenario import Scenario
+    from .campaign.scenario import Scenario
+    from .planning.fisher_models import fisher_model_names
 
     d = Scenario.default()
     parser = argparse.ArgumentParser(
@@ -154,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_RUN_FILES + "\n\n" + _EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     g = run.add_argument_group("campaign")
-    from .policies import policy_names
+    from .planning.policies import policy_names
 
     g.add_argument("--policy", choices=(*policy_names(), "both"), default="both",
                    help="policy to fly: fisher (beta > 0), straight (beta = 0) or both "
@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = run.add_argument_group("controller and filter")
     c.add_argument("--particles", type=_pos_int, metavar="N",
                    help=f"particles of the filter [{d.N}]")
-    from .estimators import estimator_names
+    from .estimation.estimators import estimator_names
 
     c.add_argument("--estimator", choices=estimator_names(),
                    help="state estimator: pf (regularised particle filter) or mpf "
@@ -210,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"default horizontal weights; 0 = straight) [{d.beta:g}]")
     c.add_argument("--gamma", type=_pos_float, metavar="G",
                    help=f"terminal weight of gamma |x_T - target|^2 (1/m^2) [{d.gamma:g}]")
-    from .solvers import solver_names
+    from .planning.solvers import solver_names
 
     c.add_argument("--solver", choices=solver_names(), type=str.lower,
                    help="convex solver of the SCP subproblems: osqp or clarabel through "
@@ -300,9 +300,9 @@ def _cmd_infomap(args) -> int:
 
     import numpy as np
 
-    from .infomap import information_map, plot_information_map
-    from .plots import frame_caption
-    from .scenario import Scenario, load_scenario
+    from .campaign.plots import frame_caption
+    from .campaign.scenario import Scenario, load_scenario
+    from .world.infomap import information_map, plot_information_map
 
     paths = None
     try:
@@ -317,7 +317,7 @@ def _cmd_infomap(args) -> int:
             if args.terrain is not None:
                 keep["terrain"] = args.terrain
             sc = Scenario(**keep)
-            from .experiments import load_runs
+            from .campaign.summary import load_runs
 
             groups = load_runs(sorted((camp / "runs").glob("*.npz")))
             paths = {p: [r.x_true[:, :2] for r in rs] for p, rs in groups.items()}
@@ -349,28 +349,9 @@ def _cmd_infomap(args) -> int:
 
 
 # ----------------------------------------------------------------------------- run
-def _given_geometry(args) -> tuple[bool, bool]:
-    """Whether the start / the target were given on the command line or in --config."""
-    start = args.start is not None or args.start_lonlat is not None
-    target = args.target is not None or args.target_lonlat is not None
-    if args.config is not None:
-        try:
-            import tomllib
-        except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-            import tomli as tomllib
-        try:
-            data = tomllib.loads(Path(args.config).read_text())
-        except (OSError, ValueError):
-            data = {}  # load_scenario reports the problem
-        start = start or bool({"m0", "start", "start_lonlat"} & set(data))
-        target = target or bool({"target", "target_xy", "target_lonlat"} & set(data))
-    return start, target
-
-
 def _scenario(args):
-    from .closed_loop import scenario_terrain
-    from .scenario import load_scenario
-    from .terrain import terrain_names
+    from .campaign.scenario import load_scenario
+    from .loop.provenance import scenario_terrain
 
     overrides = dict(runs=args.runs, seed=args.seed, T=args.T, dt=args.dt, N=args.particles,
                      Ns=args.ns, alpha=args.alpha, beta=args.beta, gamma=args.gamma,
@@ -378,20 +359,9 @@ def _scenario(args):
                      start_lonlat=args.start_lonlat, target_lonlat=args.target_lonlat,
                      solver=args.solver, fisher_model=args.fisher_model, R=args.R,
                      estimator=args.estimator, converged_n=args.converged_n)
+    # load_scenario places start and target on a map with an extent unless given
     sc = load_scenario(args.config, **overrides)
     ter = scenario_terrain(sc)
-    if sc.terrain in terrain_names() and getattr(ter, "extent", None) is not None:
-        # a named map with an extent (e.g. a DEM): place start and target from it
-        # unless given (load_scenario already does this for terrain files)
-        has_start, has_target = _given_geometry(args)
-        if not (has_start and has_target):
-            placed = sc.placed_on(ter)
-            keep = {}
-            if has_start:
-                keep.update(m0=sc.m0, start=sc.start)
-            if has_target:
-                keep.update(target=sc.target, target_xy=sc.target_xy)
-            sc = placed.replace(**keep) if keep else placed
     sc.check_on_map(ter)
     return sc, ter
 
@@ -427,8 +397,9 @@ def _table(summary: dict) -> str:
 
 def _cmd_run(args) -> int:
     from ._io import check_output_dir
+    from .campaign.runner import describe_recomputed, run_campaign
+    from .campaign.summary import load_runs
     from .errors import OutputDirError, ParameterError
-    from .experiments import describe_recomputed, load_runs, run_campaign
 
     out = Path(args.out)
     try:
@@ -448,7 +419,7 @@ def _cmd_run(args) -> int:
                           "run files are kept, run the same command again to resume"
                           ) from exc
     if args.plots:
-        from .plots import save_campaign_figures
+        from .campaign.plots import save_campaign_figures
 
         groups = load_runs(f for p in policies for f in res.run_files[p])
         save_campaign_figures(out, res.summary, groups, ter)
@@ -465,7 +436,7 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from .analysis import open_campaign, write_netcdf
+    from .campaign.analysis import open_campaign, write_netcdf
 
     try:
         ds = open_campaign(args.out)
@@ -490,6 +461,9 @@ def _join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> l
     stack = [parser]
     while stack:
         p = stack.pop()
+        # argparse has no public way to list a parser's options or sub-parsers:
+        # ``_actions`` and ``_SubParsersAction`` are private but stable (checked against
+        # Python 3.10 to 3.13; test_cli exercises this on every run)
         for a in p._actions:
             if isinstance(a, argparse._SubParsersAction):
                 stack.extend(a.choices.values())

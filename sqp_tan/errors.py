@@ -20,6 +20,7 @@ __all__ = [
     "SolverFailure",
     "OutputDirError",
     "OutputLockedError",
+    "CasadiUnavailable",
     "SqpTanWarning",
     "MeasurementWarning",
     "FilterWarning",
@@ -85,3 +86,7 @@ class OutputDirError(SqpTanError, OSError):
 
 class OutputLockedError(OutputDirError):
     """Another live process is writing into the same output folder."""
+
+
+class CasadiUnavailable(ImportError):
+    """CasADi is not installed (``pip install .[compare]``) or cannot express the problem."""

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from sqp_tan.dynamics import DoubleIntegrator, acceleration_noise_cov
-from sqp_tan.filter import FilterOptions
-from sqp_tan.kalman import kalman_filter
-from sqp_tan.measurement import Altimeter
-from sqp_tan.terrain import PlanarTerrain
+from sqp_tan.estimation.filter import FilterOptions
+from sqp_tan.estimation.kalman import kalman_filter
+from sqp_tan.world.dynamics import DoubleIntegrator, acceleration_noise_cov
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import PlanarTerrain
 
 DT = 10.0
 SLOPE = (0.1, -0.05)

@@ -9,13 +9,13 @@ import sys
 import numpy as np
 import pytest
 
+from sqp_tan.campaign.runner import run_campaign
+from sqp_tan.campaign.scenario import Scenario
 from sqp_tan.errors import ParameterError
-from sqp_tan.experiments import run_campaign
-from sqp_tan.scenario import Scenario
 
 xr = pytest.importorskip("xarray", reason="xarray is the optional extra [analysis]")
 
-from sqp_tan.analysis import open_campaign, write_netcdf  # noqa: E402
+from sqp_tan.campaign.analysis import open_campaign, write_netcdf  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def campaign(tmp_path_factory):
 
 
 def test_dataset_layout_and_values(campaign):
-    from sqp_tan.closed_loop import RunResult
+    from sqp_tan.loop.record import RunResult
 
     ds = open_campaign(campaign.out)
     assert dict(ds.sizes) == {"policy": 2, "run": 2, "k": 4, "l": 3, "state": 6,

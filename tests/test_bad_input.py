@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 
 from sqp_tan import cli
-from sqp_tan.closed_loop import run_closed_loop
-from sqp_tan.dem import GridTerrain
+from sqp_tan.campaign.scenario import Scenario, load_scenario
 from sqp_tan.errors import (
     OffMapError,
     OutputDirError,
@@ -27,15 +26,17 @@ from sqp_tan.errors import (
     TerrainFileError,
     UnknownNameError,
 )
-from sqp_tan.filter import FilterOptions, ParticleFilter
-from sqp_tan.measurement import Altimeter
-from sqp_tan.problem import ParticleOCP
-from sqp_tan.resampling import get_resampler, systematic
-from sqp_tan.scenario import Scenario, load_scenario
-from sqp_tan.scp_options import SCPOptions
-from sqp_tan.terrain import DefaultTerrain
-from sqp_tan.terrain_io import TerrainFileNotFoundError, load_terrain, save_terrain_asc
-from sqp_tan.trust_region import TrustRegionOptions
+from sqp_tan.estimation.filter import FilterOptions, ParticleFilter
+from sqp_tan.estimation.resampling import get_resampler, systematic
+from sqp_tan.loop.closed_loop import run_closed_loop
+from sqp_tan.planning.options import SCPOptions
+from sqp_tan.planning.problem import ParticleOCP
+from sqp_tan.planning.trust_region import TrustRegionOptions
+from sqp_tan.world.dem import GridTerrain
+from sqp_tan.world.grid_files import TerrainFileNotFoundError, save_terrain_asc
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import DefaultTerrain
+from sqp_tan.world.terrain_io import load_terrain
 
 # ----------------------------------------------------------------------------- fixtures
 X = np.arange(6) * 50.0
@@ -387,13 +388,13 @@ def nodata_asc(d, nodata, cell):
 
 
 def solve(**kw):
-    from sqp_tan.scp import solve_scp
+    from sqp_tan.planning.scp import solve_scp
 
     return solve_scp(ocp(), **kw)
 
 
 def campaign(d, sc=SC, policies=("straight",), out="out", **kw):
-    from sqp_tan.experiments import run_campaign
+    from sqp_tan.campaign.runner import run_campaign
 
     return run_campaign(sc, policies, d / out, progress=False, **kw)
 
@@ -698,7 +699,7 @@ ALL_CLI = [*CLI_CASES, *CLI_ROUND2]
 
 @pytest.mark.parametrize("argv, match", ALL_CLI, ids=[" ".join(a)[:60] for a, _ in ALL_CLI])
 def test_cli_bad_input_exits_2_with_a_message(argv, match, tmp_path, capsys, monkeypatch):
-    import sqp_tan.experiments as ex
+    import sqp_tan.campaign.runner as ex
 
     _cli_files(tmp_path)
     monkeypatch.setattr(ex, "_run_one", lambda *a: pytest.fail("a run was started"))

@@ -141,10 +141,10 @@ def test_python_dash_m():
 
 
 def test_planar_terrain_file_pcrb_equals_kalman(tmp_path, capsys):
-    from sqp_tan.dynamics import double_integrator_matrices
-    from sqp_tan.kalman import kalman_filter
-    from sqp_tan.run_record import RunResult
-    from sqp_tan.terrain_io import save_terrain_npz
+    from sqp_tan.estimation.kalman import kalman_filter
+    from sqp_tan.loop.record import RunResult
+    from sqp_tan.world.dynamics import double_integrator_matrices
+    from sqp_tan.world.grid_files import save_terrain_npz
 
     a, b, h0 = 0.03, -0.02, 300.0
     x = np.linspace(0.0, 12_000.0, 61)

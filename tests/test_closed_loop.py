@@ -5,15 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sqp_tan.closed_loop import ClosedLoopOptions, draw_truth, run_closed_loop, run_streams
-from sqp_tan.dynamics import double_integrator_matrices
+from sqp_tan.campaign.scenario import Scenario
 from sqp_tan.errors import ParameterError, SolverWarning, UnknownNameError
-from sqp_tan.kalman import kalman_filter
-from sqp_tan.loop_parts import EVENT_NAMES
-from sqp_tan.policies import Plan, make_planner, policy_names
-from sqp_tan.run_record import RunResult
-from sqp_tan.scenario import Scenario
-from sqp_tan.terrain import PlanarTerrain, register_terrain
+from sqp_tan.estimation.kalman import kalman_filter
+from sqp_tan.loop.closed_loop import run_closed_loop
+from sqp_tan.loop.options import ClosedLoopOptions
+from sqp_tan.loop.parts import EVENT_NAMES
+from sqp_tan.loop.record import RunResult
+from sqp_tan.loop.streams import draw_truth, run_streams
+from sqp_tan.planning.policies import Plan, make_planner, policy_names
+from sqp_tan.world.dynamics import double_integrator_matrices
+from sqp_tan.world.terrain import PlanarTerrain, register_terrain
 
 SLOPE = (0.04, -0.03)
 H0 = 80.0

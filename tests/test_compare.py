@@ -117,7 +117,8 @@ class TestCasadi:
 def _cropped_jacksboro(tmp_path, ny=70, nx=85):
     """A real DEM small enough for a quick CasADi build: the Jacksboro map's
     south-west corner (about 6 km x 5 km at 74 m spacing), as a ``.npz``."""
-    from sqp_tan.terrain_io import load_terrain, save_terrain_npz
+    from sqp_tan.world.grid_files import save_terrain_npz
+    from sqp_tan.world.terrain_io import load_terrain
 
     full = load_terrain("jacksboro")
     path = tmp_path / "jacksboro_sw.npz"
@@ -140,7 +141,7 @@ class TestCasadiGrid:
         import casadi as ca
 
         from sqp_tan.compare.casadi_model import casadi_height, grid_interpolant
-        from sqp_tan.dem import GridTerrain
+        from sqp_tan.world.dem import GridTerrain
 
         rng = np.random.default_rng(7)
         x, y = np.linspace(0.0, 1500.0, 16), np.linspace(-400.0, 600.0, 11)
@@ -165,7 +166,7 @@ class TestCasadiGrid:
                                    ter.evaluate(off, order=0)[0], rtol=1e-12)
 
     def test_dem_instance_ipopt_agrees_with_scp(self, dem_ocp):
-        from sqp_tan.dem import GridTerrain
+        from sqp_tan.world.dem import GridTerrain
 
         assert isinstance(dem_ocp.measurement.terrain, GridTerrain)
         prob = compare.build_casadi_problem(dem_ocp, "condensed", "exact")
@@ -179,7 +180,7 @@ class TestCasadiGrid:
                                    by["ipopt-condensed-exact"]["cost"], rtol=1e-6)
 
     def test_polish_keeps_the_better_answer(self, dem_ocp):
-        from sqp_tan.scp import solve_scp
+        from sqp_tan.planning.scp import solve_scp
 
         plain = solve_scp(dem_ocp)
         assert plain.polish is None
@@ -199,7 +200,7 @@ class TestCasadiGrid:
 
 def test_polish_option_is_validated():
     from sqp_tan.errors import ParameterError
-    from sqp_tan.scp import SCPOptions
+    from sqp_tan.planning.options import SCPOptions
 
     with pytest.raises(ParameterError, match="polish must be None or one of 'ipopt'"):
         SCPOptions(polish="snopt")
@@ -209,7 +210,7 @@ def test_polish_option_is_validated():
 def test_polish_without_casadi_names_the_extra(monkeypatch):
     import importlib.util
 
-    from sqp_tan.scp import SCPOptions
+    from sqp_tan.planning.options import SCPOptions
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",

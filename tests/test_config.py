@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sqp_tan.dynamics import acceleration_noise_cov
-from sqp_tan.scenario import Scenario, load_scenario
-from sqp_tan.terrain_io import save_terrain_npz
+from sqp_tan.campaign.scenario import Scenario, load_scenario
+from sqp_tan.world.dynamics import acceleration_noise_cov
+from sqp_tan.world.grid_files import save_terrain_npz
 
 
 def _map(path, rng):

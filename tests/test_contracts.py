@@ -1,6 +1,6 @@
 """``docs/contracts.md`` is kept honest: it documents what the code reads and writes.
 
-* every field of :class:`~sqp_tan.scenario.Scenario` has a row in the table of
+* every field of :class:`~sqp_tan.campaign.scenario.Scenario` has a row in the table of
   TOML keys;
 * every option of ``sqp-tan run`` has a row in the command-line tables, with the
   default its ``--help`` shows and every choice it accepts; every option of the
@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 
 from sqp_tan import cli, run_campaign
-from sqp_tan.geo import GeoReference, LocalFrame
-from sqp_tan.run_record import _ARRAY_FIELDS
-from sqp_tan.scenario import Scenario
+from sqp_tan.campaign.scenario import Scenario
+from sqp_tan.loop.record import _ARRAY_FIELDS
+from sqp_tan.world.geo import GeoReference, LocalFrame
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = (ROOT / "docs" / "contracts.md").read_text(encoding="utf-8")

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sqp_tan.campaign.runner import run_campaign
+from sqp_tan.campaign.scenario import Scenario
 from sqp_tan.errors import ParameterError
-from sqp_tan.experiments import run_campaign
-from sqp_tan.scenario import Scenario
 
 # arrays that measure time, the only ones allowed to differ between two runs
 TIMING = {"wall_time", "step_time", "scp_time", "solver_time", "cvxpy_time", "linearize_time"}

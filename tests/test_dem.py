@@ -7,8 +7,8 @@ import pytest
 from scipy.interpolate import RectBivariateSpline
 
 from sqp_tan import dem
-from sqp_tan.dem import GridTerrain
 from sqp_tan.errors import OffMapError, ParameterError, ShapeError, TerrainError
+from sqp_tan.world.dem import GridTerrain
 
 X0, Y0, DX, DY = -350.0, 1200.0, 30.0, 45.0
 NX, NY = 23, 17

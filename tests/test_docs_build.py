@@ -65,20 +65,29 @@ def test_docs_build(tmp_path):
     elapsed = time.perf_counter() - t0
     assert proc.returncode == 0, (
         f"sphinx failed (exit {proc.returncode}, {elapsed:.1f} s):\n{proc.stderr[-8000:]}")
-    for page in ("index.html", "theory.html", "api/index.html", "api/sqp_tan.scp.html"):
+    for page in ("index.html", "theory.html", "api/index.html", "api/sqp_tan.planning.scp.html"):
         assert (out / page).is_file(), page
     for tut in TUTORIALS:
         assert (out / "tutorials" / f"{tut.stem}.html").is_file(), tut.name
-    html = (out / "api" / "sqp_tan.problem.html").read_text(encoding="utf-8")
+    html = (out / "api" / "sqp_tan.planning.problem.html").read_text(encoding="utf-8")
     assert "ParticleOCP" in html and "register_fisher_cost" in html
 
 
+#: the stage subpackages, each of whose public modules has a page of its own
+STAGES = ("world", "estimation", "planning", "loop", "campaign")
+
+
 def _public_modules() -> list[str]:
+    """Public modules with an ``__all__``: the top level's and every stage's."""
     names = []
-    for info in pkgutil.iter_modules(sqp_tan.__path__):
+    found = [(f"sqp_tan.{i.name}", i) for i in pkgutil.iter_modules(sqp_tan.__path__)]
+    for stage in STAGES:
+        pkg = importlib.import_module(f"sqp_tan.{stage}")
+        found += [(f"{pkg.__name__}.{i.name}", i) for i in pkgutil.iter_modules(pkg.__path__)]
+    for name, info in found:
         if info.name.startswith("_"):
             continue
-        mod = importlib.import_module(f"sqp_tan.{info.name}")
+        mod = importlib.import_module(name)
         if getattr(mod, "__all__", None):
             names.append(mod.__name__)
     return sorted(names)

@@ -37,7 +37,7 @@ numpydoc_docscrape = pytest.importorskip(
 # Known gaps, reported to the owners of the modules; each is "<qualified name>: <problem>".
 # Remove an entry once it is fixed (stale entries only warn).
 KNOWN_GAPS: set[str] = set()
-# (Fixed so far: sqp_tan.dem.GridTerrain had an "Off-map policy" section, which
+# (Fixed so far: sqp_tan.world.dem.GridTerrain had an "Off-map policy" section, which
 # numpydoc drops; it is now part of Notes.)
 
 
@@ -210,8 +210,9 @@ def docstring_gaps() -> list[str]:
 # ---------------------------------------------------------------------------- tests
 def test_public_names_are_collected():
     objs = public_objects()
-    for name in ("sqp_tan.problem.ParticleOCP", "sqp_tan.scp.solve_scp",
-                 "sqp_tan.fisher.fisher_information", "sqp_tan.scenario.Scenario"):
+    for name in ("sqp_tan.planning.problem.ParticleOCP", "sqp_tan.planning.scp.solve_scp",
+                 "sqp_tan.estimation.fisher.fisher_information",
+                 "sqp_tan.campaign.scenario.Scenario"):
         assert name in objs
 
 

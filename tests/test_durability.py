@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 
 from sqp_tan import cli
+from sqp_tan.campaign.runner import run_campaign, run_file_name
+from sqp_tan.campaign.scenario import Scenario
 from sqp_tan.errors import SqpTanWarning
-from sqp_tan.experiments import run_campaign, run_file_name
-from sqp_tan.run_record import RunResult
-from sqp_tan.scenario import Scenario
+from sqp_tan.loop.record import RunResult
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
@@ -65,8 +65,8 @@ def gated(fn, when=lambda n: True):
     return wrapper
 
 import sqp_tan.cli as cli
-import sqp_tan.experiments as ex
-import sqp_tan.plots as plots
+import sqp_tan.campaign.runner as ex
+import sqp_tan.campaign.plots as plots
 if phase == "startup":
     cli._scenario = gated(cli._scenario)
 elif phase == "run":
@@ -278,7 +278,7 @@ def test_a_write_interrupted_midway_leaves_no_file_under_the_final_name(campaign
 # ----------------------------------------------------------------------------- the output folder
 def small_grid(path: Path, bump: float = 0.0) -> Path:
     """A small gridded map (2 km square); ``bump`` raises one height."""
-    from sqp_tan.terrain_io import save_terrain_npz
+    from sqp_tan.world.grid_files import save_terrain_npz
 
     x = np.linspace(0.0, 2000.0, 21)
     y = np.linspace(0.0, 2000.0, 21)
@@ -398,7 +398,7 @@ def test_fresh_through_a_symlinked_runs_folder(tmp_path, capsys):
 ])
 def test_stale_runs_are_recomputed_with_the_reason(change, reason, tmp_path, monkeypatch):
     import sqp_tan
-    from sqp_tan.closed_loop import ClosedLoopOptions
+    from sqp_tan.loop.options import ClosedLoopOptions
 
     terrain = small_grid(tmp_path / "map.npz")
     sc = Scenario.default(T=3, N=100, Ns=5, runs=2, seed=7, terrain=str(terrain))
@@ -443,7 +443,7 @@ def test_read_only_output_fails_before_any_work(tmp_path, monkeypatch, capsys):
     import tempfile
 
     import sqp_tan._io as io
-    import sqp_tan.experiments as ex
+    import sqp_tan.campaign.runner as ex
 
     out = tmp_path / "o"
     (out / "runs").mkdir(parents=True)

@@ -14,14 +14,15 @@ import numpy as np
 import pytest
 
 from sqp_tan import cli, run_campaign
-from sqp_tan.closed_loop import run_closed_loop, scenario_hash
+from sqp_tan.campaign.plots import plot_rmse
+from sqp_tan.campaign.runner import run_seed
+from sqp_tan.campaign.scenario import Scenario, load_scenario
 from sqp_tan.errors import ParameterError, UnknownNameError
-from sqp_tan.estimators import ESTIMATORS, planning_set_rule, register_estimator
-from sqp_tan.experiments import run_seed
-from sqp_tan.fixed_flight import converged_errors, converged_stream
-from sqp_tan.plots import plot_rmse
-from sqp_tan.run_record import RunResult
-from sqp_tan.scenario import Scenario, load_scenario
+from sqp_tan.estimation.estimators import ESTIMATORS, planning_set_rule, register_estimator
+from sqp_tan.loop.closed_loop import run_closed_loop
+from sqp_tan.loop.fixed_flight import converged_errors, converged_stream
+from sqp_tan.loop.provenance import scenario_hash
+from sqp_tan.loop.record import RunResult
 
 SC = Scenario.default(T=3, N=200, Ns=8, runs=2)
 

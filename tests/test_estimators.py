@@ -10,14 +10,19 @@ import pytest
 
 import sqp_tan
 from sqp_tan import cli
-from sqp_tan.closed_loop import run_closed_loop
+from sqp_tan.campaign.scenario import Scenario, load_scenario
 from sqp_tan.errors import ParameterError, ShapeError, UnknownNameError
-from sqp_tan.estimators import Estimator, estimator_names, get_estimator, make_estimator
-from sqp_tan.filter import ParticleFilter
-from sqp_tan.fixed_flight import ESTIMATE_EVENTS, estimate
-from sqp_tan.measurement import Altimeter
-from sqp_tan.mpf import MarginalizedParticleFilter
-from sqp_tan.scenario import Scenario, load_scenario
+from sqp_tan.estimation.estimators import (
+    Estimator,
+    estimator_names,
+    get_estimator,
+    make_estimator,
+)
+from sqp_tan.estimation.filter import ParticleFilter
+from sqp_tan.estimation.mpf import MarginalizedParticleFilter
+from sqp_tan.loop.closed_loop import run_closed_loop
+from sqp_tan.loop.fixed_flight import ESTIMATE_EVENTS, estimate
+from sqp_tan.world.measurement import Altimeter
 
 SC = Scenario.default(T=4, N=300, Ns=10)
 

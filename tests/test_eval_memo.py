@@ -5,10 +5,10 @@ import pickle
 import numpy as np
 import pytest
 
-from sqp_tan.dynamics import DoubleIntegrator, acceleration_noise_cov
-from sqp_tan.fisher import propagate_particles
-from sqp_tan.measurement import Altimeter
-from sqp_tan.terrain import DefaultTerrain
+from sqp_tan.estimation.fisher import propagate_particles
+from sqp_tan.world.dynamics import DoubleIntegrator, acceleration_noise_cov
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import DefaultTerrain
 
 
 def test_altimeter_memo_is_never_stale():

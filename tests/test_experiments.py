@@ -8,12 +8,13 @@ import os
 import numpy as np
 import pytest
 
-from sqp_tan.dynamics import double_integrator_matrices
-from sqp_tan.experiments import run_campaign, run_file_name, run_seed, summarize
-from sqp_tan.kalman import kalman_filter
-from sqp_tan.run_record import RunResult
-from sqp_tan.scenario import Scenario
-from sqp_tan.terrain import PlanarTerrain, register_terrain
+from sqp_tan.campaign.runner import run_campaign, run_file_name, run_seed
+from sqp_tan.campaign.scenario import Scenario
+from sqp_tan.campaign.summary import summarize
+from sqp_tan.estimation.kalman import kalman_filter
+from sqp_tan.loop.record import RunResult
+from sqp_tan.world.dynamics import double_integrator_matrices
+from sqp_tan.world.terrain import PlanarTerrain, register_terrain
 
 SLOPE = (0.05, 0.02)
 H0 = 40.0

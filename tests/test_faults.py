@@ -4,7 +4,7 @@ Each test injects one fault (monkeypatching the SCP subproblem solver, ``solve_s
 the truth's measurement noise, the altimeter, the terrain) and checks that
 
 - the run finishes with finite applied controls and finite true states,
-- the documented fallback is used (:mod:`sqp_tan.closed_loop` docstring),
+- the documented fallback is used (:mod:`sqp_tan.loop.closed_loop` docstring),
 - the fault is counted in ``RunResult.events`` and, for campaigns, in
   ``summary.json`` (``policies.<name>.events``).
 """
@@ -18,18 +18,20 @@ import warnings
 import numpy as np
 import pytest
 
-import sqp_tan._qp_osqp as qp_osqp
-import sqp_tan.closed_loop as cl
-import sqp_tan.scp as scp
-import sqp_tan.subproblem as subproblem
-from sqp_tan.closed_loop import ClosedLoopOptions, draw_truth, run_closed_loop, run_streams
+import sqp_tan.loop.closed_loop as cl
+import sqp_tan.planning._qp_osqp as qp_osqp
+import sqp_tan.planning.scp as scp
+import sqp_tan.planning.subproblem as subproblem
+from sqp_tan.campaign.runner import run_campaign
+from sqp_tan.campaign.scenario import Scenario
 from sqp_tan.errors import SolverWarning
-from sqp_tan.experiments import run_campaign
-from sqp_tan.loop_parts import EVENT_NAMES
-from sqp_tan.measurement import Altimeter
-from sqp_tan.run_record import RunResult
-from sqp_tan.scenario import Scenario
-from sqp_tan.terrain_io import save_terrain_npz
+from sqp_tan.loop.closed_loop import run_closed_loop
+from sqp_tan.loop.options import ClosedLoopOptions
+from sqp_tan.loop.parts import EVENT_NAMES
+from sqp_tan.loop.record import RunResult
+from sqp_tan.loop.streams import draw_truth, run_streams
+from sqp_tan.world.grid_files import save_terrain_npz
+from sqp_tan.world.measurement import Altimeter
 
 POLICIES = ("fisher", "straight")
 #: the subproblem classes behind the solver names: CVXPY (DPP problem) and raw OSQP

@@ -1,4 +1,4 @@
-"""Tests of sqp_tan.filter.ParticleFilter: exactness against the Kalman filter on a
+"""Tests of sqp_tan.estimation.filter.ParticleFilter: exactness against the Kalman filter on a
 planar map, missing measurements, collapse, estimates, options and bad input."""
 
 from __future__ import annotations
@@ -29,10 +29,15 @@ from sqp_tan.errors import (
     ShapeError,
     UnknownNameError,
 )
-from sqp_tan.filter import FilterOptions, ParticleFilter, UpdateInfo, silverman_bandwidth
-from sqp_tan.measurement import Altimeter
-from sqp_tan.resampling import RESAMPLERS
-from sqp_tan.terrain import DefaultTerrain, PlanarTerrain
+from sqp_tan.estimation.filter import (
+    FilterOptions,
+    ParticleFilter,
+    UpdateInfo,
+    silverman_bandwidth,
+)
+from sqp_tan.estimation.resampling import RESAMPLERS
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import DefaultTerrain, PlanarTerrain
 
 
 def _pf(n=500, seed=0, options=None, terrain=None, R_=R, dyn=None):

@@ -2,7 +2,7 @@
 
 Two fixed, known flights, each flown 20 times with seeded truths and noises:
 
-* the default hilly map (:class:`~sqp_tan.terrain.DefaultTerrain`), a detour from
+* the default hilly map (:class:`~sqp_tan.world.terrain.DefaultTerrain`), a detour from
   (0, 0) over the hills at (5000, 3500) and back towards (10000, 0), R = 10^2;
 * the roughest 10-km east-west strip of the Jacksboro DEM
   (``load_terrain("jacksboro")``, RMS slope 0.40 along the strip), R = 7^2, where
@@ -22,11 +22,11 @@ import warnings
 import numpy as np
 import pytest
 
-from sqp_tan.dynamics import DoubleIntegrator, acceleration_noise_cov
 from sqp_tan.errors import FilterWarning
-from sqp_tan.filter import FilterOptions, ParticleFilter
-from sqp_tan.measurement import Altimeter
-from sqp_tan.terrain import DefaultTerrain
+from sqp_tan.estimation.filter import FilterOptions, ParticleFilter
+from sqp_tan.world.dynamics import DoubleIntegrator, acceleration_noise_cov
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import DefaultTerrain
 
 DT, T, N, RUNS = 10.0, 20, 2000, 20
 P0 = np.diag([300.0, 300.0, 20.0, 2.0, 2.0, 0.5]) ** 2
@@ -152,14 +152,14 @@ SPREAD_FLOOR_M = 2.0    # sigma_h >= 2 m; a collapse is "centimetres" (one 7 m-n
 
 @pytest.fixture(scope="module")
 def jacksboro_runs():
-    from sqp_tan.terrain_io import load_terrain
+    from sqp_tan.world.terrain_io import load_terrain
     ter = load_terrain("jacksboro")
     u = np.zeros((T, 3))  # straight east at 50 m/s: 10 km over the strip
     return campaign(ter, M0_JACKSBORO, u, 49.0, FilterOptions())
 
 
 def test_jacksboro_flight_is_over_rough_terrain():
-    from sqp_tan.terrain_io import load_terrain
+    from sqp_tan.world.terrain_io import load_terrain
     ter = load_terrain("jacksboro")
     xs = np.linspace(M0_JACKSBORO[0], M0_JACKSBORO[0] + 50.0 * DT * T, 401)
     g = ter.gradient(np.stack([xs, np.full_like(xs, M0_JACKSBORO[1])], axis=1))

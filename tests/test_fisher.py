@@ -3,12 +3,16 @@
 import numpy as np
 import pytest
 
-from sqp_tan.dynamics import DoubleIntegrator, DragDoubleIntegrator, acceleration_noise_cov
-from sqp_tan.fisher import fisher_information
-from sqp_tan.kalman import kalman_filter
-from sqp_tan.measurement import Altimeter
-from sqp_tan.pcrb import PCRBTracker
-from sqp_tan.terrain import DefaultTerrain, PlanarTerrain
+from sqp_tan.estimation.fisher import fisher_information
+from sqp_tan.estimation.kalman import kalman_filter
+from sqp_tan.estimation.pcrb import PCRBTracker
+from sqp_tan.world.dynamics import (
+    DoubleIntegrator,
+    DragDoubleIntegrator,
+    acceleration_noise_cov,
+)
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import DefaultTerrain, PlanarTerrain
 
 DT = 10.0
 P0 = np.diag(np.square([300.0, 300.0, 20.0, 2.0, 2.0, 0.5]))
@@ -160,7 +164,7 @@ def _fisher_grad(ocp, u):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_exact_fisher_hessian_matches_finite_differences(make_ocp, seed):
-    from sqp_tan.fisher import fisher_hessian
+    from sqp_tan.estimation.fisher import fisher_hessian
 
     ocp = make_ocp(beta=2e-3, seed=seed, T=5, ns=8)
     u = ocp.straight_guidance() + np.random.default_rng(seed).normal(scale=0.2, size=(5, 3))

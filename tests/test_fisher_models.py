@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sqp_tan.campaign.scenario import Scenario
 from sqp_tan.errors import ParameterError, UnknownNameError
-from sqp_tan.fisher_models import (
+from sqp_tan.planning.fisher_models import (
     FISHER_MODELS,
     GaussNewton,
     fisher_model_names,
@@ -14,9 +15,8 @@ from sqp_tan.fisher_models import (
     register_fisher_model,
     resolve_fisher_model,
 )
-from sqp_tan.scenario import Scenario
-from sqp_tan.scp import solve_scp
-from sqp_tan.scp_options import SCPOptions
+from sqp_tan.planning.options import SCPOptions
+from sqp_tan.planning.scp import solve_scp
 
 
 def test_registry_names_and_errors():
@@ -67,7 +67,7 @@ def test_auto_uses_the_exact_hessian_exactly_where_it_exists(make_ocp, kw, expec
 
 
 def test_auto_falls_back_on_a_terrain_without_third_derivatives(make_ocp):
-    from sqp_tan.terrain import Terrain
+    from sqp_tan.world.terrain import Terrain
 
     class Bowl(Terrain):        # height, gradient and Hessian only
         def _evaluate(self, x, y, order):

@@ -8,10 +8,10 @@ import shutil
 import numpy as np
 import pytest
 
+from sqp_tan.campaign.runner import run_campaign, run_file_name
+from sqp_tan.campaign.scenario import Scenario
 from sqp_tan.errors import SqpTanWarning
-from sqp_tan.experiments import run_campaign, run_file_name
-from sqp_tan.run_record import RunResult
-from sqp_tan.scenario import Scenario
+from sqp_tan.loop.record import RunResult
 
 
 def tiny() -> Scenario:

@@ -10,9 +10,9 @@ pyproj = pytest.importorskip("pyproj")
 from rasterio.transform import from_origin  # noqa: E402
 
 from sqp_tan import geo, raster  # noqa: E402
+from sqp_tan.campaign.scenario import Scenario, load_scenario  # noqa: E402
 from sqp_tan.errors import ParameterError, TerrainFileError  # noqa: E402
-from sqp_tan.scenario import Scenario, load_scenario  # noqa: E402
-from sqp_tan.terrain_io import load_terrain  # noqa: E402
+from sqp_tan.world.terrain_io import load_terrain  # noqa: E402
 
 pytestmark = pytest.mark.geo
 
@@ -178,7 +178,7 @@ def test_small_voids_are_filled_harmonically_and_large_ones_refused(tmp_path):
 
 
 def test_void_on_the_flight_line_never_reaches_filter_or_planner(tmp_path):
-    from sqp_tan.closed_loop import run_closed_loop
+    from sqp_tan.loop.closed_loop import run_closed_loop
 
     # a rough UTM map with a void across the straight line from start to target
     rows = cols = 120
@@ -279,7 +279,7 @@ def test_cli_lonlat_flight_records_the_frame_in_summary(tmp_path, capsys):
     assert rec["crs"] == "EPSG:32616" and rec["source"] == path
     assert rec["frame"]["projection"].startswith("azimuthal equidistant")
     assert summ["scenario"]["start_lonlat"] == [LONC - 0.02, LATC]
-    from sqp_tan.plots import frame_caption
+    from sqp_tan.campaign.plots import frame_caption
 
     cap = frame_caption(load_terrain(path))
     assert f"lon {rec['frame']['lon0']:.5f}, lat {rec['frame']['lat0']:.5f}" in cap

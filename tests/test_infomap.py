@@ -5,8 +5,8 @@ import pytest
 
 import sqp_tan
 from sqp_tan.errors import ParameterError
-from sqp_tan.infomap import information_map, plot_information_map
-from sqp_tan.terrain import PlanarTerrain, QuadraticTerrain
+from sqp_tan.world.infomap import information_map, plot_information_map
+from sqp_tan.world.terrain import PlanarTerrain, QuadraticTerrain
 
 
 def test_planar_map_has_the_closed_form_information_everywhere():
@@ -66,7 +66,7 @@ def test_gridded_map_uses_its_grid_and_draws(tmp_path):
 
 def test_cli_infomap(tmp_path, capsys):
     from sqp_tan.cli import main
-    from sqp_tan.terrain_io import save_terrain_npz
+    from sqp_tan.world.grid_files import save_terrain_npz
 
     x = np.arange(60) * 100.0
     y = np.arange(40) * 100.0

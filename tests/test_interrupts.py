@@ -18,8 +18,8 @@ import threading
 import numpy as np
 import pytest
 
-from sqp_tan._qp_osqp import OSQP_SIGINT, RawOSQPSubproblem, raise_if_interrupted
-from sqp_tan.subproblem import ConvexSubproblem
+from sqp_tan.planning._qp_osqp import OSQP_SIGINT, RawOSQPSubproblem, raise_if_interrupted
+from sqp_tan.planning.subproblem import ConvexSubproblem
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 

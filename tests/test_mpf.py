@@ -1,4 +1,4 @@
-"""Tests of sqp_tan.mpf.MarginalizedParticleFilter: exactness against the Kalman filter
+"""Tests of sqp_tan.estimation.mpf.MarginalizedParticleFilter: exactness against the Kalman filter
 on a planar map (mean and full covariance), the update by hand, regularisation
 moments, the planning set, guards, refusals, and NEES on the default map."""
 
@@ -23,7 +23,6 @@ from _filter_cases import (
     planar_flight,
 )
 
-from sqp_tan.dynamics import DoubleIntegrator, DragDoubleIntegrator, acceleration_noise_cov
 from sqp_tan.errors import (
     FilterCollapseError,
     FilterWarning,
@@ -31,10 +30,15 @@ from sqp_tan.errors import (
     ParameterError,
     ShapeError,
 )
-from sqp_tan.filter import FilterOptions, ParticleFilter
-from sqp_tan.measurement import Altimeter
-from sqp_tan.mpf import MarginalizedParticleFilter
-from sqp_tan.terrain import DefaultTerrain, PlanarTerrain
+from sqp_tan.estimation.filter import FilterOptions, ParticleFilter
+from sqp_tan.estimation.mpf import MarginalizedParticleFilter
+from sqp_tan.world.dynamics import (
+    DoubleIntegrator,
+    DragDoubleIntegrator,
+    acceleration_noise_cov,
+)
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import DefaultTerrain, PlanarTerrain
 
 
 def _mpf(n=500, seed=0, options=None, terrain=None, R_=R, dyn=None):

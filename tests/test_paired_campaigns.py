@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sqp_tan import Scenario
-from sqp_tan.experiments import run_campaign
+from sqp_tan.campaign.runner import run_campaign
 
 _PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "paired_campaigns.py"
 _spec = importlib.util.spec_from_file_location("paired_campaigns", _PATH)

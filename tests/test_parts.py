@@ -10,17 +10,17 @@ import numpy as np
 import pytest
 
 from sqp_tan.campaign import Campaign
-from sqp_tan.closed_loop import run_provenance, scenario_hash
-from sqp_tan.dynamics import DYNAMICS, DoubleIntegrator, register_dynamics
+from sqp_tan.campaign.scenario import KEYS, PARTS, RECORDED_KEYS, Scenario, load_scenario
 from sqp_tan.errors import ParameterError, UnknownNameError
-from sqp_tan.filter import FilterOptions
-from sqp_tan.measurement import Altimeter
-from sqp_tan.policies import PlanRequest, SCPPlanner
-from sqp_tan.problem import Costs, ParticleOCP
-from sqp_tan.scenario import KEYS, PARTS, RECORDED_KEYS, Scenario, load_scenario
-from sqp_tan.scp import solve_scp
-from sqp_tan.scp_options import SCPOptions
+from sqp_tan.estimation.filter import FilterOptions
+from sqp_tan.loop.provenance import run_provenance, scenario_hash
+from sqp_tan.planning.options import SCPOptions
+from sqp_tan.planning.policies import PlanRequest, SCPPlanner
+from sqp_tan.planning.problem import Costs, ParticleOCP
+from sqp_tan.planning.scp import solve_scp
 from sqp_tan.world import WorldModel
+from sqp_tan.world.dynamics import DYNAMICS, DoubleIntegrator, register_dynamics
+from sqp_tan.world.measurement import Altimeter
 
 #: a value other than the default for every key, grouped by nothing: each lands in its part
 NON_DEFAULT = dict(dt=5.0, T=7, N=300, Ns=12, alpha=2.0, beta=1e-3, gamma=3e-2, seed=4,
@@ -127,7 +127,7 @@ def test_toml_round_trip_gives_an_equal_scenario(tmp_path):
 
 
 def test_summary_scenario_round_trips(tmp_path):
-    from sqp_tan.experiments import run_campaign
+    from sqp_tan.campaign.runner import run_campaign
 
     sc = Scenario.default(T=3, dt=20.0, N=200, Ns=8, runs=1, seed=3, beta=0.0)
     run_campaign(sc, ("straight",), tmp_path / "out", progress=False)

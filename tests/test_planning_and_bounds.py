@@ -7,16 +7,17 @@ import numpy as np
 import pytest
 
 from sqp_tan import ParticleOCP, Scenario
-from sqp_tan.closed_loop import Truth, draw_truth, run_closed_loop, run_streams
-from sqp_tan.dynamics import DragDoubleIntegrator, double_integrator_matrices
-from sqp_tan.experiments import run_campaign
-from sqp_tan.filter import FilterOptions, ParticleFilter
-from sqp_tan.kalman import kalman_filter
-from sqp_tan.measurement import Altimeter
-from sqp_tan.pcrb import PCRBTracker, monte_carlo_pcrb, predict_information
-from sqp_tan.planning_set import get_planning_set, most_likely_indices, planning_set
-from sqp_tan.resampling import systematic
-from sqp_tan.terrain import DefaultTerrain, PlanarTerrain, register_terrain
+from sqp_tan.campaign.runner import run_campaign
+from sqp_tan.estimation.filter import FilterOptions, ParticleFilter
+from sqp_tan.estimation.kalman import kalman_filter
+from sqp_tan.estimation.pcrb import PCRBTracker, monte_carlo_pcrb, predict_information
+from sqp_tan.estimation.planning_set import get_planning_set, most_likely_indices, planning_set
+from sqp_tan.estimation.resampling import systematic
+from sqp_tan.loop.closed_loop import run_closed_loop
+from sqp_tan.loop.streams import Truth, draw_truth, run_streams
+from sqp_tan.world.dynamics import DragDoubleIntegrator, double_integrator_matrices
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import DefaultTerrain, PlanarTerrain, register_terrain
 
 SLOPE = (0.05, -0.02)
 H0 = 60.0
@@ -150,7 +151,7 @@ class _Recording(ParticleFilter):
 
 def test_closed_loop_records_the_pre_resampling_estimate():
     sc = Scenario.default(T=4, N=400, Ns=10)
-    from sqp_tan.closed_loop import _default_filter_factory
+    from sqp_tan.loop.closed_loop import _default_filter_factory
 
     base = _default_filter_factory(sc)
     made = []
@@ -322,7 +323,7 @@ def test_mmf_counts_the_fisher_terms_of_the_first_m_steps(make_ocp):
 
 @pytest.mark.parametrize("model", ["hessian", "gauss-newton", "exact"])
 def test_mmf_solves(make_ocp, model):
-    from sqp_tan.scp import solve_scp
+    from sqp_tan.planning.scp import solve_scp
 
     _, part = _ocp_pair(make_ocp, 2)
     u0 = part.straight_guidance()

@@ -9,10 +9,11 @@ pytest.importorskip("matplotlib")
 from matplotlib.figure import Figure  # noqa: E402
 
 from sqp_tan import plots  # noqa: E402
+from sqp_tan.campaign.runner import run_campaign  # noqa: E402
+from sqp_tan.campaign.scenario import Scenario  # noqa: E402
+from sqp_tan.campaign.summary import load_runs
 from sqp_tan.errors import ParameterError  # noqa: E402
-from sqp_tan.experiments import load_runs, run_campaign  # noqa: E402
-from sqp_tan.scenario import Scenario  # noqa: E402
-from sqp_tan.terrain import DefaultTerrain  # noqa: E402
+from sqp_tan.world.terrain import DefaultTerrain  # noqa: E402
 
 
 @pytest.fixture(scope="module")

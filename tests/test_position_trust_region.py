@@ -3,17 +3,17 @@
 import numpy as np
 import pytest
 
-from sqp_tan._qp_osqp import RawOSQPSubproblem
 from sqp_tan.errors import ParameterError
-from sqp_tan.scp import solve_scp
-from sqp_tan.subproblem import ConvexSubproblem
-from sqp_tan.trust_region import TrustRegionOptions
+from sqp_tan.planning._qp_osqp import RawOSQPSubproblem
+from sqp_tan.planning.scp import solve_scp
+from sqp_tan.planning.subproblem import ConvexSubproblem
+from sqp_tan.planning.trust_region import TrustRegionOptions
 
 POSITION = dict(seeded_starts=False, trust_region=TrustRegionOptions(metric="position"))
 
 
 def _mean_positions(ocp, u):
-    from sqp_tan.fisher import propagate_particles
+    from sqp_tan.estimation.fisher import propagate_particles
 
     X, _ = propagate_particles(ocp.dynamics, ocp.particles, ocp.noise, u, sensitivities=False)
     return np.einsum("i,kia->ka", ocp.weights, X[1:, :, :2]).ravel()

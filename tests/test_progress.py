@@ -10,8 +10,8 @@ import pytest
 
 import sqp_tan
 from sqp_tan._progress import advance, configure_logging, progress_bar
-from sqp_tan.experiments import run_campaign
-from sqp_tan.scenario import Scenario
+from sqp_tan.campaign.runner import run_campaign
+from sqp_tan.campaign.scenario import Scenario
 
 PKG = Path(sqp_tan.__file__).parent
 # the command-line front ends may print their tables and messages

@@ -2,12 +2,12 @@
 
 - resampling: the count is preserved, every index is valid (and has weight), and
   the offspring counts are unbiased in expectation (a loose statistical bound);
-- the Fisher recursion ``sqp_tan.fisher.fisher_information``: every ``J_k`` stays
+- the Fisher recursion ``sqp_tan.estimation.fisher.fisher_information``: every ``J_k`` stays
   symmetric positive definite for random particles, weights, controls and prior
   information, singular process noise included;
 - ``GridTerrain`` reproduces random planes (and quadratics) exactly at random
   points inside the grid, with their gradient and Hessian;
-- ``sqp_tan.trust_region.update_radius`` keeps the radius in ``(0, radius_max]``.
+- ``sqp_tan.planning.trust_region.update_radius`` keeps the radius in ``(0, radius_max]``.
 """
 
 from __future__ import annotations
@@ -18,13 +18,17 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from sqp_tan.dem import GridTerrain
-from sqp_tan.dynamics import DoubleIntegrator, DragDoubleIntegrator, acceleration_noise_cov
-from sqp_tan.fisher import fisher_information
-from sqp_tan.measurement import Altimeter
-from sqp_tan.resampling import get_resampler
-from sqp_tan.terrain import DefaultTerrain
-from sqp_tan.trust_region import TrustRegionOptions, update_radius
+from sqp_tan.estimation.fisher import fisher_information
+from sqp_tan.estimation.resampling import get_resampler
+from sqp_tan.planning.trust_region import TrustRegionOptions, update_radius
+from sqp_tan.world.dem import GridTerrain
+from sqp_tan.world.dynamics import (
+    DoubleIntegrator,
+    DragDoubleIntegrator,
+    acceleration_noise_cov,
+)
+from sqp_tan.world.measurement import Altimeter
+from sqp_tan.world.terrain import DefaultTerrain
 
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])

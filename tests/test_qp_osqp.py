@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sqp_tan._qp_osqp import RawOSQPSubproblem
-from sqp_tan.scp import solve_scp
-from sqp_tan.subproblem import ConvexSubproblem
+from sqp_tan.planning._qp_osqp import RawOSQPSubproblem
+from sqp_tan.planning.scp import solve_scp
+from sqp_tan.planning.subproblem import ConvexSubproblem
 
 
 @pytest.mark.parametrize("model", ["linear", "gauss-newton", "hessian"])

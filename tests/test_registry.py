@@ -8,17 +8,17 @@ import pytest
 
 from sqp_tan.cli import build_parser
 from sqp_tan.compare.methods import METHODS
-from sqp_tan.dynamics import DYNAMICS
 from sqp_tan.errors import UnknownNameError
-from sqp_tan.estimators import ESTIMATORS
-from sqp_tan.fisher_models import FISHER_MODELS
-from sqp_tan.planning_set import PLANNING_SETS
-from sqp_tan.policies import POLICIES
-from sqp_tan.problem import FISHER_COSTS
+from sqp_tan.estimation.estimators import ESTIMATORS
+from sqp_tan.estimation.planning_set import PLANNING_SETS
+from sqp_tan.estimation.resampling import RESAMPLERS
+from sqp_tan.planning.fisher_models import FISHER_MODELS
+from sqp_tan.planning.policies import POLICIES
+from sqp_tan.planning.problem import FISHER_COSTS
+from sqp_tan.planning.solvers import SOLVERS, Solver, check_solver, get_solver, solver_defaults
 from sqp_tan.registry import Registry
-from sqp_tan.resampling import RESAMPLERS
-from sqp_tan.solvers import SOLVERS, Solver, check_solver, get_solver, solver_defaults
-from sqp_tan.terrain import TERRAINS
+from sqp_tan.world.dynamics import DYNAMICS
+from sqp_tan.world.terrain import TERRAINS
 
 ALL = {"terrain": TERRAINS, "dynamics": DYNAMICS, "policy": POLICIES,
        "Fisher cost": FISHER_COSTS, "fisher_model": FISHER_MODELS,

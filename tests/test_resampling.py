@@ -1,4 +1,4 @@
-"""Tests of sqp_tan.resampling: unbiasedness, residual structure, ESS, errors."""
+"""Tests of sqp_tan.estimation.resampling: unbiasedness, residual structure, ESS, errors."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sqp_tan.errors import ParameterError, UnknownNameError
-from sqp_tan.resampling import (
+from sqp_tan.estimation.resampling import (
     RESAMPLERS,
     effective_sample_size,
     get_resampler,

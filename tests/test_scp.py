@@ -8,10 +8,10 @@ import pytest
 from scipy.optimize import lsq_linear, minimize
 
 from sqp_tan.errors import ParameterError, SolverFailure, SolverWarning, UnknownNameError
-from sqp_tan.scp import solve_scp
-from sqp_tan.scp_options import SCPOptions
-from sqp_tan.subproblem import ConvexSubproblem, get_subproblem
-from sqp_tan.trust_region import TrustRegionOptions, stopping_reason, update_radius
+from sqp_tan.planning.options import SCPOptions
+from sqp_tan.planning.scp import solve_scp
+from sqp_tan.planning.subproblem import ConvexSubproblem, get_subproblem
+from sqp_tan.planning.trust_region import TrustRegionOptions, stopping_reason, update_radius
 
 SOLVERS = ["osqp", "clarabel"]
 
@@ -255,7 +255,7 @@ def test_bad_options(kw, exc, match):
 
 
 def test_solve_scp_options_or_keywords_not_both(make_ocp):
-    from sqp_tan.scp_options import SCPOptions
+    from sqp_tan.planning.options import SCPOptions
 
     ocp = make_ocp()
     with pytest.raises(TypeError, match="not both; got options= and max_iter"):
@@ -319,7 +319,7 @@ def test_cvxpy_solver_error_is_caught(make_ocp, monkeypatch):
 
 
 def test_nonfinite_model_values_count_as_consecutive_failures(make_ocp, monkeypatch):
-    from sqp_tan.fisher_models import ConvexModel
+    from sqp_tan.planning.fisher_models import ConvexModel
 
     ocp = make_ocp(beta=1e-3, seed=12)
     monkeypatch.setattr(ConvexModel, "value",
@@ -352,7 +352,7 @@ def _paper_first_step(beta, seed, N=2000):
 def test_auto_model_first_solve_iterations_cost_and_stationarity(beta, seed, max_nit):
     """``auto`` (exact here) on a paper-size first solve: no more iterations than the
     bound, the cost of hessian run to convergence, and a stationary answer."""
-    from sqp_tan.trust_region import projected_gradient
+    from sqp_tan.planning.trust_region import projected_gradient
 
     ocp = _paper_first_step(beta, seed)
     res = solve_scp(ocp, solver="osqp-raw", fisher_model="auto")

@@ -34,14 +34,14 @@ def test_no_heavy_import(code):
 
 def test_names_load_on_use():
     # the probe itself can detect a heavy import (so the test above can fail)
-    assert "matplotlib" in _heavy_after("import sqp_tan; sqp_tan.plots")
+    assert "matplotlib" in _heavy_after("import sqp_tan; sqp_tan.campaign.plots")
 
 
 def test_every_public_name_resolves():
     for name in sqp_tan.__all__:
         assert getattr(sqp_tan, name) is not None, name
     assert set(sqp_tan.__all__) <= set(dir(sqp_tan))
-    assert sqp_tan.Scenario is sqp_tan.scenario.Scenario
+    assert sqp_tan.Scenario is sqp_tan.campaign.scenario.Scenario
     assert sqp_tan.compare.small_instance is sqp_tan.compare.instances.small_instance
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         sqp_tan.nope  # noqa: B018

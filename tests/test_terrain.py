@@ -5,7 +5,7 @@ import pytest
 
 from sqp_tan import terrain as terrain_mod
 from sqp_tan.errors import ShapeError, UnknownNameError
-from sqp_tan.terrain import (
+from sqp_tan.world.terrain import (
     DefaultTerrain,
     PlanarTerrain,
     QuadraticTerrain,
@@ -133,3 +133,19 @@ def test_register_terrain_decorator_returns_factory():
         assert isinstance(named_terrain("_test_deco"), PlanarTerrain)
     finally:
         terrain_mod.TERRAINS.unregister("_test_deco")
+
+
+def test_default_terrain_formula_is_the_function():
+    """The public description rebuilds the map's heights exactly as written."""
+    ter = DefaultTerrain(centre=(400.0, -200.0), radius=900.0, amplitude=25.0, h0=30.0)
+    f = ter.formula
+    xy = np.random.default_rng(5).uniform(-2000.0, 2000.0, size=(50, 2))
+    x, y = xy[:, 0], xy[:, 1]
+    kx, ky = f["background_wavenumbers"]
+    S = np.cos(xy @ f["wave_vectors"].T + f["phases"]) @ f["amplitudes"]
+    q = ((x - f["centre"][0]) ** 2 + (y - f["centre"][1]) ** 2) / f["radius"] ** 2
+    h = f["h0"] + f["background_amplitude"] * np.sin(kx * x) * np.cos(ky * y) \
+        + np.exp(-0.5 * q * q) * S
+    np.testing.assert_allclose(ter.height(xy), h, rtol=1e-13, atol=1e-10)
+    f["amplitudes"][:] = 0.0                       # a copy: the map is unchanged
+    assert np.any(ter.formula["amplitudes"] != 0)

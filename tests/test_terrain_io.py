@@ -5,17 +5,16 @@ import sys
 import numpy as np
 import pytest
 
-from sqp_tan.dem import GridTerrain
 from sqp_tan.errors import OffMapError, ParameterError, TerrainError, TerrainFileError
-from sqp_tan.terrain import DefaultTerrain, terrain_names
-from sqp_tan.terrain_io import (
+from sqp_tan.world.dem import GridTerrain
+from sqp_tan.world.grid_files import (
     TerrainFileNotFoundError,
-    jacksboro_terrain,
     load_geotiff,
-    load_terrain,
     save_terrain_asc,
     save_terrain_npz,
 )
+from sqp_tan.world.terrain import DefaultTerrain, terrain_names
+from sqp_tan.world.terrain_io import jacksboro_terrain, load_terrain
 
 
 def _grid(nx=7, ny=5, dx=25.0, dy=25.0, x0=1000.0, y0=-500.0):

@@ -8,15 +8,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import CasadiUnavailable, ParameterError
 from .results import MethodResult
 
 
 # ----------------------------------------------------------------------------- CasADi
-class CasadiUnavailable(ImportError):
-    """CasADi is not installed (``pip install .[compare]``) or cannot express the problem."""
-
-
 def _casadi():
     try:
         import casadi
@@ -28,8 +24,8 @@ def _casadi():
 
 
 def _terrain_key(terrain) -> tuple:
-    from ..dem import GridTerrain
-    from ..terrain import DefaultTerrain, PlanarTerrain, QuadraticTerrain
+    from ..world.dem import GridTerrain
+    from ..world.terrain import DefaultTerrain, PlanarTerrain, QuadraticTerrain
 
     if isinstance(terrain, DefaultTerrain):
         return ("default", tuple(terrain.centre), terrain.radius, terrain.amplitude,
@@ -84,7 +80,8 @@ def grid_interpolant(terrain):
 def casadi_height(terrain, x, y):
     """The terrain height as a CasADi expression of ``x``, ``y`` (SX or MX scalars).
 
-    Written from the formulas of the terrain classes (``DefaultTerrain._evaluate``:
+    Written from the formulas of the terrain classes (for the default map, the
+    numbers of :attr:`~sqp_tan.world.terrain.DefaultTerrain.formula`:
     background ``A sin(kx x) cos(ky y)`` plus five plane waves times the
     super-Gaussian envelope), so that its derivatives are CasADi's own. A
     :class:`~sqp_tan.dem.GridTerrain` is its :func:`grid_interpolant` at the
@@ -107,14 +104,15 @@ def casadi_height(terrain, x, y):
         xc = ca.fmin(ca.fmax(x, x0), x1)
         yc = ca.fmin(ca.fmax(y, y0), y1)
         return grid_interpolant(terrain)(ca.vertcat(xc, yc))
-    kx, ky = terrain._BG_K
-    h = terrain.h0 + terrain._BG_A * ca.sin(kx * x) * ca.cos(ky * y)
+    f = terrain.formula
+    kx, ky = f["background_wavenumbers"]
+    h = f["h0"] + f["background_amplitude"] * ca.sin(kx * x) * ca.cos(ky * y)
     S = 0
-    for m in range(terrain._k.shape[0]):
-        S = S + terrain._a[m] * ca.cos(terrain._k[m, 0] * x + terrain._k[m, 1] * y
-                                       + terrain._phi[m])
-    dx, dy = x - terrain.centre[0], y - terrain.centre[1]
-    q = (dx * dx + dy * dy) / terrain.radius**2
+    k, a, phi = f["wave_vectors"], f["amplitudes"], f["phases"]
+    for m in range(k.shape[0]):
+        S = S + a[m] * ca.cos(k[m, 0] * x + k[m, 1] * y + phi[m])
+    dx, dy = x - f["centre"][0], y - f["centre"][1]
+    q = (dx * dx + dy * dy) / f["radius"] ** 2
     return h + ca.exp(-0.5 * q * q) * S
 
 
@@ -189,7 +187,7 @@ class CasadiProblem:
         u0 = np.asarray(u0, float).ravel()
         if self.formulation == "condensed":
             return u0
-        from ..fisher import fisher_information
+        from ..estimation.fisher import fisher_information
 
         info = fisher_information(ocp.dynamics, ocp.measurement, ocp.particles, ocp.weights,
                                   ocp.noise, u0.reshape(ocp.shape), ocp.J0, ocp.fisher_weights,

@@ -23,7 +23,7 @@ def small_instance(beta: float = 1e-3, seed: int = 0, *, n: int = 5, ns: int = 1
     ``terrain`` names another map or a terrain file (e.g. ``"jacksboro"``, a
     gridded DEM), whose extent must contain that flight.
     """
-    from ..scenario import Scenario
+    from ..campaign.scenario import Scenario
 
     sc = Scenario.default(T=n, Ns=ns, N=n_particles, beta=beta, seed=seed, terrain=terrain,
                           start=(2500.0, 2500.0), target_xy=(2500.0 + 50.0 * 10.0 * n,
@@ -35,9 +35,9 @@ def small_instance(beta: float = 1e-3, seed: int = 0, *, n: int = 5, ns: int = 1
 
 def _filter_instances(sc, steps: Sequence[int], seed: int) -> list:
     """Instances from a particle filter flown along straight guidance (no closed loop)."""
-    from ..filter import FilterOptions, ParticleFilter
-    from ..measurement import Altimeter
-    from ..problem import ParticleOCP
+    from ..estimation.filter import FilterOptions, ParticleFilter
+    from ..planning.problem import ParticleOCP
+    from ..world.measurement import Altimeter
 
     rng = np.random.default_rng(seed)
     dyn = sc.dynamics_model()
@@ -90,10 +90,10 @@ def make_instances(beta: float, seed: int = 0, steps: Sequence[int] = (0, 5, 10,
     list of ParticleOCP
         Each has extra attributes ``name`` and ``step``.
     """
-    from ..closed_loop import run_closed_loop
-    from ..policies import SCPPlanner
-    from ..problem import ParticleOCP
-    from ..scenario import Scenario
+    from ..campaign.scenario import Scenario
+    from ..loop.closed_loop import run_closed_loop
+    from ..planning.policies import SCPPlanner
+    from ..planning.problem import ParticleOCP
 
     sc = scenario if scenario is not None else Scenario.paper(beta=beta, seed=seed)
     if scenario is not None:
@@ -152,8 +152,8 @@ def load_instances(path) -> list:
     except ModuleNotFoundError:  # pragma: no cover - Python 3.10
         import tomli as tomllib
 
-    from ..problem import ParticleOCP
-    from ..scenario import Scenario
+    from ..campaign.scenario import Scenario
+    from ..planning.problem import ParticleOCP
 
     out = []
     with np.load(os.fspath(path), allow_pickle=False) as f:

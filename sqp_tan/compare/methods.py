@@ -69,8 +69,8 @@ def _get_method(name: str) -> Method:
 # ----------------------------------------------------------------------------- SCP
 def _scp_method(solver: str, model: str, seeded: bool) -> Callable:
     def run(ocp, context):
-        from ..scp import solve_scp
-        from ..scp_options import SCPOptions
+        from ..planning.options import SCPOptions
+        from ..planning.scp import solve_scp
 
         u0 = context["u0"]
         max_iter = context.get("scp_max_iter", SCPOptions().max_iter)
@@ -88,7 +88,7 @@ def _scp_method(solver: str, model: str, seeded: bool) -> Callable:
 
 
 def _scp_solvers() -> list[str]:
-    from ..solvers import SOLVERS
+    from ..planning.solvers import SOLVERS
 
     return [name for name in ("osqp", "clarabel", "osqp-raw") if name in SOLVERS]
 

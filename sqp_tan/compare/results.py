@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validation import compact_repr
+
 __all__ = ["MethodResult"]
 
 
@@ -40,3 +42,6 @@ class MethodResult:
     success: bool
     message: str = ""
     build_s: float = 0.0
+
+    def __repr__(self) -> str:
+        return compact_repr(self)

@@ -1,0 +1,255 @@
+"""A campaign as one labelled array: :func:`open_campaign` returns an ``xarray.Dataset``.
+
+The run files of a campaign (``<out>/runs/<policy>_<r>.npz``, written by
+:func:`~sqp_tan.experiments.run_campaign`) become one Dataset, so that a
+statistic is one line of xarray instead of a loop over files::
+
+    ds = sqp_tan.open_campaign("sqp_tan_out")
+    err_h = ds.error.sel(state=["x1", "x2"])
+    rmse_h = np.sqrt((err_h ** 2).sum("state").mean("run"))   # (policy, k)
+
+Dimensions:
+
+* ``policy`` (e.g. ``fisher``, ``straight``), ``run`` (the run index ``r``);
+* ``k = 0..T``: the filter's steps (measurement ``z[k]``, estimate after it);
+* ``l = 0..T-1``: the receding steps (the control applied between ``k = l``
+  and ``k = l + 1``, and the SCP solve that chose it);
+* ``state = x1, x2, x3, v1, v2, v3``; ``control = u1, u2, u3``; ``event``.
+
+Variables (a missing ``(policy, run)`` pair is NaN, -1, ``False`` or ``""``;
+``present`` says which pairs exist): ``x_true``, ``x_est``, ``error``
+(``x_est - x_true``), ``P_diag`` (the estimate's covariance diagonal),
+``pcrb_std`` (the filter-conditioned bound ``sqrt(diag(J^-1))``), ``z``,
+``measured``, ``ess``, ``ess_final``, ``nees``, ``resampled``,
+``tempering_stages``, ``collapse_detected`` over ``k``;
+``u``, ``scp_nit``, ``scp_success``, ``scp_status``, ``scp_cost``,
+``scp_time``, ``solver_time``, ``step_time``, ``seeded``, ``fallback`` over
+``l``; ``events`` (counts), ``wall_time``, ``target``, ``target_miss``.
+Attributes: ``scenario`` (the scenario as JSON text), ``scenario_hash``,
+``sqp_tan_version`` (of the package that opened the campaign) and, when
+``summary.json`` is there, ``summary_sqp_tan_version`` (of the one that wrote it).
+
+xarray is the optional extra ``sqp_tan[analysis]``; the command
+``sqp-tan export OUT --netcdf campaign.nc`` writes the same Dataset to netCDF.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError
+
+__all__ = ["open_campaign", "write_netcdf", "STATE_NAMES", "CONTROL_NAMES"]
+
+#: labels of the ``state`` dimension (positions in m, velocities in m/s)
+STATE_NAMES = ("x1", "x2", "x3", "v1", "v2", "v3")
+#: labels of the ``control`` dimension (accelerations, m/s^2)
+CONTROL_NAMES = ("u1", "u2", "u3")
+
+# run-record field -> (dims after (policy, run), description, units)
+_K_VARS = {
+    "x_true": (("k", "state"), "true state", "m, m/s"),
+    "x_est": (("k", "state"), "filter estimate (weighted particle mean)", "m, m/s"),
+    "z": (("k",), "altimeter measurement", "m"),
+    "measured": (("k",), "the filter used z[k] (false: dropout, outlier or collapse)", "1"),
+    "ess": (("k",), "effective sample size after the update, before resampling", "1"),
+    "ess_final": (("k",), "effective sample size of the final weights", "1"),
+    "nees": (("k",), "horizontal NEES / 2 (1 when consistent)", "1"),
+    "resampled": (("k",), "the filter resampled at step k", "1"),
+    "tempering_stages": (("k",), "intermediate likelihood-tempering stages", "1"),
+    "collapse_detected": (("k",), "the filter detected a collapse", "1"),
+}
+_L_VARS = {
+    "u": (("l", "control"), "applied control, between k = l and k = l + 1", "m/s^2"),
+    "scp_nit": (("l",), "SCP iterations", "1"),
+    "scp_success": (("l",), "the SCP reported success", "1"),
+    "scp_status": (("l",), "the SCP's status", ""),
+    "scp_cost": (("l",), "the SCP's final cost", "1"),
+    "scp_time": (("l",), "SCP wall time", "s"),
+    "solver_time": (("l",), "time inside the convex solver", "s"),
+    "step_time": (("l",), "wall time of the receding step (planning + filter)", "s"),
+    "seeded": (("l",), "the solve was given seeded starts", "1"),
+    "fallback": (("l",), "0 planned, 1 previous plan, 2 straight, 3 zero", "1"),
+}
+
+
+def _xarray():
+    try:
+        import xarray as xr
+    except ImportError as exc:
+        raise ImportError(
+            "open_campaign needs xarray, the optional extra 'analysis': "
+            "pip install 'sqp_tan[analysis]' (or pip install xarray)") from exc
+    return xr
+
+
+def _fill(dtype: np.dtype):
+    if dtype.kind == "f":
+        return np.nan
+    if dtype.kind in "iu":
+        return -1
+    if dtype.kind == "b":
+        return False
+    return ""
+
+
+def _grid(values: dict, policies, runs, shape_dtype):
+    """A ``(policy, run, ...)`` array from ``{(p, r): array}`` (missing pairs filled)."""
+    shape, dtype = shape_dtype
+    if dtype.kind in "US":
+        dtype = np.dtype(object)
+    out = np.full((len(policies), len(runs), *shape), _fill(dtype), dtype=dtype)
+    for (p, r), v in values.items():
+        out[policies.index(p), runs.index(r)] = v
+    if dtype.kind == "O":
+        out = out.astype(str)
+    return out
+
+
+def open_campaign(out_dir):
+    """The run files of a campaign as one ``xarray.Dataset``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The campaign's output directory (the ``--out`` of ``sqp-tan run``, the
+        ``out`` of :func:`~sqp_tan.experiments.run_campaign`): its complete run
+        files ``runs/*.npz`` are read.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimensions ``policy``, ``run``, ``k``, ``l``, ``state``, ``control``,
+        ``event``; the variables and attributes listed in :mod:`sqp_tan.analysis`.
+
+    Raises
+    ------
+    ImportError
+        xarray is not installed (``pip install 'sqp_tan[analysis]'``).
+    ParameterError
+        No complete run file in ``out_dir/runs``, or run files of different
+        scenarios.
+    """
+    xr = _xarray()
+    from .. import __version__
+    from ..loop.record import RunResult
+
+    out = Path(out_dir)
+    runs_dir = out / "runs"
+    records = []
+    for f in sorted(runs_dir.glob("*.npz")) if runs_dir.is_dir() else []:
+        try:
+            records.append(RunResult.load(f))
+        except (OSError, ValueError, KeyError):
+            continue  # an incomplete or foreign file is not part of the campaign
+    if not records:
+        raise ParameterError(f"no complete run file in {runs_dir}; run a campaign there "
+                             "first (sqp-tan run --out ...)")
+    hashes = sorted({r.scenario_hash for r in records})
+    if len(hashes) > 1:
+        raise ParameterError(f"{runs_dir} holds runs of {len(hashes)} different scenarios "
+                             f"(hashes {', '.join(hashes)}); open one campaign at a time")
+    policies = sorted({r.policy for r in records})
+    runs = sorted({r.run_index for r in records})
+    T = records[0].T
+    if any(r.T != T for r in records):
+        raise ParameterError(f"{runs_dir}: runs of different lengths T")
+    by_key = {(r.policy, r.run_index): r for r in records}
+
+    def var(get, dims, attrs):
+        vals = {key: np.asarray(get(rec)) for key, rec in by_key.items()}
+        first = next(iter(vals.values()))
+        data = _grid(vals, policies, runs, (first.shape, first.dtype))
+        return (("policy", "run", *dims), data, attrs)
+
+    data_vars = {}
+    for name, (dims, desc, units) in {**_K_VARS, **_L_VARS}.items():
+        data_vars[name] = var(lambda rec, n=name: getattr(rec, n), dims,
+                              {"long_name": desc, "units": units})
+    data_vars["error"] = var(lambda rec: rec.error, ("k", "state"),
+                             {"long_name": "estimation error x_est - x_true",
+                              "units": "m, m/s"})
+    data_vars["P_diag"] = var(lambda rec: np.diagonal(rec.P, axis1=1, axis2=2),
+                              ("k", "state"),
+                              {"long_name": "diagonal of the particle covariance",
+                               "units": "m^2, m^2/s^2"})
+    data_vars["pcrb_std"] = var(lambda rec: rec.pcrb_std, ("k", "state"),
+                                {"long_name": "filter-conditioned bound sqrt(diag(J^-1)) "
+                                              "(not the PCRB: see sqp_tan.pcrb)",
+                                 "units": "m, m/s"})
+    events = sorted({e for rec in records for e in rec.events})
+    data_vars["events"] = var(lambda rec: np.array([int(rec.events.get(e, 0))
+                                                    for e in events], dtype=np.int64),
+                              ("event",), {"long_name": "event counts of the run"})
+    data_vars["wall_time"] = var(lambda rec: rec.wall_time, (),
+                                 {"long_name": "wall time of the run", "units": "s"})
+    data_vars["target"] = var(lambda rec: rec.target, ("state",),
+                              {"long_name": "target state", "units": "m, m/s"})
+    data_vars["target_miss"] = var(lambda rec: rec.target_miss, (),
+                                   {"long_name": "3-D distance of the true final position "
+                                                 "to the target", "units": "m"})
+    present = np.zeros((len(policies), len(runs)), dtype=bool)
+    for p, r in by_key:
+        present[policies.index(p), runs.index(r)] = True
+    data_vars["present"] = (("policy", "run"), present,
+                            {"long_name": "this (policy, run) has a run file"})
+    attrs = {
+        "title": "sqp_tan campaign",
+        "source": str(out.resolve()),
+        "scenario": json.dumps(records[0].scenario, sort_keys=True),
+        "scenario_hash": hashes[0],
+        "sqp_tan_version": __version__,
+    }
+    summary = out / "summary.json"
+    if summary.is_file():
+        try:
+            attrs["summary_sqp_tan_version"] = str(
+                json.loads(summary.read_text()).get("sqp_tan_version", "unknown"))
+        except (OSError, ValueError):
+            pass
+    coords = {"policy": list(policies), "run": np.array(runs, dtype=np.int64),
+              "k": np.arange(T + 1), "l": np.arange(T), "state": list(STATE_NAMES),
+              "control": list(CONTROL_NAMES), "event": events}
+    return xr.Dataset(data_vars, coords=coords, attrs=attrs)
+
+
+def write_netcdf(ds, path, engine: str | None = None) -> Path:
+    """Write a Dataset of :func:`open_campaign` to a netCDF file.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The campaign.
+    path : path-like
+        Output file (``.nc``).
+    engine : str, optional
+        xarray's netCDF engine; default ``h5netcdf`` (netCDF-4) when installed,
+        else ``scipy`` (netCDF-3, needs nothing beyond SciPy).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    import importlib.util
+
+    if engine is None:
+        engine = "h5netcdf" if importlib.util.find_spec("h5netcdf") else "scipy"
+    ds = ds.copy()
+    if engine == "scipy":
+        # netCDF-3 has no booleans and no 64-bit integers: store them as int8 / int32
+        for name, v in ds.variables.items():
+            if v.dtype == bool:
+                ds[name] = v.astype(np.int8)
+                ds[name].attrs.update(v.attrs, flag_values="0, 1")
+            elif v.dtype.kind in "iu" and v.dtype.itemsize > 4:
+                ds[name] = v.astype(np.int32)
+                ds[name].attrs.update(v.attrs)
+    path = Path(path)
+    if path.parent != Path(""):
+        path.parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(path, engine=engine)
+    return path

@@ -1,0 +1,655 @@
+"""Regularised particle filter with progressive correction for terrain-aided navigation.
+
+The filter keeps ``N`` particles ``x_i`` (shape ``(N, 6)``) and normalised
+log-weights ``l_i`` (``logsumexp(l) = 0``; weights are never formed as 0/0).
+One cycle is :meth:`ParticleFilter.predict` (``x <- f(x, u) + xi``,
+``xi ~ N(0, Q)``) then :meth:`ParticleFilter.update` with a height
+measurement:
+
+1. log-likelihoods ``ll_i = log p(z | x_i)`` (non-finite values count as zero
+   likelihood; if *every* particle has zero likelihood,
+   :class:`~sqp_tan.errors.FilterCollapseError` is raised and the filter is
+   left unchanged);
+2. **progressive correction** (likelihood tempering, Oudjane & Musso 2000;
+   Musso, Oudjane & Le Gland 2001): if the full update would leave an effective
+   sample size below ``tempering_ess * N``, the likelihood is applied in stages
+   ``p(z|x)^phi_1, p(z|x)^phi_2, ...`` (``sum phi_s = 1``), each ``phi_s``
+   chosen by bisection so that the stage keeps ``stage_ess`` of the ESS, with
+   resampling and regularisation (jitter) between stages;
+3. resampling (registry :mod:`sqp_tan.resampling`) when the ESS falls below
+   ``ess_threshold * N``, followed by regularisation: Gaussian jitter
+   ``N(0, h^2 C)`` with ``C`` the weighted particle covariance before
+   resampling (eigenvalues clipped at zero, and floored relative to the spread
+   of the cloud before this update, see ``jitter_floor``) and Silverman's
+   bandwidth ``h = bandwidth_scale * (4 / (N (d + 2)))^(1 / (d + 4))``.
+
+Degeneracy ("collapse") is *detected* at every resampling (ESS below
+``collapse_ess * N``, or the posterior spread fallen below ``collapse_spread``
+times the spread of the cloud before the update) and counted in
+:attr:`UpdateInfo.collapse_detected` and :attr:`ParticleFilter.diagnostics`; the
+first detection per filter issues a :class:`~sqp_tan.errors.FilterWarning`
+(later ones are only counted). Tempering is a routine part of the algorithm and
+never warns.
+
+>>> import numpy as np
+>>> from sqp_tan import DoubleIntegrator, acceleration_noise_cov, Altimeter, DefaultTerrain
+>>> dyn = DoubleIntegrator(10.0, acceleration_noise_cov(10.0, 0.03))
+>>> meas = Altimeter(DefaultTerrain(), R=100.0)
+>>> pf = ParticleFilter(dyn, meas, 1000, np.random.default_rng(1))
+>>> pf.initialize([0, 0, 1500, 50, 0, 0], np.diag([300.0, 300, 20, 2, 2, 0.5]) ** 2)
+>>> info = pf.update(1400.0)
+>>> pf.predict(np.zeros(3))
+>>> pf.particles.shape, pf.mean().shape, pf.cov().shape
+((1000, 6), (6,), (6, 6))
+>>> bool(info.ess_after <= info.ess_before), info.skipped
+(True, False)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .._validation import as_array, compact_repr, covariance, number, positive_int, short
+from ..errors import (
+    FilterCollapseError,
+    ParameterError,
+    ShapeError,
+)
+from ._weights import WeightedCloud, floor_cov, largest_phi, normalized_log_weights
+from ._weights import ess_of as _ess_of
+from ._weights import logsumexp as _logsumexp
+from ._weights import sqrt_psd as _sqrt_psd
+from .resampling import get_resampler
+
+__all__ = ["FilterOptions", "UpdateInfo", "ParticleFilter", "silverman_bandwidth"]
+
+
+def silverman_bandwidth(n: int, d: int = 6) -> float:
+    """Silverman's rule-of-thumb bandwidth ``(4 / (n (d + 2)))^(1 / (d + 4))``.
+
+    The optimal Gaussian-kernel bandwidth (in units of the sample covariance) for
+    a Gaussian density in ``d`` dimensions from ``n`` samples.
+
+    Parameters
+    ----------
+    n : int
+        Number of particles, >= 1.
+    d : int
+        Dimension, >= 1.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> round(silverman_bandwidth(10_000, 6), 4)
+    0.3714
+    """
+    n = positive_int("n", n)
+    d = positive_int("d", d)
+    return (4.0 / (n * (d + 2))) ** (1.0 / (d + 4))
+
+
+def _fraction(name: str, value, *, low_open: bool = True, allow_zero: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name} must be a number in (0, 1]; got {value!r}") from exc
+    if allow_zero:
+        ok = 0.0 <= v <= 1.0
+        rng = "[0, 1]"
+    else:
+        ok = 0.0 < v <= 1.0
+        rng = "(0, 1]"
+    if not ok or not math.isfinite(v):
+        raise ParameterError(f"{name} must be in {rng}; got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class FilterOptions:
+    """Options of :class:`ParticleFilter` (immutable; checked on construction).
+
+    Unknown keyword arguments raise :class:`TypeError`; out-of-range values raise
+    :class:`~sqp_tan.errors.ParameterError` naming the value and the allowed range.
+    """
+
+    resampling: str = "systematic"
+    """Resampling scheme, a name of :data:`sqp_tan.resampling.RESAMPLERS`."""
+
+    ess_threshold: float = 0.5
+    """Resample when the ESS after an update is below ``ess_threshold * N``, in
+    ``(0, 1]``; ``1.0`` resamples at every update."""
+
+    regularize: bool = True
+    """Add Gaussian jitter ``N(0, h^2 C)`` after every resampling (regularised PF),
+    ``C`` the weighted covariance of the cloud before resampling."""
+
+    bandwidth_scale: float = 1.0
+    """Factor on Silverman's bandwidth ``h``, > 0 and <= 10."""
+
+    shrinkage: bool = True
+    """Liu & West (2001) kernel shrinkage: move resampled particles towards the
+    weighted mean, ``x <- a x + (1 - a) m`` with ``a = sqrt(1 - h^2)``, before the
+    jitter, so that resampling plus jitter keeps the mean and covariance (ignored
+    when ``h >= 1``). Without it every resampling inflates the covariance by
+    ``1 + h^2`` (1.19 at ``N = 2000``) and, on the default scenario, the NEES
+    falls to ~0.2 (overdispersed) after a dozen resamplings. Its price: separate
+    modes of a multimodal posterior are pulled together by ``1 - a`` (10 % at
+    ``N = 2000``) per resampling, which the next updates correct."""
+
+    jitter_floor: float = 0.01
+    """Floor on the jitter covariance relative to the spread of the cloud before
+    the update (the "prior scale"): in coordinates scaled by the prior standard
+    deviations, the eigenvalues of ``C`` are raised to at least
+    ``jitter_floor^2``. Keeps jitter alive when the weights degenerate onto a few
+    particles; in ``[0, 1]`` (0 disables the floor)."""
+
+    tempering: bool = True
+    """Progressive correction: apply a sharp likelihood in stages (see the module
+    docstring) instead of in one step. Needs the jitter of ``regularize=True``
+    (without a move step between stages, staging only discards information) and
+    is ignored when ``regularize`` is False."""
+
+    tempering_ess: float = 0.1
+    """Temper when the full update would leave an ESS below ``tempering_ess * N``;
+    in ``(0, 1]``."""
+
+    stage_ess: float = 0.5
+    """Each tempering stage keeps this fraction of the ESS it starts with; in
+    ``(0, 1)``."""
+
+    max_stages: int = 12
+    """Most tempering stages per update (the last stage applies whatever
+    likelihood power remains); integer >= 1."""
+
+    collapse_ess: float = 0.005
+    """Collapse is detected when the ESS after an update is below
+    ``collapse_ess * N`` (10 particles at ``N = 2000``); in ``[0, 1]``."""
+
+    collapse_spread: float = 1e-3
+    """Collapse is also detected when, in coordinates scaled by the standard
+    deviations of the cloud before the update, the posterior's smallest standard
+    deviation (square root of the smallest covariance eigenvalue) is below
+    ``collapse_spread``; in ``[0, 1]``. One altimeter update legitimately shrinks
+    the spread along the measured direction by about ``sqrt(R / var(z_pred))``
+    (0.05 for 7 m noise over 120 m of predicted-height spread), so the default
+    leaves a wide margin."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.resampling, str):
+            raise ParameterError(f"resampling must be a scheme name; got {short(self.resampling)}")
+        get_resampler(self.resampling)  # UnknownNameError listing the valid names
+        try:
+            ess = number("ess_threshold", self.ess_threshold)
+        except ParameterError:  # a bool, a string, ...: reported with the range below
+            ess = float("nan")
+        if not (0.0 < ess <= 1.0):
+            raise ParameterError(
+                f"ess_threshold must be in (0, 1]; got {short(self.ess_threshold)}")
+        object.__setattr__(self, "ess_threshold", ess)
+        for name in ("regularize", "shrinkage", "tempering"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParameterError(
+                    f"{name} must be true or false; got {short(getattr(self, name))}")
+            object.__setattr__(self, name, bool(getattr(self, name)))
+        b = self.bandwidth_scale
+        if not isinstance(b, (int, float, np.floating, np.integer)) or not (0 < b <= 10):
+            raise ParameterError(f"bandwidth_scale must be in (0, 10]; got {b!r}")
+        _fraction("jitter_floor", self.jitter_floor, allow_zero=True)
+        _fraction("tempering_ess", self.tempering_ess)
+        s = self.stage_ess
+        if not isinstance(s, (int, float, np.floating, np.integer)) or not (0 < s < 1):
+            raise ParameterError(f"stage_ess must be in (0, 1); got {s!r}")
+        positive_int("max_stages", self.max_stages)
+        _fraction("collapse_ess", self.collapse_ess, allow_zero=True)
+        _fraction("collapse_spread", self.collapse_spread, allow_zero=True)
+
+    @classmethod
+    def plain_sir(cls, resampling: str = "systematic") -> FilterOptions:
+        """Plain SIR (bootstrap) filter: resample every step, no jitter, no tempering.
+
+        Parameters
+        ----------
+        resampling : str
+            Resampling scheme.
+
+        Returns
+        -------
+        FilterOptions
+        """
+        return cls(resampling=resampling, ess_threshold=1.0, regularize=False,
+                   shrinkage=False, jitter_floor=0.0, tempering=False)
+
+    def to_dict(self) -> dict:
+        """The options as a plain dict (for run records).
+
+        Returns
+        -------
+        dict
+        """
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class UpdateInfo:
+    """What one :meth:`ParticleFilter.update` did."""
+
+    ess_before: float
+    """ESS of the weights before the update (of the predicted cloud)."""
+
+    ess_after: float
+    """ESS of the weights after the measurement update (after the last tempering
+    stage), *before* any resampling: the degeneracy the update caused."""
+
+    resampled: bool
+    """Whether the cloud was resampled after the (last stage of the) update."""
+
+    tempering_stages: int
+    """Number of intermediate tempering stages (0: the likelihood was applied in
+    one step); each stage was followed by a resampling."""
+
+    collapse_detected: bool
+    """Weight degeneracy or spread collapse was detected (see
+    :attr:`FilterOptions.collapse_ess` and :attr:`FilterOptions.collapse_spread`)."""
+
+    skipped: bool
+    """The measurement was missing or not finite: no update was made."""
+
+    log_evidence: float
+    """Estimate of ``log p(z_k | z_0..z_{k-1})`` (product over tempering stages);
+    0.0 when skipped."""
+
+    ess_untempered: float
+    """ESS the update would have left if applied in one step (equals
+    ``ess_after`` when not tempered)."""
+
+    jitter_floor_applied: bool = False
+    """Whether :attr:`FilterOptions.jitter_floor` raised the jitter covariance."""
+
+    mean: np.ndarray | None = None
+    """Weighted mean of the posterior cloud *before* any final resampling and
+    jitter (the paper's ``sum_i w_i x_i``); the predicted cloud's when skipped."""
+
+    cov: np.ndarray | None = None
+    """Weighted covariance of the same cloud (the estimate's covariance)."""
+
+    def __repr__(self) -> str:
+        return compact_repr(self)
+
+
+class ParticleFilter(WeightedCloud):
+    """Regularised particle filter on log-weights, with progressive correction.
+
+    Parameters
+    ----------
+    dynamics : Dynamics
+        Model with ``step(x, u)`` on stacks ``(N, nx)``, attributes ``nx``,
+        ``nu`` and the process-noise covariance ``Q`` (PSD, may be singular).
+    measurement : Altimeter
+        Measurement model with ``loglik(z, x)`` on stacks (shape ``(N,)``).
+    n_particles : int
+        Number of particles ``N`` >= 1.
+    rng : numpy.random.Generator
+        The only source of randomness (an int seed is accepted too).
+    options : FilterOptions
+        Resampling, regularisation and collapse-prevention settings.
+
+    Attributes
+    ----------
+    rng : numpy.random.Generator
+    options : FilterOptions
+    n_particles : int
+    last_info : UpdateInfo or None
+        What the latest :meth:`update` did.
+
+    Notes
+    -----
+    Call :meth:`initialize` (or :meth:`set_particles`) first. A measurement at
+    the initial time is processed by calling :meth:`update` before the first
+    :meth:`predict`.
+    """
+
+    _info_type = UpdateInfo
+
+    def _collapse_advice(self) -> str:
+        return (f"the cloud was resampled {'with' if self.options.regularize else 'without'} "
+                "floored jitter; consider more particles, tempering=True or a larger "
+                "jitter_floor")
+
+    def _skipped_moments(self):
+        return self._wcov(self._x, self._w)
+
+    def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
+                 options: FilterOptions | None = None) -> None:
+        self._init_cloud(dynamics, measurement, n_particles, rng, options, FilterOptions)
+        self.nx = int(getattr(dynamics, "nx", 6))
+        self.nu = int(getattr(dynamics, "nu", 3))
+        Q = covariance("dynamics.Q", dynamics.Q, self.nx)
+        self._Lq = _sqrt_psd(Q)  # (nx, rank Q): draw only rank-many normals
+        self._x: np.ndarray | None = None
+        self._lw: np.ndarray | None = None
+        self._w: np.ndarray | None = None
+        self._ess: float | None = None
+        self._start_counters()
+
+    # ------------------------------------------------------------------ state
+    def initialize(self, m0, P0) -> None:
+        """Draw ``N`` particles from ``N(m0, P0)`` with equal weights.
+
+        Parameters
+        ----------
+        m0 : array_like (nx,)
+            Prior mean.
+        P0 : array_like (nx, nx)
+            Prior covariance, symmetric positive semi-definite.
+
+        Raises
+        ------
+        ShapeError
+            Wrong shapes or non-finite values.
+        ParameterError
+            ``P0`` not symmetric positive semi-definite.
+        """
+        m0 = as_array("m0", m0, (self.nx,))
+        P0 = covariance("P0", P0, self.nx)
+        L = _sqrt_psd(P0)
+        x = m0 + self.rng.standard_normal((self.n_particles, L.shape[1])) @ L.T
+        self._set(x, np.full(self.n_particles, -math.log(self.n_particles)))
+
+    def set_particles(self, particles, log_weights=None) -> None:
+        """Replace the particle cloud (the arrays are copied).
+
+        Parameters
+        ----------
+        particles : array_like (M, nx)
+            New particles; ``M`` becomes :attr:`n_particles`.
+        log_weights : array_like (M,), optional
+            Log-weights up to a constant (``-inf`` allowed, not all); default equal.
+
+        Raises
+        ------
+        ShapeError
+            Wrong shapes or non-finite particles.
+        ParameterError
+            Log-weights with NaN or ``+inf``, or all ``-inf``.
+        """
+        x = as_array("particles", particles, (None, self.nx))
+        m = x.shape[0]
+        if m < 1:
+            raise ShapeError("particles must hold at least one particle")
+        lw = normalized_log_weights(log_weights, m)
+        self.n_particles = m
+        self._set(x, lw)
+
+    def _set(self, x: np.ndarray, lw: np.ndarray, w: np.ndarray | None = None) -> None:
+        self._x = x
+        self._set_weights(lw, w)
+
+    @property
+    def particles(self) -> np.ndarray:
+        """Particles, shape ``(N, nx)`` (a read-only view)."""
+        self._require()
+        v = self._x.view()
+        v.flags.writeable = False
+        return v
+
+    # -------------------------------------------------------------- estimates
+    def mean(self) -> np.ndarray:
+        """Weighted mean of the particles, shape ``(nx,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        self._require()
+        return self._w @ self._x
+
+    def cov(self) -> np.ndarray:
+        """Weighted covariance ``sum_i w_i (x_i - m)(x_i - m)^T``, shape ``(nx, nx)``.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        self._require()
+        return self._wcov(self._x, self._w)[1]
+
+    @staticmethod
+    def _wcov(x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = w @ x
+        dT = (x - m).T
+        C = (dT * w) @ dT.T
+        return m, 0.5 * (C + C.T)
+
+    def most_likely(self, ns: int, rng: np.random.Generator | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """The ``ns`` particles of largest weight, weights renormalised to sum 1.
+
+        Ties (equal weights, as every resampling step leaves them) are broken
+        without regard to array position (see
+        :func:`sqp_tan.planning_set.most_likely_indices`), so the set is not made
+        of copies of a few neighbouring parents.
+
+        Parameters
+        ----------
+        ns : int
+            Number of particles, ``1 <= ns <= N``.
+        rng : numpy.random.Generator, optional
+            Randomises the tie-breaking (the controller's generator in the
+            closed loop); without it ties are broken by a fixed even spread.
+
+        Returns
+        -------
+        particles : numpy.ndarray (ns, nx)
+            Copies, by decreasing weight.
+        weights : numpy.ndarray (ns,)
+            Their weights divided by their sum.
+
+        Raises
+        ------
+        ParameterError
+            If ``ns`` is not an integer in ``[1, N]``.
+        """
+        return self.planning_set(ns, rng, "most_likely")
+
+    def planning_set(self, ns: int, rng: np.random.Generator | None = None,
+                     rule: str = "most_likely") -> tuple[np.ndarray, np.ndarray]:
+        """The planner's ``ns`` particles and weights under a planning-set ``rule``.
+
+        Parameters
+        ----------
+        ns : int
+            Number of particles, ``1 <= ns <= N``.
+        rng : numpy.random.Generator, optional
+            The controller's generator (required by ``"systematic"``).
+        rule : str
+            ``"most_likely"`` (the paper's) or ``"systematic"``, see
+            :mod:`sqp_tan.planning_set`.
+
+        Returns
+        -------
+        particles : numpy.ndarray (ns, nx)
+        weights : numpy.ndarray (ns,)
+        """
+        from .planning_set import planning_set
+
+        return planning_set(self._x, self._lw, self._check_ns(ns), rng, rule)
+
+    # ------------------------------------------------------------- prediction
+    def predict(self, u) -> None:
+        """Propagate the particles: ``x_i <- f(x_i, u) + xi_i``, ``xi_i ~ N(0, Q)``.
+
+        The noise is drawn from :attr:`rng` through a precomputed square root of
+        ``Q`` (only ``rank(Q)`` normals per particle; ``Q`` may be singular).
+
+        Parameters
+        ----------
+        u : array_like (nu,)
+            Control (acceleration) applied over the step.
+
+        Raises
+        ------
+        ShapeError
+            If ``u`` has the wrong shape or is not finite.
+        """
+        self._require()
+        u = as_array("u", u, (self.nu,))
+        x = np.asarray(self.dynamics.step(self._x, u), dtype=np.float64)
+        if x.shape != self._x.shape:
+            raise ShapeError(f"dynamics.step returned shape {x.shape}; "
+                             f"expected {self._x.shape}")
+        if x is self._x:
+            x = x.copy()
+        r = self._Lq.shape[1]
+        if r:
+            x += self.rng.standard_normal((x.shape[0], r)) @ self._Lq.T
+        self._x = x  # weights unchanged
+
+    # ----------------------------------------------------------------- update
+    def update(self, z) -> UpdateInfo:
+        """Weight the particles by the measurement ``z`` (and resample if needed).
+
+        Parameters
+        ----------
+        z : float
+            Height above ground (m). NaN or inf means "no measurement": the
+            particles are left as predicted, a
+            :class:`~sqp_tan.errors.MeasurementWarning` is issued and the
+            returned info has ``skipped=True``.
+
+        Returns
+        -------
+        UpdateInfo
+
+        Raises
+        ------
+        FilterCollapseError
+            If the likelihood is zero or not finite for every particle (e.g. a
+            wildly wrong measurement or a cloud entirely off the map). The filter
+            state is then left unchanged, so the caller may skip the measurement
+            or re-initialise.
+        ShapeError
+            If ``z`` is not a scalar.
+        """
+        zf, ess0, skipped = self._read_measurement(z)
+        if skipped is not None:
+            return skipped
+
+        opt = self.options
+        n = self.n_particles
+        x = self._x
+        lw0 = self._lw  # normalised
+        ll = self._loglik(zf, x)
+        lw_full = lw0 + ll
+        ess_full = _ess_of(lw_full)
+
+        stages = 0
+        log_ev = 0.0
+        floor_used = False
+        prior_scale = None  # std of the cloud before the update, computed lazily
+        lw = lw0
+        remaining = 1.0
+        if opt.tempering and opt.regularize and ess_full < opt.tempering_ess * n:
+            prior_scale = self._prior_scale(x, self._w)
+            while stages < opt.max_stages - 1:
+                ess_start = _ess_of(lw)
+                target = opt.stage_ess * ess_start
+                if _ess_of(lw + remaining * ll) >= opt.tempering_ess * n:
+                    break  # the rest can be applied in one step
+                llc = ll - ll[np.isfinite(ll)].max()  # shift: the weights do not change
+                phi = largest_phi(lambda p, lw=lw, llc=llc: _ess_of(lw + p * llc),
+                                  remaining, target)
+                lw_s = lw + phi * ll
+                s = _logsumexp(lw_s)
+                log_ev += s
+                lw_s = lw_s - s
+                x, flo = self._resample_move(x, lw_s, prior_scale)
+                floor_used |= flo
+                lw = np.full(n, -math.log(n))
+                remaining -= phi
+                stages += 1
+                ll = self._loglik(zf, x)
+        lw_post = lw + remaining * ll
+        s = _logsumexp(lw_post)
+        log_ev += s
+        lw_post = lw_post - s
+        w_post = np.exp(lw_post)
+        ess_after = float(1.0 / np.dot(w_post, w_post))
+
+        collapse = False
+        resample_now = self._should_resample(ess_after)
+        post = self._wcov(x, w_post)   # the estimate: before resampling and jitter
+        if resample_now:
+            if prior_scale is None:
+                prior_scale = self._prior_scale(self._x, self._w)
+            collapse = self._collapsed(ess_after, post[1], prior_scale)
+            x, flo = self._resample_move(x, lw_post, prior_scale, w_post, post)
+            floor_used |= flo
+            lw_post = np.full(n, -math.log(n))
+            w_post = None
+
+        # commit
+        self._set(x, lw_post, w_post)
+        return self._finish_update(ess0, ess_after, ess_full, resample_now, stages, collapse,
+                                   log_ev, floor_used, post[0], post[1])
+
+    # --------------------------------------------------------------- helpers
+    def _loglik(self, z: float, x: np.ndarray) -> np.ndarray:
+        ll = np.asarray(self.measurement.loglik(z, x), dtype=np.float64)
+        if ll.shape != (x.shape[0],):
+            raise ShapeError(f"measurement.loglik returned shape {ll.shape}; "
+                             f"expected ({x.shape[0]},)")
+        ok = np.isfinite(ll)
+        if not ok.all():
+            if not ok.any():
+                raise FilterCollapseError(
+                    f"the likelihood of z={z!r} is zero or not finite for all "
+                    f"{x.shape[0]} particles; the filter is unchanged. Check the measurement "
+                    "(outlier?) and that the cloud lies on the map, or re-initialise.")
+            ll = np.where(ok, ll, -np.inf)
+        return ll
+
+    def _prior_scale(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Standard deviations of the cloud before the update, per state component."""
+        m = w @ x
+        d = x - m
+        return np.sqrt(np.clip(w @ (d * d), 0.0, None))
+
+    def _resample_move(self, x: np.ndarray, lw: np.ndarray, scale: np.ndarray,
+                       w: np.ndarray | None = None, post=None) -> tuple[np.ndarray, bool]:
+        """Resample ``x`` by the normalised ``lw``, then jitter (regularise).
+
+        ``post`` is the weighted ``(mean, cov)`` of ``x`` if already computed.
+        """
+        opt = self.options
+        n = x.shape[0]
+        if w is None:
+            w = np.exp(lw)
+        w = w / w.sum()
+        idx = self._resample(w, self.rng, n)
+        xr = np.take(x, idx, axis=0)
+        if not opt.regularize:
+            return xr, False
+        m, C = self._wcov(x, w) if post is None else post
+        C, floored = self._floor_cov(C, scale)
+        h = opt.bandwidth_scale * silverman_bandwidth(n, self.nx)
+        if opt.shrinkage and h < 1.0:
+            a = math.sqrt(1.0 - h * h)
+            xr = a * xr + (1.0 - a) * m
+        L = _sqrt_psd(C)
+        if L.shape[1]:
+            xr += self.rng.standard_normal((n, L.shape[1])) @ (h * L).T
+        return xr, floored
+
+    def _floor_cov(self, C: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Raise the eigenvalues of ``C``, scaled by ``scale``, to ``jitter_floor^2``."""
+        return floor_cov(C, scale, self.options.jitter_floor)
+
+    def __repr__(self) -> str:
+        return (f"ParticleFilter(n_particles={self.n_particles}, "
+                f"resampling={self.options.resampling!r})")

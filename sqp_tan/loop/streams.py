@@ -1,0 +1,81 @@
+"""The randomness of one run: the pre-drawn truth and the run's three generators.
+
+The truth (initial state, process and altimeter noise) is drawn from its own
+stream and shared by every policy of the same run index, so policies are
+compared on the same worlds (paired runs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validation import as_generator
+from ..errors import ParameterError
+
+__all__ = ["Truth", "draw_truth", "run_streams"]
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The pre-drawn randomness of the simulated world for one run.
+
+    Shared by every policy of the same run index (paired comparison).
+
+    Attributes
+    ----------
+    x0 : array (6,)
+        True initial state, drawn from ``N(m0, P0)``.
+    process_noise : array (T, 6)
+        True process noise ``xi_k ~ N(0, Q)``, k = 0..T-1.
+    measurement_noise : array (T+1,)
+        True altimeter noise ``eta_k ~ N(0, R)``, k = 0..T.
+    """
+
+    x0: np.ndarray
+    process_noise: np.ndarray
+    measurement_noise: np.ndarray
+
+
+def draw_truth(sc, rng) -> Truth:
+    """Draw a run's true initial state and noise sequences (in a fixed order).
+
+    Parameters
+    ----------
+    sc : Scenario
+    rng : numpy.random.Generator or int
+
+    Returns
+    -------
+    Truth
+    """
+    rng = as_generator(rng)
+    L = np.linalg.cholesky(np.asarray(sc.P0))
+    x0 = np.asarray(sc.m0) + L @ rng.standard_normal(6)
+    xi = sc.dynamics_model().sample_noise(rng, sc.T)
+    eta = np.sqrt(sc.R) * rng.standard_normal(sc.T + 1)
+    return Truth(x0=x0, process_noise=xi, measurement_noise=eta)
+
+
+def run_streams(seed) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """The three independent generators of a run: truth, filter, controller.
+
+    ``seed`` is an int or a :class:`numpy.random.SeedSequence`; the campaign passes
+    ``SeedSequence(sc.seed, spawn_key=(r,))`` (equal to
+    ``SeedSequence(sc.seed).spawn(K)[r]`` for any ``K > r``), so run ``r`` sees the
+    same streams whatever the number of runs, jobs or execution order.
+    """
+    if isinstance(seed, np.random.SeedSequence):
+        ss = seed
+    elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
+        ss = np.random.SeedSequence(int(seed))
+    else:
+        hint = (" (a Generator cannot be split into the run's three reproducible streams; "
+                "pass a seed, or truth, filter_rng and controller_rng)"
+                if isinstance(seed, np.random.Generator) else "")
+        raise ParameterError(f"rng must be a seed: an int >= 0 or a numpy.random.SeedSequence; "
+                             f"got {seed!r}{hint}")
+    truth, filt, ctrl = ss.spawn(3)
+    return (np.random.default_rng(truth), np.random.default_rng(filt),
+            np.random.default_rng(ctrl))

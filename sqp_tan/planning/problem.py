@@ -1,0 +1,561 @@
+"""The deterministic problem ``P_CF^l`` at one receding step (the paper's ``(P~_CF^l)``).
+
+Given the ``N_s`` most likely particles ``x^(i)`` with renormalised weights
+``w_i`` at step ``l`` and fixed noise samples, the cost of a control sequence
+``u = (u_l, ..., u_{l+n-1})`` is::
+
+    C(u) = alpha sum_k |u_k|^2 + gamma sum_i w_i |x_n^(i) - target|^2
+           + beta sum_{k=1..m} psi(J_k)
+
+with ``x_{k+1}^(i) = f(x_k^(i), u_k) + noise[k, i]``, ``J_0 = P_l^{-1}``, ``J_k``
+the Fisher recursion of :mod:`sqp_tan.fisher`, and ``psi`` a Fisher-cost
+variant from the registry :data:`FISHER_COSTS`. ``m = n`` (the paper's
+closed-loop class) unless ``fisher_steps`` limits the Fisher terms to the first
+``m`` steps (the paper's m-measurement-feedback class). The cost variants:
+``"trace"`` is the paper's ``1 / tr(diag(w) J)`` (eq. ``cout_fisher``), ``"inv_trace"`` is
+``tr(diag(w) J^{-1})``, ``"logdet"`` is ``log det`` of the covariance bound of
+the weighted coordinates.
+
+>>> import numpy as np
+>>> from sqp_tan import Scenario
+>>> sc = Scenario.default(Ns=10)
+>>> rng = np.random.default_rng(0)
+>>> parts = sc.m0 + rng.normal(size=(10, 6)) * np.sqrt(np.diag(sc.P0))
+>>> noise = sc.dynamics_model().sample_noise(rng, (sc.T, 10))
+>>> ocp = ParticleOCP(sc, parts, np.full(10, 0.1), noise, sc.P0)
+>>> u0 = ocp.straight_guidance()
+>>> u0.shape, bool(ocp.cost(u0) < ocp.cost(np.zeros_like(u0)) + 1e-9)
+((20, 3), True)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._validation import (
+    MAX_POSITION,
+    MAX_SPEED,
+    MAX_STD,
+    as_array,
+    compact_repr,
+    covariance,
+    fields_equal,
+    frozen_array,
+    limited,
+    one_of,
+    positive,
+    positive_int,
+    state_vector,
+)
+from ..errors import ParameterError, ShapeError
+from ..estimation.fisher import (
+    FisherInformation,
+    fisher_hessian,
+    fisher_information,
+    propagate_particles,
+)
+from ..registry import Registry
+from ..world.measurement import Altimeter
+
+__all__ = [
+    "Costs",
+    "COST_LIMITS",
+    "FisherCost",
+    "FISHER_COSTS",
+    "register_fisher_cost",
+    "get_fisher_cost",
+    "ParticleOCP",
+    "OCPEvaluation",
+]
+
+
+@dataclass(frozen=True)
+class FisherCost:
+    """A Fisher-cost variant ``psi(s(J))`` for the term ``beta * psi(s(J_k))``.
+
+    ``s`` is the scalar the SCP linearises in the controls, ``psi`` a scalar
+    function whose derivatives give the Gauss-Newton model
+    ``psi(s) + psi'(s) ds + psi''(s) ds^2 / 2`` (convex when ``psi'' >= 0``).
+
+    Attributes
+    ----------
+    name : str
+    scalar : callable ``(J (..., 6, 6), w (6,)) -> s (...)``
+    scalar_grad : callable ``(J, w) -> ds/dJ (..., 6, 6)``
+    psi, dpsi, d2psi : callable ``s -> value``
+    inv_pos : bool
+        True when ``psi(s) = 1/s``, so the ``inv-pos`` (SOCP) model applies.
+    weighted_trace : bool
+        True when ``s(J) = tr(diag(w) J)``, linear in ``J``: the Fisher recursion's
+        own trace and its control Jacobian then serve as ``s`` and ``ds``, and the
+        exact Hessian of the term exists (:attr:`ParticleOCP.supports_exact_hessian`).
+    """
+
+    name: str
+    scalar: Callable
+    scalar_grad: Callable
+    psi: Callable
+    dpsi: Callable
+    d2psi: Callable
+    inv_pos: bool = False
+    description: str = ""
+    weighted_trace: bool = False
+
+
+#: Registry ``name -> FisherCost`` of the Fisher-cost variants.
+FISHER_COSTS = Registry("Fisher cost")
+
+
+def register_fisher_cost(cost: FisherCost) -> FisherCost:
+    """Add a :class:`FisherCost` to the registry under ``cost.name``."""
+    if not isinstance(cost, FisherCost):
+        raise TypeError("register_fisher_cost expects a FisherCost")
+    return FISHER_COSTS.register(cost.name, cost)
+
+
+def get_fisher_cost(name: str) -> FisherCost:
+    """Look up a Fisher-cost variant; unknown names list the valid ones."""
+    return FISHER_COSTS.get(name)
+
+
+def _trace(J, w):
+    return np.einsum("...aa,a->...", J, w)
+
+
+def _trace_grad(J, w):
+    return np.broadcast_to(np.diag(w), J.shape)
+
+
+def _sel(w):
+    return np.flatnonzero(w > 0)
+
+
+def _inv_trace(J, w):
+    return _trace(np.linalg.inv(J), w)
+
+
+def _inv_trace_grad(J, w):
+    P = np.linalg.inv(J)
+    return -P @ np.diag(w) @ P
+
+
+def _logdet(J, w):
+    idx = _sel(w)
+    P = np.linalg.inv(J)[..., idx[:, None], idx]
+    return np.linalg.slogdet(P)[1]
+
+
+def _logdet_grad(J, w):
+    idx = _sel(w)
+    P = np.linalg.inv(J)
+    C = P[..., idx[:, None], idx]
+    E = np.zeros(J.shape)
+    E[..., idx[:, None], idx] = np.linalg.inv(C)
+    return -P @ E @ P
+
+
+register_fisher_cost(FisherCost(
+    "trace", _trace, _trace_grad, lambda s: 1.0 / s, lambda s: -1.0 / s**2,
+    lambda s: 2.0 / s**3, inv_pos=True, weighted_trace=True,
+    description="beta / tr(diag(w) J): the paper's cost (eq. cout_fisher)"))
+register_fisher_cost(FisherCost(
+    "inv_trace", _inv_trace, _inv_trace_grad, lambda s: s, lambda s: np.ones_like(s),
+    lambda s: np.zeros_like(s),
+    description="beta tr(diag(w) J^-1): the 'natural' cost, the bound on the weighted MSE"))
+register_fisher_cost(FisherCost(
+    "logdet", _logdet, _logdet_grad, lambda s: s, lambda s: np.ones_like(s),
+    lambda s: np.zeros_like(s),
+    description="beta log det of the covariance bound of the coordinates with w > 0"))
+
+
+@dataclass(frozen=True)
+class OCPEvaluation:
+    """Everything :class:`ParticleOCP` computes at one control sequence.
+
+    Attributes
+    ----------
+    u : array (n, 3)
+    cost : float
+        Total true cost.
+    control, terminal, fisher : float
+        The three terms of the cost.
+    s : array (m,)
+        Fisher scalars ``s(J_k)`` for k = 1..m, ``m`` = :attr:`ParticleOCP.fisher_steps`
+        (``tr(diag(w) J_k)`` for ``"trace"``).
+    ds : array (m, 3n) or None
+        Jacobian of ``s`` in ``u.ravel()``.
+    grad : array (3n,) or None
+        Gradient of the total cost in ``u.ravel()``.
+    terminal_residual : array (Ns, 6)
+        ``x_n^(i) - target``.
+    terminal_jac : array (6, 3n) or (Ns, 6, 3n)
+        ``dx_n / du`` (shared by all particles for linear dynamics).
+    info : FisherInformation
+    """
+
+    u: np.ndarray
+    cost: float
+    control: float
+    terminal: float
+    fisher: float
+    s: np.ndarray
+    ds: np.ndarray | None
+    grad: np.ndarray | None
+    terminal_residual: np.ndarray
+    terminal_jac: np.ndarray | None
+    info: FisherInformation
+
+    def __repr__(self) -> str:
+        return compact_repr(self, ["cost", "control", "terminal", "fisher", "u"])
+
+
+def _plausible_states(name: str, X: np.ndarray) -> np.ndarray:
+    """Refuse states beyond the plausible positions and speeds (they overflow the costs)."""
+    if X.size and (np.abs(X[..., :3]).max() > MAX_POSITION
+                   or np.abs(X[..., 3:]).max() > MAX_SPEED):
+        raise ParameterError(
+            f"{name} must have |position| <= {MAX_POSITION:g} m and |velocity| <= "
+            f"{MAX_SPEED:g} m/s; the largest entries are {np.abs(X[..., :3]).max():.3g} m "
+            f"and {np.abs(X[..., 3:]).max():.3g} m/s")
+    return X
+
+
+#: physically plausible ranges ``(low, high, unit)`` of the scalar fields of
+#: :class:`Costs`; a value outside is refused with a message naming the range
+COST_LIMITS: dict[str, tuple[float, float, str]] = {
+    "alpha": (1e-12, 1e12, "s^4/m^2"),
+    "beta": (0.0, 1e12, ""),
+    "gamma": (1e-12, 1e12, "1/m^2"),
+    "u_max": (1e-6, 1e4, "m/s^2"),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Costs:
+    """The weights, target and bound of the cost of :class:`ParticleOCP` (frozen,
+    validated once); the ``costs`` part of a :class:`~sqp_tan.scenario.Scenario`.
+
+    Parameters
+    ----------
+    alpha : float
+        Control-effort weight of ``alpha |u_k|^2`` (s^4/m^2).
+    beta : float
+        Weight of the Fisher cost ``beta / tr(diag(w) J_k)``; 0 gives the straight policy.
+        With the default horizontal weights ``1 / tr(diag(w) J)`` is about half the
+        horizontal position variance (m^2), so the default ``beta = gamma = 0.01``
+        prices one m^2 of that bound at every step like one m^2 of squared terminal
+        error.
+    gamma : float
+        Terminal weight of ``gamma |x_T - target|^2`` (1/m^2).
+    target : array (6,)
+        Target state (position and velocity) of the terminal cost.
+    u_max : float
+        Bound on each acceleration component (m/s^2).
+    fisher_weights : array (6,)
+        Diagonal ``w`` of the Fisher cost; default horizontal position ``(1,1,0,0,0,0)``;
+        all ones is the paper-literal ``tr(J)``.
+    fisher_cost : str
+        Fisher-cost variant, a name of :data:`FISHER_COSTS`: ``"trace"`` (beta/tr,
+        the paper), ``"inv_trace"``, ``"logdet"``, or a registered one.
+    """
+
+    alpha: float = 10.0
+    beta: float = 1e-2
+    gamma: float = 1e-2
+    target: Any = (10000.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
+    u_max: float = 3.0
+    fisher_weights: Any = (1.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+    fisher_cost: str = "trace"
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        for name in ("alpha", "gamma", "beta", "u_max"):
+            s(self, name, limited(name, getattr(self, name), COST_LIMITS))
+        s(self, "target", frozen_array(state_vector("target", self.target)))
+        w = as_array("fisher_weights", self.fisher_weights, (6,))
+        if np.any(w < 0) or not np.any(w > 0):
+            raise ParameterError(
+                f"fisher_weights must be >= 0 with at least one > 0; got {w.tolist()}")
+        s(self, "fisher_weights", frozen_array(w))
+        one_of("fisher_cost", self.fisher_cost, sorted(FISHER_COSTS))
+
+    def __eq__(self, other) -> bool:
+        return fields_equal(self, other)
+
+    __hash__ = None  # type: ignore[assignment] - holds arrays
+
+
+class ParticleOCP:
+    """The deterministic problem ``P_CF^l`` at one receding step.
+
+    Parameters
+    ----------
+    costs : Costs or Scenario
+        The cost weights, target, bound and Fisher cost. A
+        :class:`~sqp_tan.scenario.Scenario` is accepted as a convenience: its
+        ``costs``, and its dynamics and altimeter unless given (it is then kept as
+        ``ocp.scenario``; ``None`` otherwise).
+    particles : array (Ns, 6)
+        The ``N_s`` most likely particles at step ``l``.
+    weights : array (Ns,)
+        Their weights, non-negative, summing to 1.
+    noise : array (n, Ns, 6)
+        Fixed process-noise samples; the horizon is ``n = noise.shape[0]``.
+    P_l : array (6, 6)
+        Covariance at step ``l`` (positive definite); ``J_0 = P_l^{-1}``.
+    dynamics, measurement : optional
+        The dynamics and the altimeter (:class:`~sqp_tan.measurement.Altimeter`);
+        required with a :class:`Costs`, the scenario's by default with a scenario.
+    beta : float, optional
+        Override the scenario's ``beta`` (the straight policy uses 0).
+    fisher_steps : int, optional
+        Count the Fisher terms of the first ``m = min(fisher_steps, n)`` steps only
+        (the paper's m-MF class); default all ``n``.
+    """
+
+    def __init__(self, costs, particles, weights, noise, P_l, *, dynamics=None,
+                 measurement=None, beta: float | None = None,
+                 fisher_steps: int | None = None) -> None:
+        self.scenario = None
+        if not isinstance(costs, Costs) and isinstance(getattr(costs, "costs", None), Costs):
+            sc = self.scenario = costs  # a Scenario: its costs and its models
+            costs = sc.costs
+            if dynamics is None:
+                dynamics = sc.dynamics_model()
+            if measurement is None:
+                measurement = Altimeter(sc.terrain_model(), sc.R)
+        if not isinstance(costs, Costs):
+            raise ParameterError("ParticleOCP needs a Costs (or a Scenario) as its first "
+                                 f"argument; got {type(costs).__name__}")
+        if dynamics is None or measurement is None:
+            raise ParameterError("ParticleOCP built from a Costs needs dynamics= and "
+                                 "measurement=")
+        self.costs = costs
+        self.particles = _plausible_states("particles", as_array("particles", particles,
+                                                                 (None, 6)))
+        ns = self.particles.shape[0]
+        self.weights = as_array("weights", weights, (ns,))
+        if np.any(self.weights < 0):
+            raise ParameterError(
+                f"weights must be >= 0; the smallest is {float(self.weights.min()):.6g}")
+        if abs(self.weights.sum() - 1.0) > 1e-8:
+            raise ParameterError(
+                f"weights must sum to 1; they sum to {float(self.weights.sum()):.12g}")
+        self.noise = _plausible_states("noise", as_array("noise", noise, (None, ns, 6)))
+        self.n = self.noise.shape[0]
+        if self.n < 1:
+            raise ShapeError("noise must have at least one step (shape (n, Ns, 6), n >= 1)")
+        self.P_l = as_array("P_l", P_l, (6, 6))
+        if np.abs(self.P_l).max() > MAX_STD ** 2:
+            raise ParameterError(f"P_l must have entries <= {MAX_STD ** 2:g} (a standard "
+                                 f"deviation of {MAX_STD:g}); its largest is "
+                                 f"{np.abs(self.P_l).max():.3g}")
+        self.P_l = covariance("P_l", self.P_l, 6, allow_singular=False)
+        self.J0 = np.linalg.inv(self.P_l)
+        self.J0 = 0.5 * (self.J0 + self.J0.T)
+        self.dynamics = dynamics
+        self.measurement = measurement
+        self.alpha = costs.alpha
+        self.gamma = costs.gamma
+        self.beta = costs.beta if beta is None else positive("beta", beta, allow_zero=True)
+        self.target = np.asarray(costs.target, dtype=float)
+        self.u_max = costs.u_max
+        self.fisher_steps = (self.n if fisher_steps is None
+                             else min(self.n, positive_int("fisher_steps", fisher_steps)))
+        self.fisher_weights = np.asarray(costs.fisher_weights, dtype=float)
+        self.fisher_cost = get_fisher_cost(costs.fisher_cost)
+        self.linear = bool(getattr(self.dynamics, "is_linear", False))
+        self.n_evaluations = 0
+        self._cache: tuple[bytes, bool, OCPEvaluation] | None = None
+        self._position_jac: np.ndarray | None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Shape ``(n, 3)`` of a control sequence."""
+        return (self.n, 3)
+
+    def check_u(self, u) -> np.ndarray:
+        """Validate a control sequence of shape ``(n, 3)``."""
+        return as_array("u", u, (self.n, 3))
+
+    def clip(self, u) -> np.ndarray:
+        """Project ``u`` onto the control bounds."""
+        return np.clip(np.asarray(u, dtype=float), -self.u_max, self.u_max)
+
+    def evaluate(self, u, derivatives: bool = True) -> OCPEvaluation:
+        """True cost, its terms and (optionally) its gradient at ``u`` (cached)."""
+        u = self.check_u(u)
+        key = u.tobytes()
+        if self._cache is not None and self._cache[0] == key and (self._cache[1] or
+                                                                  not derivatives):
+            return self._cache[2]
+        self.n_evaluations += 1
+        need_fisher = self.beta > 0
+        m = self.fisher_steps
+        info = fisher_information(self.dynamics, self.measurement, self.particles,
+                                  self.weights, self.noise[:m], u[:m], self.J0,
+                                  self.fisher_weights,
+                                  derivatives=derivatives and need_fisher, check=False) \
+            if need_fisher else None
+        if info is None or m < self.n:
+            X, S = propagate_particles(self.dynamics, self.particles, self.noise, u,
+                                       sensitivities=derivatives)
+        else:
+            # the Fisher recursion propagated the same particles under the same noise
+            X, S = info.X, info.S
+        fc = self.fisher_cost
+        w6 = self.fisher_weights
+        if info is not None:
+            Jk = info.J[1:]
+            s = info.trace[1:] if fc.weighted_trace else fc.scalar(Jk, w6)
+            fisher = float(self.beta * np.sum(fc.psi(s)))
+        else:
+            s = np.zeros(m)
+            fisher = 0.0
+        control = float(self.alpha * np.sum(u * u))
+        res = X[-1] - self.target
+        terminal = float(self.gamma * np.einsum("i,ia,ia->", self.weights, res, res))
+        ds = grad = Sn = None
+        if derivatives:
+            ds = np.zeros((m, 3 * self.n))
+            if info is not None:
+                if fc.weighted_trace:
+                    ds[:, :3 * m] = info.trace_jac[1:].reshape(m, -1)
+                else:
+                    Gs = fc.scalar_grad(Jk, w6)
+                    ds[:, :3 * m] = np.einsum("kab,kpab->kp", Gs, info.dJ[1:])
+            if S is None:
+                _, S = propagate_particles(self.dynamics, self.particles, self.noise, u)
+            Sn = S[-1]
+            if self.linear:
+                g_term = 2 * self.gamma * Sn.T @ (self.weights @ res)
+            else:
+                g_term = 2 * self.gamma * np.einsum("i,iap,ia->p", self.weights, Sn, res)
+            grad = 2 * self.alpha * u.ravel() + g_term
+            if info is not None:
+                grad = grad + self.beta * (fc.dpsi(s) @ ds)
+        ev = OCPEvaluation(u=u, cost=control + terminal + fisher, control=control,
+                           terminal=terminal, fisher=fisher, s=np.asarray(s, float), ds=ds,
+                           grad=grad, terminal_residual=res, terminal_jac=Sn, info=info)
+        self._cache = (key, derivatives, ev)
+        return ev
+
+    def cost(self, u) -> float:
+        """True cost ``C(u)`` of a control sequence ``u (n, 3)`` (docs/contracts.md)."""
+        return self.evaluate(u, derivatives=False).cost
+
+    def gradient(self, u) -> np.ndarray:
+        """Gradient of :meth:`cost` in ``u``, shape ``(n, 3)``."""
+        return self.evaluate(u, derivatives=True).grad.reshape(self.n, 3)
+
+    @property
+    def supports_exact_hessian(self) -> bool:
+        """Whether :meth:`fisher_hessian` applies: linear dynamics, the ``trace`` cost
+        (``s`` linear in ``J``) and a terrain with third derivatives."""
+        return (self.linear and self.fisher_cost.weighted_trace
+                and getattr(self.measurement.terrain, "has_third_derivatives", False))
+
+    def fisher_hessian(self, u) -> np.ndarray:
+        """Exact Hessian of the Fisher term in ``u.ravel()``, shape ``(3n, 3n)``.
+
+        See :func:`sqp_tan.fisher.fisher_hessian`; raises
+        :class:`~sqp_tan.errors.ParameterError` when :attr:`supports_exact_hessian`
+        is false.
+        """
+        if not self.supports_exact_hessian:
+            raise ParameterError(
+                "the exact Fisher Hessian needs linear dynamics, fisher_cost 'trace' and a "
+                "terrain with third derivatives (the built-in maps and GridTerrain have "
+                "them); use fisher_model 'hessian' instead")
+        ev = self.evaluate(u, derivatives=True)
+        Hm, _ = fisher_hessian(self.dynamics, self.measurement, self.weights, ev.info,
+                               self.fisher_weights, self.beta, self.fisher_cost.dpsi,
+                               self.fisher_cost.d2psi)
+        p = 3 * self.fisher_steps
+        H = np.zeros((3 * self.n, 3 * self.n))
+        H[:p, :p] = Hm
+        return H
+
+    def position_jacobian(self, u) -> np.ndarray:
+        """Sensitivity of the planned horizontal positions to the controls, ``(2n, 3n)``.
+
+        Row ``2 (k - 1) + a`` is ``d E_w[x_k^(i)]_a / d u.ravel()`` for step
+        ``k = 1..n`` and horizontal coordinate ``a`` (x, y): the weighted mean over
+        the planning set under the fixed noise. For linear dynamics every particle
+        has the same sensitivity and it does not depend on ``u`` (computed once);
+        the position trust region of the SCP
+        (:attr:`~sqp_tan.trust_region.TrustRegionOptions.metric`) bounds it times
+        the step.
+        """
+        u = self.check_u(u)
+        if self.linear and self._position_jac is not None:
+            return self._position_jac
+        _, S = propagate_particles(self.dynamics, self.particles, self.noise, u)
+        if self.linear:
+            G = np.array(S[1:, :2, :])
+        else:
+            G = np.einsum("i,kiap->kap", self.weights, S[1:, :, :2, :])
+        G = G.reshape(2 * self.n, 3 * self.n)
+        G.flags.writeable = False
+        if self.linear:
+            self._position_jac = G
+        return G
+
+    def straight_guidance(self) -> np.ndarray:
+        """Straight-line guidance to the target: the ``beta = 0`` optimum, clipped.
+
+        For linear dynamics this solves ``min alpha |u|^2 + gamma E_w|x_n - target|^2``
+        in closed form; for nonlinear dynamics it takes one Gauss-Newton step from
+        ``u = 0``. The result is projected onto the control bounds.
+        """
+        u0 = np.zeros((self.n, 3))
+        X, S = propagate_particles(self.dynamics, self.particles, self.noise, u0)
+        res = X[-1] - self.target
+        p = 3 * self.n
+        if self.linear:
+            A = S[-1]
+            r = self.weights @ res
+            Hm = self.alpha * np.eye(p) + self.gamma * A.T @ A
+            rhs = -self.gamma * A.T @ r
+        else:
+            A = S[-1]
+            Hm = self.alpha * np.eye(p) + self.gamma * np.einsum("i,iap,iaq->pq",
+                                                                 self.weights, A, A)
+            rhs = -self.gamma * np.einsum("i,iap,ia->p", self.weights, A, res)
+        u = np.linalg.solve(Hm, rhs).reshape(self.n, 3)
+        return self.clip(u)
+
+    def lateral_detour(self, side: float, amplitude: float | None = None) -> np.ndarray:
+        """A seeded start: the straight guidance plus a lateral detour to one side.
+
+        The detour accelerates sideways (perpendicular to the line from the weighted
+        particle mean to the target) in the first and last quarter of the horizon
+        and back in the middle half, so it returns to the straight line with zero
+        lateral velocity. ``side`` is +1 (left) or -1 (right); the default peak
+        offset is a quarter of the distance to the target, limited by the bounds.
+        """
+        if side not in (1, -1, 1.0, -1.0):
+            raise ParameterError(f"side must be +1 or -1; got {side!r}")
+        base = self.straight_guidance()
+        mean = self.weights @ self.particles
+        d = self.target[:2] - mean[:2]
+        dist = float(np.linalg.norm(d))
+        if dist <= 0:
+            return base
+        perp = np.array([-d[1], d[0]]) / dist * side
+        n, dt = self.n, self.dynamics.dt
+        if amplitude is None:
+            # peak offset of the +a/-a/+a profile is a * (n dt)^2 / 16
+            amplitude = min(0.5 * self.u_max, 0.25 * dist * 16 / (n * dt) ** 2)
+        prof = np.ones(n)
+        q = max(1, n // 4)
+        prof[q:n - q] = -1.0
+        if n < 4:
+            prof = np.array([1.0, -1.0, -1.0][:n]) if n > 1 else np.zeros(1)
+        u = base.copy()
+        u[:, :2] += amplitude * prof[:, None] * perp
+        return self.clip(u)

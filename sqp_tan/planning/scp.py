@@ -1,0 +1,403 @@
+"""Trust-region sequential convex programming (SCP) for ``P_CF^l``.
+
+Around a nominal control sequence ``u_bar`` the true cost
+(:class:`~sqp_tan.problem.ParticleOCP`) is replaced by a convex model:
+
+* the control cost ``alpha |u|^2`` exactly;
+* the particle-weighted terminal cost as a sum of squares of the linearised
+  terminal states (exact for linear dynamics);
+* the Fisher term ``beta sum_k psi(s_k)`` with ``s_k ~ s_bar_k + g_k^T du``
+  (``s = tr(diag(w) J)`` for the paper's cost), modelled by name
+  (:data:`~sqp_tan.fisher_models.FISHER_MODELS`, :mod:`sqp_tan.fisher_models`):
+
+  - ``linear``: ``psi + psi' g^T du`` (a QP);
+  - ``gauss-newton``: ``+ psi''/2 (g^T du)^2``, a convex rank-one term per step
+    (the exact second-order expansion of ``psi`` composed with the linearised
+    ``s``; still a QP);
+  - ``hessian``: a second-order model of the whole cost with the true gradient
+    and the Hessian ``H_exact + B`` projected onto the PSD cone, where ``H_exact``
+    is the exact curvature of the control and terminal terms and ``B`` a
+    symmetric-rank-one (SR1) estimate of the Hessian of the Fisher term,
+    initialised with the Gauss-Newton matrix, updated at every trial point and
+    carried across iterations. ``B`` may be indefinite: the negative curvature the
+    Fisher term has on the way towards rough terrain is kept wherever the control
+    and terminal costs leave room for it, which is what stops the trust region
+    from crawling with ratios ``rho > 1``;
+  - ``exact``: the same with ``B`` the exact Hessian of the Fisher term
+    (:func:`~sqp_tan.fisher.fisher_hessian`, forward-over-reverse; linear dynamics,
+    the ``trace`` cost and a terrain with third derivatives: the built-in maps and
+    :class:`~sqp_tan.dem.GridTerrain`), recomputed at every
+    accepted point;
+  - ``auto``: ``exact`` where the problem has the exact Fisher Hessian, else
+    ``hessian`` (:attr:`SCPResult.fisher_model` says which ran);
+  - ``bfgs``: ``+ du^T B du / 2`` with ``B`` a damped-BFGS estimate of the Fisher
+    Hessian (Powell damping keeps it positive definite, so it cannot represent
+    negative curvature);
+  - ``inv-pos``: ``beta * inv_pos(s_bar + g^T du)`` for ``psi = 1/s`` (an SOCP).
+
+The subproblem is built **once** per shape with ``cvxpy.Parameter`` s (DPP) and
+re-solved with new values; it adds the control bounds and the trust region
+``|du|_inf <= Delta``. Variables are scaled by ``u_max`` and costs by the current
+true cost so the solver sees numbers near one. Steps are accepted by the ratio
+test ``rho = actual / predicted decrease`` and the radius is updated by
+:func:`~sqp_tan.trust_region.update_radius` (SCvx-style thresholds
+``rho0 < rho1 < rho2``; Mao, Szmuk &
+Açıkmeşe 2016, Algorithm 1).
+
+>>> import numpy as np
+>>> from sqp_tan import Scenario, ParticleOCP
+>>> sc = Scenario.default(Ns=10, T=6, beta=0.0)
+>>> rng = np.random.default_rng(1)
+>>> parts = sc.m0 + rng.normal(size=(10, 6)) * np.sqrt(np.diag(sc.P0))
+>>> ocp = ParticleOCP(sc, parts, np.full(10, 0.1), np.zeros((6, 10, 6)), sc.P0)
+>>> res = solve_scp(ocp, np.zeros((6, 3)))
+>>> res.success, res.nit <= 3
+(True, True)
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validation import as_array, compact_repr
+from ..errors import SolverFailure, SolverWarning
+from .fisher_models import resolve_fisher_model
+from .options import SCPOptions
+from .polish import polish_answer
+from .solvers import solver_defaults
+from .status import SOLVER_INACCURATE, SCPStatus, StopReason, solution_usable
+from .subproblem import get_subproblem, reset_solver_state
+from .trust_region import (
+    projected_gradient,
+    stopping_reason,
+    update_radius,
+)
+
+__all__ = [
+    "IterationRecord",
+    "SCPResult",
+    "solve_scp",
+]
+
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """One SCP iteration: the model step and the ratio test.
+
+    ``radius`` is the radius after the step, in the units of the trust region's
+    metric (m/s^2 for ``"control"``, m for ``"position"``); ``step`` is the inf-norm
+    of the control step (m/s^2) and ``hit_boundary`` says whether the step reached
+    the radius. Times in seconds: ``linearize_s`` (true cost, Fisher information
+    and its Jacobian), ``cvxpy_s`` (CVXPY's own work around the solver), ``solver_s``
+    (the solver as reported by it).
+    """
+
+    it: int
+    cost: float
+    trial_cost: float
+    predicted: float
+    actual: float
+    rho: float
+    radius: float
+    step: float
+    accepted: bool
+    hit_boundary: bool
+    solver_status: str
+    linearize_s: float
+    cvxpy_s: float
+    solver_s: float
+
+
+@dataclass(frozen=True)
+class SCPResult:
+    """Result of :func:`solve_scp`.
+
+    Attributes
+    ----------
+    u : array (n, 3)
+        Best control sequence found (always finite and within the bounds).
+    cost : float
+        Its true cost.
+    success : bool
+        True when a convergence test was met.
+    status : SCPStatus
+        ``"converged"``, ``"iteration_limit"``, ``"radius_collapsed"`` or
+        ``"solver_failed"`` (a ``str`` enum: compares equal to these strings).
+    message : StopReason
+        The stopping reason; its text is the message (``"converged: step"``, ...).
+    nit : int
+        Iterations (subproblem solves) of the winning start.
+    history : tuple of IterationRecord
+        Iterations of the winning start.
+    start : str
+        Which start won (``"given"``, ``"detour+"``, ``"detour-"``, ``"extra<i>"``).
+    start_costs : dict
+        Final cost reached from each start.
+    timings : dict
+        ``total_s``, ``linearize_s``, ``cvxpy_s``, ``solver_s`` over all starts.
+    initial_cost : float
+        True cost of the given start.
+    solver_statuses : dict
+        Count of every subproblem status over all starts (``"optimal"``,
+        ``"optimal_inaccurate"``, ``"solver_error"``, ...).
+    fisher_model : str
+        The Fisher model that ran (``"auto"`` resolved to ``"exact"`` or
+        ``"hessian"``; ``"linear"`` when ``beta = 0``).
+    polish : dict or None
+        With ``polish="ipopt"``: ``kept`` (``"ipopt"`` or ``"scp"``, the answer with
+        the lower true cost, which is ``u``), ``scp_cost``, ``ipopt_cost``,
+        ``ipopt_success``, ``ipopt_status``, ``ipopt_nit`` and ``time_s`` (the IPOPT
+        build and solve, also in ``timings["polish_s"]``). ``status``, ``success``,
+        ``nit`` and ``history`` describe the SCP. ``None`` without a polish.
+    """
+
+    u: np.ndarray
+    cost: float
+    success: bool
+    status: str
+    message: str
+    nit: int
+    history: tuple
+    start: str
+    start_costs: dict
+    timings: dict
+    initial_cost: float
+    solver_statuses: dict = field(default_factory=dict)
+    fisher_model: str = ""
+    polish: dict | None = None
+
+    @property
+    def x(self) -> np.ndarray:
+        """Alias of ``u`` (scipy's ``OptimizeResult.x``)."""
+        return self.u
+
+    @property
+    def fun(self) -> float:
+        """Alias of ``cost`` (scipy's ``OptimizeResult.fun``)."""
+        return self.cost
+
+    def __repr__(self) -> str:
+        return compact_repr(
+            self, ["status", "message", "cost", "nit", "start", "fisher_model", "u"])
+
+
+def _failed_step(history, failures, radius, it, cost, status, step, hit, cvxpy_s, solver_s,
+                 tr, opts):
+    """Record a step that produced no usable model solution: shrink the radius, count
+    the consecutive failure, and say whether to stop. Returns (failures, radius, reason)."""
+    failures += 1
+    radius *= tr.shrink
+    history.append(IterationRecord(it, cost, np.nan, np.nan, np.nan, np.nan, radius, step,
+                                   False, hit, status, 0.0, cvxpy_s, solver_s))
+    reason = None
+    if failures >= opts.max_solver_retries:
+        reason = StopReason.SOLVER_FAILURE
+    elif it >= opts.max_iter:
+        reason = StopReason.ITERATION_LIMIT
+    return failures, radius, reason
+
+
+def _run(ocp, u0, opts: SCPOptions):
+    """One SCP from one start. Returns (u, cost, reason, history, times)."""
+    tr = opts.trust_region
+    sig = ocp.u_max
+    position = tr.metric == "position"
+    sigma_h = float(np.sqrt(0.5 * (ocp.P_l[0, 0] + ocp.P_l[1, 1])))
+    unit = tr.unit(sig, sigma_h)
+    radius_max = tr.radius_max * unit
+    radius = tr.initial_radius(sig, sigma_h)
+    solver_opts = solver_defaults(opts.solver)
+    solver_opts.update(opts.solver_options)
+    model = resolve_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear", ocp)
+    u = ocp.clip(u0)
+    t0 = time.perf_counter()
+    ev = ocp.evaluate(u, derivatives=True)
+    state = model.start(ocp, u, ev)
+    times = dict(linearize_s=time.perf_counter() - t0, cvxpy_s=0.0, solver_s=0.0)
+    history = []
+    failures = 0
+    p = 3 * ocp.n
+    it = 0
+
+    def gtol(ev):
+        return opts.tol_grad * max(1.0, abs(ev.cost)) / sig
+
+    def pgrad(u, ev):
+        return float(np.max(np.abs(projected_gradient(u, ev.grad, sig))))
+
+    def position_rows(u):
+        # metres of planned position per unit of the scaled step d (at the nominal u)
+        return ocp.position_jacobian(u) * sig if position else None
+
+    Gpos = position_rows(u)
+    reason = StopReason.STATIONARY if pgrad(u, ev) <= gtol(ev) else None
+    while reason is None:
+        it += 1
+        m = model.build(ocp, ev, state)
+        sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver,
+                             0 if Gpos is None else Gpos.shape[0])
+        ubar = u.ravel()
+        box = np.inf if position else radius
+        lo = np.minimum(np.maximum(-sig - ubar, -box) / sig, 0.0)
+        hi = np.maximum(np.minimum(sig - ubar, box) / sig, 0.0)
+        vals = dict(P=m.P, q=m.q, c=m.c, lo=lo, hi=hi)
+        if m.a is not None:
+            vals.update(a=m.a, G=m.G)
+        if position:
+            vals.update(Gpos=Gpos, rpos=np.full(Gpos.shape[0], radius))
+        d, status, cv_s, so_s = sub.solve(vals, opts.solver, solver_opts)
+        times["cvxpy_s"] += cv_s
+        times["solver_s"] += so_s
+        ok = (d is not None and bool(np.all(np.isfinite(d)))
+              and solution_usable(status))
+        if ok and status in SOLVER_INACCURATE:
+            warnings.warn(f"{opts.solver} returned {status} at SCP iteration {it}; "
+                          "step accepted only if the ratio test passes", SolverWarning,
+                          stacklevel=3)
+        if not ok:
+            failures, radius, reason = _failed_step(history, failures, radius, it, ev.cost,
+                                                    status, 0.0, False, cv_s, so_s, tr, opts)
+            continue
+        d = np.clip(d, lo, hi)
+        pred = m.c0 * (m.value(np.zeros(p)) - m.value(d))
+        du = sig * d
+        step = float(np.max(np.abs(du))) if du.size else 0.0
+        # the step in the trust region's metric: controls (m/s^2) or positions (m)
+        tr_step = float(np.max(np.abs(Gpos @ d))) if position else step
+        hit = tr_step >= radius * (1 - 1e-6)
+        if not np.isfinite(pred):
+            # a model value that is not finite (e.g. inv_pos outside its domain): a
+            # failed step, not convergence
+            failures, radius, reason = _failed_step(history, failures, radius, it, ev.cost,
+                                                    "nonfinite_model", step, hit, cv_s, so_s,
+                                                    tr, opts)
+            continue
+        failures = 0
+        if pred <= opts.tol_pred * max(1.0, abs(ev.cost)):
+            history.append(IterationRecord(it, ev.cost, ev.cost, max(pred, 0.0), 0.0, np.nan,
+                                           radius, step, False, hit, status, 0.0, cv_s, so_s))
+            reason = StopReason.PREDICTED_DECREASE
+            break
+        u_new = ocp.clip(u + du.reshape(u.shape))
+        t1 = time.perf_counter()
+        # most trial steps are accepted: evaluate the derivatives with the cost at once
+        ev_new = ocp.evaluate(u_new, derivatives=True)
+        f_new = ev_new.cost
+        lin_s = time.perf_counter() - t1
+        actual = ev.cost - f_new
+        rho = actual / pred if np.isfinite(f_new) else -np.inf
+        accepted = bool(np.isfinite(f_new) and rho > tr.rho0)
+        new_radius = update_radius(rho, radius, hit, tr, radius_max, tr_step)
+        if np.isfinite(f_new):
+            state = model.after_trial(state, ocp, (u, ev), (u_new, ev_new), accepted)
+            lin_s = time.perf_counter() - t1
+        cost_before = ev.cost
+        if accepted:
+            u, ev = u_new, ev_new
+            Gpos = position_rows(u)
+        times["linearize_s"] += lin_s
+        history.append(IterationRecord(it, cost_before, float(f_new), float(pred),
+                                       float(actual), float(rho), new_radius, step, accepted,
+                                       hit, status, lin_s, cv_s, so_s))
+        radius = new_radius
+        reason = stopping_reason(
+            pred if accepted else np.inf, ev.cost, step if accepted else np.inf, it, radius,
+            tol_pred=opts.tol_pred, tol_step=opts.tol_step * sig, max_iter=opts.max_iter,
+            radius_min=tr.radius_min * unit, pgrad=pgrad(u, ev) if accepted else np.inf,
+            tol_grad=gtol(ev))
+    return u, ev.cost, reason, tuple(history), times
+
+
+
+
+def _options(options: dict) -> SCPOptions:
+    """``options=SCPOptions(...)`` or the keyword fields, never both."""
+    given = options.pop("options", None)
+    if given is None:
+        return SCPOptions(**options)
+    if options:
+        raise TypeError("pass either options= or keyword options, not both; got options= "
+                        f"and {', '.join(sorted(options))}")
+    if not isinstance(given, SCPOptions):
+        raise TypeError(f"options must be an SCPOptions; got {type(given).__name__}")
+    return given
+
+
+def solve_scp(ocp, u0=None, **options) -> SCPResult:
+    """Solve ``P_CF^l`` by trust-region SCP.
+
+    Parameters
+    ----------
+    ocp : ParticleOCP
+        The problem at one receding step.
+    u0 : array (n, 3), optional
+        Nominal start; default :meth:`ParticleOCP.straight_guidance`.
+    **options
+        Fields of :class:`SCPOptions` (``solver``, ``fisher_model``, ``max_iter``,
+        ``tol_grad``, ``tol_pred``, ``tol_step``, ``seeded_starts``, ``starts``, ``trust_region``,
+        ``solver_options``, ``max_solver_retries``, ``raise_on_failure``, ``polish``). Unknown
+        names raise ``TypeError``.
+
+    Returns
+    -------
+    SCPResult
+        The best result over the starts: the lowest true cost among the starts whose
+        solver did not fail (a start that hit the iteration cap but reached a lower
+        cost beats a converged one; every accepted step lowered the true cost).
+    """
+    opts = _options(options)
+    t0 = time.perf_counter()
+    reset_solver_state()
+    if u0 is None:
+        u0 = ocp.straight_guidance()
+    u0 = ocp.check_u(u0)
+    starts = {"given": u0}
+    if opts.seeded_starts and ocp.beta > 0:
+        starts["detour+"] = ocp.lateral_detour(+1)
+        starts["detour-"] = ocp.lateral_detour(-1)
+    for i, s in enumerate(opts.starts):
+        starts[f"extra{i}"] = as_array(f"starts[{i}]", s, ocp.shape)
+    initial_cost = ocp.cost(ocp.clip(u0))
+    results = {}
+    tot = dict(linearize_s=0.0, cvxpy_s=0.0, solver_s=0.0)
+    for name, s in starts.items():
+        u, f, reason, hist, times = _run(ocp, s, opts)
+        for k in tot:
+            tot[k] += times[k]
+        results[name] = (u, f, reason, hist)
+
+    def rank(item):
+        _, (u, f, reason, _) = item
+        return (reason.status is SCPStatus.SOLVER_FAILED, f)
+
+    statuses: dict[str, int] = {}
+    for _, _, _, h in results.values():
+        for rec in h:
+            statuses[rec.solver_status] = statuses.get(rec.solver_status, 0) + 1
+    best_name, (u, f, reason, hist) = min(results.items(), key=rank)
+    status = reason.status
+    tot["total_s"] = time.perf_counter() - t0
+    if status is SCPStatus.SOLVER_FAILED and opts.raise_on_failure:
+        raise SolverFailure(f"SCP: solver {opts.solver!r} failed repeatedly (subproblem "
+                            f"statuses: {statuses}); try solver='clarabel' or a smaller "
+                            "trust_region radius0")
+    if not np.all(np.isfinite(u)):  # pragma: no cover - defensive, never expected
+        reason = StopReason.NON_FINITE
+        u, f, status = ocp.clip(u0), initial_cost, reason.status
+    polish = None
+    if opts.polish is not None:
+        u, f, polish = polish_answer(ocp, u, f, opts.polish)
+        tot["polish_s"] = polish["time_s"]
+        tot["total_s"] = time.perf_counter() - t0
+    return SCPResult(u=u, cost=float(f), success=status is SCPStatus.CONVERGED, status=status,
+                     message=reason, nit=len(hist), history=hist, start=best_name,
+                     start_costs={k: float(v[1]) for k, v in results.items()}, timings=tot,
+                     initial_cost=float(initial_cost), solver_statuses=statuses,
+                     fisher_model=resolve_fisher_model(
+                         opts.fisher_model if ocp.beta > 0 else "linear", ocp).name,
+                     polish=polish)

@@ -1,0 +1,308 @@
+"""Vehicle dynamics ``x[k+1] = f(x[k], u[k]) + xi[k]``, ``xi ~ N(0, Q)``.
+
+Two models ship with the toolbox:
+
+* :class:`DoubleIntegrator`: the paper's linear 3-D double integrator with step
+  ``dt`` (state ``(x1, x2, x3, v1, v2, v3)``, control a 3-D acceleration);
+* :class:`DragDoubleIntegrator`: the same with quadratic aerodynamic drag,
+  ``v' = u - c |v| v``, a genuinely nonlinear model that exercises the
+  linearisation of particle trajectories.
+
+Any object following the :class:`Dynamics` protocol can be used instead: it is
+evaluated on stacks of particles, shape ``(..., nx)``, and provides the
+Jacobians in ``x`` and ``u`` and the derivative of the state Jacobian (needed
+by the Fisher-information derivatives, see :mod:`sqp_tan.fisher`).
+
+>>> import numpy as np
+>>> dyn = DoubleIntegrator(dt=10.0, Q=acceleration_noise_cov(10.0, 0.05))
+>>> x = np.array([0.0, 0.0, 1000.0, 50.0, 0.0, 0.0])
+>>> dyn.step(x, np.zeros(3))[:4]
+array([ 500.,    0., 1000.,   50.])
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .._validation import as_array, covariance, positive
+from ..errors import ParameterError, ShapeError
+from ..registry import Registry
+
+__all__ = [
+    "Dynamics",
+    "DoubleIntegrator",
+    "DragDoubleIntegrator",
+    "acceleration_noise_cov",
+    "double_integrator_matrices",
+    "DYNAMICS",
+    "register_dynamics",
+    "dynamics_names",
+]
+
+NX = 6
+NU = 3
+
+
+def double_integrator_matrices(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, B)`` of the 3-D double integrator with zero-order-hold acceleration."""
+    dt = positive("dt", dt)
+    eye = np.eye(3)
+    F = np.block([[eye, dt * eye], [np.zeros((3, 3)), eye]])
+    B = np.vstack([0.5 * dt**2 * eye, dt * eye])
+    return F, B
+
+
+def acceleration_noise_cov(dt: float, sigma_a, kind: str = "discrete") -> np.ndarray:
+    """Process-noise covariance ``Q`` (6 x 6) from acceleration noise.
+
+    Parameters
+    ----------
+    dt : float
+        Time step (s).
+    sigma_a : float or array_like (3,)
+        Acceleration noise standard deviation per axis (m/s^2).
+    kind : {"discrete", "continuous"}
+        ``"discrete"``: piecewise-constant acceleration noise over a step,
+        ``Q = G diag(sigma_a^2) G^T`` with ``G = B`` (rank 3, singular);
+        ``"continuous"``: white acceleration noise of spectral density
+        ``sigma_a^2``, ``Q = [[dt^3/3, dt^2/2], [dt^2/2, dt]] (x) diag(sigma_a^2)``
+        (positive definite).
+    """
+    dt = positive("dt", dt)
+    s = np.broadcast_to(np.asarray(sigma_a, dtype=float), (3,))
+    if np.any(~np.isfinite(s)) or np.any(s < 0):
+        raise ParameterError(f"sigma_a must be finite and >= 0; got {sigma_a!r}")
+    S = np.diag(s**2)
+    if kind == "discrete":
+        _, B = double_integrator_matrices(dt)
+        return B @ S @ B.T
+    if kind == "continuous":
+        return np.block([[dt**3 / 3 * S, dt**2 / 2 * S], [dt**2 / 2 * S, dt * S]])
+    raise ParameterError(f"kind must be 'discrete' or 'continuous'; got {kind!r}")
+
+
+@runtime_checkable
+class Dynamics(Protocol):
+    """Protocol of a discrete-time model ``x' = f(x, u) + xi``, ``xi ~ N(0, Q)``.
+
+    Every method takes stacks: ``x`` of shape ``(..., nx)`` and ``u`` of shape
+    ``(nu,)`` or ``(..., nu)``, and broadcasts.
+    """
+
+    nx: int
+    nu: int
+    dt: float
+    Q: np.ndarray
+    is_linear: bool
+
+    def step(self, x, u, noise=None) -> np.ndarray:
+        """``f(x, u) + noise``, shape ``(..., nx)``."""
+
+    def jac_x(self, x, u) -> np.ndarray:
+        """``df/dx``, shape ``(..., nx, nx)``."""
+
+    def jac_u(self, x, u) -> np.ndarray:
+        """``df/du``, shape ``(..., nx, nu)``."""
+
+    def jac_x_dx(self, x, u) -> np.ndarray:
+        """``d(df/dx)[a, b] / dx[c]``, shape ``(..., nx, nx, nx)``."""
+
+    def jac_x_du(self, x, u) -> np.ndarray:
+        """``d(df/dx)[a, b] / du[c]``, shape ``(..., nx, nx, nu)``."""
+
+    def sample_noise(self, rng, size) -> np.ndarray:
+        """Process noise ``xi ~ N(0, Q)`` of shape ``size + (nx,)`` from ``rng``."""
+
+
+class _Base:
+    nx = NX
+    nu = NU
+
+    def __init__(self, dt: float, Q) -> None:
+        self.dt = positive("dt", dt)
+        self.Q = covariance("Q", Q, NX)
+        self.F, self.B = double_integrator_matrices(self.dt)
+
+    def _check(self, x, u):
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if x.shape[-1:] != (NX,):
+            raise ShapeError(f"x must have shape (..., {NX}); got {x.shape}")
+        if u.shape[-1:] != (NU,):
+            raise ShapeError(f"u must have shape (..., {NU}); got {u.shape}")
+        return x, u
+
+    def _add_noise(self, y, noise):
+        if noise is None:
+            return y
+        noise = np.asarray(noise, dtype=float)
+        if noise.shape[-1:] != (NX,):
+            raise ShapeError(f"noise must have shape (..., {NX}); got {noise.shape}")
+        return y + noise
+
+    def jac_u(self, x, u) -> np.ndarray:
+        """``df/du = B`` (the control enters both models linearly), ``(..., nx, nu)``."""
+        x, u = self._check(x, u)
+        shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        return np.broadcast_to(self.B, shape + (NX, NU))
+
+    def jac_x_du(self, x, u) -> np.ndarray:
+        """``d(df/dx)/du = 0`` for both models, ``(..., nx, nx, nu)``."""
+        x, u = self._check(x, u)
+        shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        return np.zeros(shape + (NX, NX, NU))
+
+    def sample_noise(self, rng: np.random.Generator, size) -> np.ndarray:
+        """Draw process noise ``xi ~ N(0, Q)`` of shape ``size + (nx,)`` (Q may be singular)."""
+        size = (size,) if np.isscalar(size) else tuple(size)
+        w, V = np.linalg.eigh(self.Q)
+        L = V * np.sqrt(np.clip(w, 0.0, None))
+        return rng.standard_normal(size + (NX,)) @ L.T
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(dt={self.dt})"
+
+
+class DoubleIntegrator(_Base):
+    """Linear 3-D double integrator ``x' = F x + B u + xi`` (the paper's model).
+
+    Parameters
+    ----------
+    dt : float
+        Time step (s), > 0.
+    Q : array_like (6, 6)
+        Process-noise covariance, symmetric positive semi-definite (may be
+        singular, e.g. :func:`acceleration_noise_cov` with ``kind="discrete"``).
+    """
+
+    is_linear = True
+
+    def step(self, x, u, noise=None) -> np.ndarray:
+        x, u = self._check(x, u)
+        return self._add_noise(x @ self.F.T + u @ self.B.T, noise)
+
+    def jac_x(self, x, u) -> np.ndarray:
+        x, u = self._check(x, u)
+        shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        return np.broadcast_to(self.F, shape + (NX, NX))
+
+    def jac_x_dx(self, x, u) -> np.ndarray:
+        x, u = self._check(x, u)
+        shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        return np.zeros(shape + (NX, NX, NX))
+
+
+
+class DragDoubleIntegrator(_Base):
+    """Double integrator with quadratic drag (explicit Euler in velocity).
+
+    ``p' = p + dt v + dt^2/2 (u - c |v| v)``, ``v' = v + dt (u - c |v| v)``,
+    with ``|v|`` the Euclidean speed. For ``c = 0`` it is exactly
+    :class:`DoubleIntegrator`. The model is smooth wherever ``v != 0``.
+
+    Parameters
+    ----------
+    dt : float
+        Time step (s).
+    Q : array_like (6, 6)
+        Process-noise covariance (PSD, may be singular).
+    drag : float
+        Drag coefficient ``c`` (1/m), >= 0; ``c |v|^2`` is a deceleration.
+    """
+
+    is_linear = False
+
+    def __init__(self, dt: float, Q, drag: float = 1e-4) -> None:
+        super().__init__(dt, Q)
+        self.drag = positive("drag", drag, allow_zero=True)
+
+    def _accel(self, v):
+        speed = np.linalg.norm(v, axis=-1, keepdims=True)
+        return -self.drag * speed * v, speed
+
+    def step(self, x, u, noise=None) -> np.ndarray:
+        x, u = self._check(x, u)
+        a, _ = self._accel(x[..., 3:])
+        acc = u + a
+        dt = self.dt
+        p = x[..., :3] + dt * x[..., 3:] + 0.5 * dt**2 * acc
+        v = x[..., 3:] + dt * acc
+        return self._add_noise(np.concatenate(np.broadcast_arrays(p, v), axis=-1), noise)
+
+    def _dadv(self, v):
+        """Jacobian of the drag deceleration ``-c |v| v`` in ``v`` (..., 3, 3)."""
+        speed = np.linalg.norm(v, axis=-1)[..., None, None]
+        speed = np.where(speed > 0, speed, 1.0)  # d(|v|v)/dv -> 0 at v = 0 as |v| -> 0
+        outer = v[..., :, None] * v[..., None, :]
+        return -self.drag * (speed * np.eye(3) + outer / speed)
+
+    def jac_x(self, x, u) -> np.ndarray:
+        x, u = self._check(x, u)
+        shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        D = self._dadv(x[..., 3:])
+        J = np.broadcast_to(self.F, shape + (NX, NX)).copy()
+        J[..., :3, 3:] += 0.5 * self.dt**2 * D
+        J[..., 3:, 3:] += self.dt * D
+        return J
+
+    def jac_x_dx(self, x, u) -> np.ndarray:
+        x, u = self._check(x, u)
+        shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        v = np.broadcast_to(x[..., 3:], shape + (3,))
+        s = np.linalg.norm(v, axis=-1)[..., None, None, None]
+        s = np.where(s > 0, s, 1.0)
+        eye = np.eye(3)
+        vi = v[..., :, None, None]
+        vj = v[..., None, :, None]
+        vm = v[..., None, None, :]
+        # d/dv_m [ |v| d_ij + v_i v_j / |v| ]
+        T = (vm * eye[:, :, None] + eye[:, None, :] * vj + vi * eye[None, :, :]) / s \
+            - vi * vj * vm / s**3
+        T = -self.drag * T
+        out = np.zeros(shape + (NX, NX, NX))
+        out[..., :3, 3:, 3:] = 0.5 * self.dt**2 * T
+        out[..., 3:, 3:, 3:] = self.dt * T
+        return out
+
+
+
+#: dynamics registry: name -> factory(world) -> Dynamics (``Scenario.dynamics``; the
+#: factory gets the scenario's :class:`~sqp_tan.world.WorldModel`)
+DYNAMICS = Registry("dynamics")
+
+
+def register_dynamics(name: str):
+    """Decorator registering ``factory(world) -> Dynamics`` under ``name``.
+
+    The name can then be given as ``Scenario(dynamics=name)`` (or the TOML key
+    ``dynamics``), and the closed loop, campaigns and the controller fly the
+    model. The factory gets the scenario's world part
+    (:class:`~sqp_tan.world.WorldModel`, ``sc.world``) and reads what it needs from it
+    (``dt``, ``Q``, ``drag``, ...). For campaigns run in worker processes, register the model in
+    an importable module (not in ``__main__``) so that the workers know it.
+
+    >>> @register_dynamics("slow-integrator")
+    ... def _slow(world):
+    ...     return DoubleIntegrator(world.dt, 0.5 * world.Q)
+    >>> "slow-integrator" in dynamics_names()
+    True
+    >>> del DYNAMICS["slow-integrator"]
+    """
+    return DYNAMICS.register(name)
+
+
+def dynamics_names() -> list[str]:
+    """Names accepted by ``Scenario(dynamics=...)``."""
+    return DYNAMICS.names()
+
+
+register_dynamics("double-integrator")(lambda world: DoubleIntegrator(world.dt, world.Q))
+register_dynamics("drag")(
+    lambda world: DragDoubleIntegrator(world.dt, world.Q, drag=world.drag))
+
+
+def check_state(name: str, x, n: int | None = None) -> np.ndarray:
+    """Check an array of states of shape ``(n, 6)`` (internal helper)."""
+    return as_array(name, x, (n, NX))

@@ -1,0 +1,160 @@
+"""The world of a scenario: the flight model, the map and the geometry (a frozen part).
+
+A :class:`WorldModel` holds what the drone, its altimeter and the map are: the time
+step, the dynamics model and its process noise, the altimeter variance, the prior
+of the initial state, the terrain and the start (and target) placement. It is the
+``world`` part of a :class:`~sqp_tan.scenario.Scenario` (``sc.world``) and what a
+dynamics factory (:func:`~sqp_tan.dynamics.register_dynamics`) receives.
+
+>>> w = WorldModel(dt=5.0, sigma_a=0.0)
+>>> w.dynamics_model().dt, float(abs(w.Q).max())
+(5.0, 0.0)
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._validation import (
+    as_array,
+    fields_equal,
+    frozen_array,
+    limited,
+    one_of,
+    position_xy,
+    state_cov,
+    state_vector,
+)
+from ..errors import ParameterError
+from .dynamics import DYNAMICS, acceleration_noise_cov, dynamics_names
+
+__all__ = ["WorldModel", "WORLD_LIMITS"]
+
+_M0 = (0.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
+_P0_STD = (300.0, 300.0, 20.0, 2.0, 2.0, 0.5)
+
+#: physically plausible ranges ``(low, high, unit)`` of the scalar fields of a
+#: :class:`WorldModel`; a value outside is refused with a message naming the range
+WORLD_LIMITS: dict[str, tuple[float, float, str]] = {
+    "dt": (1e-3, 1e5, "s"),
+    "R": (1e-8, 1e10, "m^2"),
+    "sigma_a": (0.0, 1e4, "m/s^2"),
+    "drag": (0.0, 1e3, "1/m"),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class WorldModel:
+    """The flight model, the map and the start placement (frozen, validated once).
+
+    Parameters
+    ----------
+    dt : float
+        Time step (s).
+    R : float
+        Altimeter noise variance (m^2).
+    m0 : array (6,)
+        Prior mean of the initial state; the true initial state is drawn from N(m0, P0).
+    P0 : array (6, 6)
+        Prior covariance (positive definite).
+    Q : array (6, 6) or None
+        Process-noise covariance (positive semi-definite, may be singular); ``None``
+        derives it from ``sigma_a``: ``acceleration_noise_cov(dt, sigma_a, "discrete")``.
+    sigma_a : float
+        Acceleration-noise standard deviation (m/s^2) used when ``Q`` is not given.
+    terrain : str
+        ``"default"``, a registered map name (``"jacksboro"``, ``"flat"``) or a file path.
+    start, target_xy : (float, float) or None
+        Horizontal start and target positions (m): ``start`` overrides ``m0[0:2]``
+        (applied here), ``target_xy`` the target's (applied by the scenario to the
+        target of its :class:`~sqp_tan.problem.Costs`).
+    start_lonlat, target_lonlat : (float, float) or None
+        The same given as (longitude, latitude) in degrees, for a geo-referenced
+        terrain file (a raster with a CRS): converted into the terrain's local
+        frame (:mod:`sqp_tan.geo`) and stored in ``start``/``target_xy`` too (a
+        metric value given as well must agree).
+    dynamics : str
+        A registered dynamics model (:func:`~sqp_tan.dynamics.register_dynamics`):
+        ``"double-integrator"`` (the paper) or ``"drag"`` (quadratic drag, nonlinear),
+        or a user's own.
+    drag : float
+        Drag coefficient for ``dynamics="drag"`` (1/m).
+    """
+
+    dt: float = 10.0
+    R: float = 100.0
+    m0: Any = _M0
+    P0: Any = field(default_factory=lambda: np.diag(np.square(_P0_STD)))
+    Q: Any = None
+    sigma_a: float = 0.03
+    terrain: str = "default"
+    start: Any = None
+    target_xy: Any = None
+    start_lonlat: Any = None
+    target_lonlat: Any = None
+    dynamics: str = "double-integrator"
+    drag: float = 1e-4
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        for name in ("dt", "R", "drag"):
+            s(self, name, limited(name, getattr(self, name), WORLD_LIMITS))
+        m0 = state_vector("m0", self.m0)
+        self._lonlat_geometry()
+        for name in ("start", "target_xy"):
+            if getattr(self, name) is not None:
+                s(self, name, position_xy(name, getattr(self, name)))
+        if self.start is not None:
+            m0[:2] = self.start
+        s(self, "m0", frozen_array(m0))
+        s(self, "P0", frozen_array(state_cov("P0", self.P0, allow_singular=False)))
+        s(self, "sigma_a", limited("sigma_a", self.sigma_a, WORLD_LIMITS))
+        if self.Q is None:
+            s(self, "Q", acceleration_noise_cov(self.dt, self.sigma_a, "discrete"))
+        s(self, "Q", frozen_array(state_cov("Q", self.Q)))
+        one_of("dynamics", self.dynamics, dynamics_names())
+        if not isinstance(self.terrain, (str, os.PathLike)):
+            raise ParameterError(
+                f"terrain must be a name or a file path; got {type(self.terrain).__name__}")
+        s(self, "terrain", os.fspath(self.terrain))
+
+    def _lonlat_geometry(self) -> None:
+        """Convert ``start_lonlat``/``target_lonlat`` into ``start``/``target_xy`` (metres)."""
+        for name, xy_name in (("start_lonlat", "start"), ("target_lonlat", "target_xy")):
+            ll = getattr(self, name)
+            if ll is None:
+                continue
+            ll = tuple(float(c) for c in as_array(name, ll, (2,)))
+            object.__setattr__(self, name, ll)
+            if not isinstance(self.terrain, (str, os.PathLike)):
+                raise ParameterError(f"{name} needs a terrain file; got {self.terrain!r}")
+            from .raster import lonlat_to_terrain
+
+            xy = lonlat_to_terrain(os.fspath(self.terrain), ll, name=name)
+            given = getattr(self, xy_name)
+            if given is not None:
+                g = as_array(xy_name, given, (2,))
+                if not np.allclose(g, xy, rtol=0.0, atol=1e-3):
+                    raise ParameterError(
+                        f"{xy_name} = {tuple(g.tolist())} m and {name} = {ll} (= {xy} m in "
+                        "the terrain's local frame) disagree; give one of them")
+            object.__setattr__(self, xy_name, xy)
+
+    def __eq__(self, other) -> bool:
+        return fields_equal(self, other)
+
+    __hash__ = None  # type: ignore[assignment] - holds arrays
+
+    def dynamics_model(self):
+        """The :class:`~sqp_tan.dynamics.Dynamics` built by the factory registered under
+        ``self.dynamics`` (:func:`~sqp_tan.dynamics.register_dynamics`), which gets
+        this world."""
+        return DYNAMICS.get(self.dynamics)(self)
+
+    def derived_Q(self) -> np.ndarray:
+        """The process noise ``Q`` derived from ``sigma_a`` (what ``Q=None`` gives)."""
+        return acceleration_noise_cov(self.dt, self.sigma_a, "discrete")

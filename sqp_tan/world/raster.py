@@ -1,0 +1,569 @@
+"""Reading geo-referenced rasters: CRS, units, resampling into the local frame, voids.
+
+:func:`load_raster` reads band 1 of a GeoTIFF (or any raster GDAL reads) with
+``rasterio`` and ``pyproj`` (the optional ``geo`` extra, ``pip install
+sqp_tan[geo]``) into a :class:`~sqp_tan.dem.GridTerrain` in metres of the
+local frame of the file (:class:`~sqp_tan.geo.LocalFrame`, centred on the file),
+with a :class:`~sqp_tan.geo.GeoReference` (``terrain.georef``).
+
+**Resampling.** The heights are interpolated with the C2 bicubic spline of
+:class:`~sqp_tan.dem.GridTerrain` fitted on the raster's own grid (degrees or
+metres), at the nodes of a regular grid of the local frame: the node positions
+are transformed by pyproj (exactly on a lattice of nodes about 1 km apart and,
+between them, by a bicubic spline of that smooth map, checked against the exact
+transform on 20 rows of nodes to 1e-4 pixel, else every node exactly), the grid
+has the raster's native pixel size
+in metres at the centre, and covers the largest north-up rectangle inside the
+area read (no node outside the data).
+
+**Units.** Horizontal units come from the CRS. A raster without a CRS is
+refused unless its units are stated: ``units="m"`` (a local metric grid, no
+lon/lat) or ``crs=`` (the CRS to assume). A TIFF without any georeferencing
+also needs ``cellsize=`` (metres). Heights are taken as metres.
+
+**Voids** (nodata or NaN cells). Policy ``voids="fill"`` (the default of this
+module): a void of at most ``max_void_cells`` connected cells (4-neighbour
+connectivity) is filled with the discrete harmonic interpolant of its
+surrounding cells (each filled cell is the mean of its four neighbours, the
+solution of Laplace's equation with the valid cells as boundary values; the
+map edge is a no-flux boundary). Away from the map edge this reproduces a
+plane exactly (at the edge the no-flux condition flattens it); it is the
+smoothest surface through the boundary, so a filled void claims no terrain
+information that the data do not show. A larger void is refused with its size
+and position; ``voids="refuse"`` refuses any void. No NaN height can reach the
+filter, the Fisher recursion or the planner: :class:`~sqp_tan.dem.GridTerrain`
+refuses non-finite heights.
+
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError, TerrainFileError
+from .geo import GeoReference, LocalFrame, _is_raster_file
+
+__all__ = [
+    "load_raster",
+    "save_terrain_geotiff",
+    "raster_frame",
+    "fill_voids",
+    "lonlat_to_terrain",
+    "VOID_POLICIES",
+    "DEFAULT_MAX_VOID_CELLS",
+]
+
+#: Accepted values of the ``voids`` option.
+VOID_POLICIES = ("fill", "refuse")
+
+#: Largest void (connected nodata cells) filled by default (a 50 x 50 block).
+DEFAULT_MAX_VOID_CELLS = 2500
+
+# pixels read beyond a requested window (the spline's 4x4 support, plus rounding)
+_WINDOW_PAD = 3
+# rows of the local grid resampled at once (bounds the scratch memory)
+_ROW_BLOCK = 256
+# spacing (m) of the lattice of nodes transformed exactly by pyproj when resampling
+_LATTICE_M = 1000.0
+
+
+def _require(path) -> tuple:
+    try:
+        import pyproj
+        import rasterio
+    except ImportError:
+        raise TerrainFileError(
+            f"reading the geo-referenced raster {str(path)!r} needs the optional rasterio "
+            "and pyproj packages: pip install sqp_tan[geo]") from None
+    return rasterio, pyproj
+
+
+# ----------------------------------------------------------------------------- voids
+def fill_voids(z, voids, *, max_void_cells: int = DEFAULT_MAX_VOID_CELLS,
+               policy: str = "fill", where: str = "raster") -> tuple[np.ndarray, int]:
+    """Apply the void policy: harmonic fill of small voids, refusal of large ones.
+
+    Parameters
+    ----------
+    z : array_like (ny, nx)
+        Heights; the values at void cells are ignored.
+    voids : array_like of bool (ny, nx)
+        True at void (nodata) cells.
+    max_void_cells : int
+        Largest connected void (4-connectivity) that is filled.
+    policy : {"fill", "refuse"}
+        ``"refuse"``: any void is an error.
+    where : str
+        Name of the data in error messages (the file).
+
+    Returns
+    -------
+    z : ndarray (ny, nx)
+        A float64 copy with the voids filled.
+    filled : int
+        Number of filled cells.
+
+    Raises
+    ------
+    TerrainFileError
+        Voids the policy does not fill (count, size and position).
+    ParameterError
+        Unknown policy.
+    """
+    if policy not in VOID_POLICIES:
+        raise ParameterError(f"voids must be one of {', '.join(map(repr, VOID_POLICIES))}; "
+                             f"got {policy!r}")
+    z = np.array(z, dtype=np.float64)
+    voids = np.asarray(voids, dtype=bool) | ~np.isfinite(z)
+    n = int(voids.sum())
+    if n == 0:
+        return z, 0
+    r, c = np.argwhere(voids)[0]
+    if policy == "refuse" or n == voids.size:
+        raise TerrainFileError(
+            f"{where}: {n} of {voids.size} cells are voids (nodata or not finite); the first is "
+            f"row {r} (from the first row read), column {c}"
+            + ("" if n == voids.size else "; voids='fill' fills small ones"))
+    from scipy import ndimage, sparse
+    from scipy.sparse.linalg import spsolve
+
+    labels, count = ndimage.label(voids)
+    sizes = np.bincount(labels.ravel())[1:]
+    big = int(np.argmax(sizes))
+    if sizes[big] > max_void_cells:
+        rr, cc = np.argwhere(labels == big + 1)[0]
+        raise TerrainFileError(
+            f"{where}: a void of {int(sizes[big])} connected cells (first at row {rr}, "
+            f"column {cc}) is larger than max_void_cells = {max_void_cells}; {count} void(s), "
+            f"{n} cells in all. Large voids are refused rather than invented: fill them from "
+            "another source, or fly elsewhere (a smaller window)")
+    ny, nx = z.shape
+    idx = -np.ones(z.shape, dtype=np.int64)
+    idx[voids] = np.arange(n)
+    rows, cols = np.nonzero(voids)
+    diag = np.zeros(n)
+    rhs = np.zeros(n)
+    ii, jj = [], []
+    for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        r2, c2 = rows + dr, cols + dc
+        ok = (r2 >= 0) & (r2 < ny) & (c2 >= 0) & (c2 < nx)
+        k = np.nonzero(ok)[0]
+        diag[k] += 1.0
+        nb = idx[r2[k], c2[k]]
+        unknown = nb >= 0
+        ii.append(k[unknown])
+        jj.append(nb[unknown])
+        np.add.at(rhs, k[~unknown], z[r2[k[~unknown]], c2[k[~unknown]]])
+    ii, jj = np.concatenate(ii), np.concatenate(jj)
+    A = sparse.csr_matrix((np.r_[diag, -np.ones(ii.size)], (np.r_[np.arange(n), ii],
+                                                              np.r_[np.arange(n), jj])),
+                          shape=(n, n))
+    z[voids] = spsolve(A.tocsc(), rhs)
+    return z, n
+
+
+# ----------------------------------------------------------------------------- frames
+def _open(path):
+    rasterio, _ = _require(path)
+    from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            return rasterio.open(path)
+    except RasterioIOError as exc:
+        raise TerrainFileError(f"{path}: not a readable raster ({exc})") from exc
+
+
+def _source_crs(src, crs, path):
+    _, pyproj = _require(path)
+    if crs is not None:
+        try:
+            return pyproj.CRS.from_user_input(crs)
+        except pyproj.exceptions.CRSError as exc:
+            raise ParameterError(f"crs {crs!r} is not a coordinate reference system: {exc}"
+                                 ) from None
+    if src.crs is None:
+        return None
+    out = pyproj.CRS.from_wkt(src.crs.to_wkt())
+    if not (out.is_geographic or out.is_projected):
+        raise TerrainFileError(
+            f"{path}: its CRS ({out.name}) is neither geographic nor projected, so its units "
+            "cannot be established; pass crs='EPSG:...' or units='m'")
+    return out
+
+
+def _crs_label(crs) -> str:
+    auth = crs.to_authority()
+    return f"{auth[0]}:{auth[1]}" if auth else crs.name
+
+
+def _frame_of(src, crs) -> LocalFrame:
+    _, pyproj = _require(src.name)
+    b = src.bounds
+    to_ll = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    lon, lat = to_ll.transform(0.5 * (b.left + b.right), 0.5 * (b.bottom + b.top))
+    return LocalFrame(lon0=float(lon), lat0=float(lat))
+
+
+def raster_frame(path, *, crs=None) -> LocalFrame | None:
+    """The local frame of a raster file (centred on the file), read from its header only.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The raster.
+    crs : optional
+        CRS to assume (anything :meth:`pyproj.CRS.from_user_input` takes) for a
+        raster without one.
+
+    Returns
+    -------
+    LocalFrame or None
+        ``None`` for a raster without a CRS.
+    """
+    p = Path(os.fspath(path))
+    try:
+        st = p.stat()
+    except OSError:
+        st = None
+    key = (str(p.resolve()), None if st is None else (st.st_mtime_ns, st.st_size),
+           None if crs is None else str(crs))
+    if st is None or key not in _FRAMES:
+        with _open(path) as src:
+            c = _source_crs(src, crs, path)
+            frame = None if c is None else _frame_of(src, c)
+        if st is None:
+            return frame
+        _FRAMES[key] = frame
+    return _FRAMES[key]
+
+
+# raster frames by (path, (mtime, size), crs): Scenario validation asks for them often
+_FRAMES: dict = {}
+
+
+# ----------------------------------------------------------------------------- reading
+def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origin=None,
+                voids: str = "fill", max_void_cells: int = DEFAULT_MAX_VOID_CELLS,
+                off_map: str = "clamp"):
+    """Read band 1 of a raster with rasterio into a terrain in the local frame.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        GeoTIFF or any raster GDAL reads.
+    window : (float, float, float, float), optional
+        ``(xmin, xmax, ymin, ymax)`` (m, local frame): read only the pixels
+        covering it (clipped to the raster). Default: the whole raster.
+    crs : optional
+        CRS to assume when the file has none (``"EPSG:4326"``, ...).
+    units : {"m"}, optional
+        States that a raster without a CRS is in metres (a local grid).
+    cellsize : float or (float, float), optional
+        Pixel size (m) of a raster without any georeferencing.
+    origin : (float, float), optional
+        With ``cellsize``: centre of the south-west pixel (m), default ``(0, 0)``.
+    voids : {"fill", "refuse"}
+        Void policy (module docstring).
+    max_void_cells : int
+        Largest void filled.
+    off_map : {"clamp", "raise", "nan"}
+        Off-map policy of the terrain.
+
+    Returns
+    -------
+    GridTerrain
+        ``source`` = the path; ``georef`` a :class:`GeoReference`.
+
+    Raises
+    ------
+    TerrainFileError
+        Unreadable file, units that cannot be established, rotated rasters,
+        voids the policy refuses, a window off the raster.
+    ParameterError
+        Options that contradict the file.
+    """
+    from .dem import GridTerrain
+
+    path = Path(os.fspath(path))
+    if units not in (None, "m"):
+        raise ParameterError(f"units must be 'm' (metres) or None; got {units!r}")
+    with _open(path) as src:
+        if src.count < 1:
+            raise TerrainFileError(f"{path}: the raster has no band")
+        t = src.transform
+        if t.b != 0 or t.d != 0:
+            raise TerrainFileError(
+                f"{path}: rotated raster (geotransform {tuple(t)[:6]}); warp it north-up first, "
+                "e.g. gdalwarp in.tif out.tif")
+        georeferenced = src.crs is not None or not t.is_identity
+        scrs = _source_crs(src, crs, path)
+        if not georeferenced and crs is not None:
+            raise TerrainFileError(
+                f"{path}: no geotransform, so crs= alone cannot place its pixels; pass "
+                "cellsize= (m) and optionally origin= instead")
+        if not georeferenced:
+            if cellsize is None:
+                raise TerrainFileError(
+                    f"{path}: no georeferencing (no CRS, no geotransform); pass cellsize= (m) "
+                    "and optionally origin=(x0, y0), the south-west pixel centre")
+            cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
+            if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
+                raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); "
+                                     f"got {cellsize!r}")
+            from .._validation import as_array
+
+            ox, oy = as_array("origin", (0.0, 0.0) if origin is None else origin, (2,))
+            from affine import Affine
+
+            t = Affine(cs[0], 0.0, ox - 0.5 * cs[0], 0.0, -cs[-1],
+                       oy + (src.height - 0.5) * cs[-1])
+            how = "metres, stated by cellsize="
+        elif cellsize is not None or origin is not None:
+            raise ParameterError(f"{path} is georeferenced; drop cellsize/origin")
+        elif scrs is None:
+            if units != "m":
+                raise TerrainFileError(
+                    f"{path}: has a geotransform but no coordinate reference system, so the "
+                    "units of its coordinates cannot be established; state them: units='m' "
+                    "(a local grid in metres) or crs='EPSG:...'")
+            how = "metres, stated by units='m'"
+        else:
+            if units is not None:
+                raise ParameterError(f"{path} has a CRS ({_crs_label(scrs)}); drop units=")
+            how = "from the CRS"
+        frame = None if scrs is None else _frame_of(src, scrs)
+        rows, cols = src.height, src.width
+        r0, c0, nr, nc = 0, 0, rows, cols
+        if window is not None:
+            r0, c0, nr, nc = _pixel_window(window, t, frame, scrs, rows, cols, path)
+        from rasterio.windows import Window
+
+        win = Window(c0, r0, nc, nr)
+        z = src.read(1, window=win, out_dtype="float64")
+        mask = src.read_masks(1, window=win) == 0
+        if src.nodata is not None and not np.isnan(src.nodata):
+            mask |= z == src.nodata
+    z, filled = fill_voids(z, mask, max_void_cells=max_void_cells, policy=voids,
+                           where=f"{path} (window rows {r0}..{r0 + nr - 1}, "
+                                 f"columns {c0}..{c0 + nc - 1})")
+    # pixel-centre coordinates of the window in the source CRS
+    X = t.c + (c0 + np.arange(nc) + 0.5) * t.a
+    Y = t.f + (r0 + np.arange(nr) + 0.5) * t.e
+    if t.a < 0:
+        X, z = X[::-1], z[:, ::-1]
+    if t.e < 0:                                   # north-up: first row is the north
+        Y, z = Y[::-1], z[::-1]
+    georef = GeoReference(source=str(path), crs=None if scrs is None else _crs_label(scrs),
+                          frame=frame, units=how, shape=(rows, cols),
+                          window=(r0, c0, nr, nc), voids_filled=filled, void_policy=voids)
+    try:
+        if frame is None:
+            ter = GridTerrain(X, Y, z, off_map=off_map, source=str(path))
+        else:
+            xl, yl, zl = _resample(X, Y, z, scrs, frame)
+            ter = GridTerrain(xl, yl, zl, off_map=off_map, source=str(path))
+    except ParameterError:
+        raise
+    except ValueError as exc:
+        raise TerrainFileError(f"{path}: {exc}") from exc
+    ter.georef = georef
+    return ter
+
+
+def _pixel_window(window, t, frame, scrs, rows, cols, path):
+    """Pixel rows/columns ``(r0, c0, nr, nc)`` covering a local rectangle."""
+    from .._validation import as_array
+
+    w = as_array("window", window, (4,))
+    if not (w[0] < w[1] and w[2] < w[3]):
+        raise ParameterError(f"window must be (xmin, xmax, ymin, ymax) with min < max; "
+                             f"got {tuple(w)}")
+    s = np.linspace(0.0, 1.0, 41)
+    ex = np.r_[w[0] + (w[1] - w[0]) * s, np.full(41, w[1]), w[0] + (w[1] - w[0]) * s,
+               np.full(41, w[0])]
+    ey = np.r_[np.full(41, w[2]), w[2] + (w[3] - w[2]) * s, np.full(41, w[3]),
+               w[2] + (w[3] - w[2]) * s]
+    if frame is not None:
+        _, pyproj = _require(path)
+        tr = pyproj.Transformer.from_crs(frame.crs(), scrs, always_xy=True)
+        ex, ey = tr.transform(ex, ey)
+    ex, ey = np.asarray(ex), np.asarray(ey)
+    cc = (ex - t.c) / t.a                     # north-up: no rotation terms
+    rr = (ey - t.f) / t.e
+    c0 = max(int(math.floor(np.min(cc) - 0.5)) - _WINDOW_PAD, 0)
+    c1 = min(int(math.ceil(np.max(cc) - 0.5)) + _WINDOW_PAD, cols - 1)
+    r0 = max(int(math.floor(np.min(rr) - 0.5)) - _WINDOW_PAD, 0)
+    r1 = min(int(math.ceil(np.max(rr) - 0.5)) + _WINDOW_PAD, rows - 1)
+    if c1 - c0 < 3 or r1 - r0 < 3:
+        raise TerrainFileError(
+            f"{path}: the window x in [{w[0]:.6g}, {w[1]:.6g}], y in [{w[2]:.6g}, {w[3]:.6g}] "
+            "m (local frame) lies (almost) off the raster")
+    return r0, c0, r1 - r0 + 1, c1 - c0 + 1
+
+
+def _resample(X, Y, z, scrs, frame):
+    """Heights on a regular local-frame grid inside the footprint of the source grid."""
+    from .dem import GridTerrain
+
+    _, pyproj = _require("(resampling)")
+    fwd = pyproj.Transformer.from_crs(scrs, frame.crs(), always_xy=True)
+    back = pyproj.Transformer.from_crs(frame.crs(), scrs, always_xy=True)
+    # footprint edges (pixel centres) in the local frame: largest inscribed north-up box
+    wx, wy = fwd.transform(np.full(Y.size, X[0]), Y)
+    ex_, ey_ = fwd.transform(np.full(Y.size, X[-1]), Y)
+    sx, sy = fwd.transform(X, np.full(X.size, Y[0]))
+    nx_, ny_ = fwd.transform(X, np.full(X.size, Y[-1]))
+    xmin, xmax = float(np.max(wx)), float(np.min(ex_))
+    ymin, ymax = float(np.max(sy)), float(np.min(ny_))
+    # native pixel size (m) at the centre
+    xc, yc = X[X.size // 2], Y[Y.size // 2]
+    px, py = fwd.transform(np.array([xc, xc + (X[1] - X[0]), xc]),
+                           np.array([yc, yc, yc + (Y[1] - Y[0])]))
+    dx = math.hypot(px[1] - px[0], py[1] - py[0])
+    dy = math.hypot(px[2] - px[0], py[2] - py[0])
+    nx = int(math.floor((xmax - xmin) / dx + 1e-9)) + 1
+    ny = int(math.floor((ymax - ymin) / dy + 1e-9)) + 1
+    if nx < 4 or ny < 4:
+        raise TerrainFileError("the raster area read is too small for a terrain (< 4 x 4 nodes)")
+    xl = xmin + 0.5 * (xmax - xmin - (nx - 1) * dx) + dx * np.arange(nx)
+    yl = ymin + 0.5 * (ymax - ymin - (ny - 1) * dy) + dy * np.arange(ny)
+    # clamp: rounding at the footprint edge; evaluated once, so no per-cell table
+    src_ter = GridTerrain(X, Y, z, cell_table=False)
+    to_source = _node_transform(back, xl, yl, tol=1e-4 * min(abs(X[1] - X[0]),
+                                                               abs(Y[1] - Y[0])))
+    zl = np.empty((ny, nx))
+    for lo in range(0, ny, _ROW_BLOCK):
+        hi = min(ny, lo + _ROW_BLOCK)
+        zl[lo:hi] = src_ter.height(to_source(xl, yl[lo:hi]))
+    return xl, yl, zl
+
+
+def _node_transform(back, xl, yl, tol: float):
+    """``(x (nx,), y (nb,)) -> (nb, nx, 2)`` source coordinates of a block of local nodes.
+
+    pyproj transforms a lattice of nodes about every ``_LATTICE_M`` metres
+    exactly; between them the (very smooth) map is interpolated by the
+    not-a-knot bicubic spline of :mod:`sqp_tan.dem`, evaluated separably on the
+    tensor grid of nodes. The interpolant is checked against the exact
+    transform at 2000 nodes off the lattice; if it is off by more than ``tol``
+    (source units) every node is transformed exactly.
+    """
+    from .dem import _BSPLINE_POWER, _prefilter
+
+    def exact(x, y):
+        XX, YY = np.meshgrid(x, y)
+        sx, sy = back.transform(XX, YY)
+        return np.stack([sx, sy], axis=-1)
+
+    mx = int(math.ceil((xl[-1] - xl[0]) / _LATTICE_M)) + 1
+    my = int(math.ceil((yl[-1] - yl[0]) / _LATTICE_M)) + 1
+    if xl.size * yl.size <= 16 * mx * my or mx < 4 or my < 4:
+        return exact
+    cx, cy = np.linspace(xl[0], xl[-1], mx), np.linspace(yl[0], yl[-1], my)
+    lattice = exact(cx, cy)                                   # (my, mx, 2)
+    coef = [_prefilter(lattice[..., k]) for k in (0, 1)]      # (my + 2, mx + 2) each
+
+    def weights(q, c):
+        u = (q - c[0]) / (c[1] - c[0])
+        i = np.clip(np.floor(u).astype(np.intp), 0, c.size - 2)
+        t = u - i
+        w = np.stack([np.ones_like(t), t, t * t, t**3], axis=-1) @ _BSPLINE_POWER
+        return i, w                                           # coefficients i .. i + 3
+
+    ix, wx = weights(xl, cx)
+
+    def interpolated(x, y):
+        if x is not xl:
+            return exact(x, y)
+        jy, wy = weights(np.asarray(y, float), cy)
+        out = np.empty((jy.size, xl.size, 2))
+        for k in (0, 1):
+            ty = sum(wy[:, a, None] * coef[k][jy + a] for a in range(4))   # (nb, mx + 2)
+            out[..., k] = sum(wx[None, :, b] * ty[:, ix + b] for b in range(4))
+        return out
+
+    rng = np.random.default_rng(0)
+    rows = np.sort(rng.choice(yl.size, size=min(yl.size, 20), replace=False))
+    err = np.abs(interpolated(xl, yl[rows]) - exact(xl, yl[rows])).max()
+    return interpolated if err <= tol else exact
+
+
+def save_terrain_geotiff(path, x, y, z, crs, *, nodata: float = -9999.0) -> None:
+    """Write a north-up single-band float64 GeoTIFF with its CRS (needs rasterio).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination.
+    x, y : array_like (nx,), (ny,)
+        Increasing, regularly spaced pixel-centre coordinates in the units of
+        ``crs`` (degrees of longitude and latitude for ``"EPSG:4326"``).
+    z : array_like (ny, nx)
+        Heights (m), ``z[j, i]`` at ``(x[i], y[j])``; NaN is written as ``nodata``.
+    crs : str
+        The CRS (``"EPSG:4326"``, ``"EPSG:32616"``, a WKT or PROJ string).
+    nodata : float
+        The nodata value.
+
+    Returns
+    -------
+    None
+    """
+    rasterio, _ = _require(path)
+    from affine import Affine
+
+    from .._validation import as_array
+
+    x = as_array("x", x, (None,))
+    y = as_array("y", y, (None,))
+    z = as_array("z", z, (y.size, x.size), finite=False)
+    if x.size < 2 or y.size < 2 or np.any(np.diff(x) <= 0) or np.any(np.diff(y) <= 0):
+        raise ParameterError("x and y must be increasing with at least 2 values each")
+    dx, dy = (x[-1] - x[0]) / (x.size - 1), (y[-1] - y[0]) / (y.size - 1)
+    t = Affine(dx, 0.0, x[0] - 0.5 * dx, 0.0, -dy, y[-1] + 0.5 * dy)
+    data = np.where(np.isfinite(z), z, nodata)[::-1]
+    with rasterio.open(path, "w", driver="GTiff", height=y.size, width=x.size, count=1,
+                       dtype="float64", crs=crs, transform=t, nodata=nodata) as dst:
+        dst.write(data, 1)
+
+
+def lonlat_to_terrain(terrain: str, lonlat, *, name: str = "lonlat") -> tuple[float, float]:
+    """Local-frame position (m) of a lon/lat on a geo-referenced terrain file.
+
+    Parameters
+    ----------
+    terrain : str
+        A raster file with a CRS.
+    lonlat : (float, float)
+        Longitude, latitude (degrees).
+    name : str
+        Name of the option in error messages.
+
+    Returns
+    -------
+    (float, float)
+        ``(x, y)`` (m).
+
+    Raises
+    ------
+    ParameterError
+        A terrain without a CRS, or out-of-range coordinates.
+    """
+    lon, lat = (float(v) for v in lonlat)
+    if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
+        raise ParameterError(f"{name} must be (longitude, latitude) in degrees; got {lonlat!r}")
+    frame = raster_frame(terrain) if _is_raster_file(str(terrain)) else None
+    if frame is None:
+        raise ParameterError(
+            f"{name} needs a geo-referenced terrain (a raster file with a CRS, e.g. a "
+            f"GeoTIFF); terrain {terrain!r} has no coordinate reference system: give the "
+            "position in metres instead")
+    x, y = frame.to_local(lon, lat)
+    return float(x), float(y)

@@ -1,0 +1,43 @@
+"""The look of the package's figures: policy colours and how a figure is saved.
+
+Shared by the maps drawn at the world stage (:mod:`sqp_tan.world.infomap`) and the
+campaign figures (:mod:`sqp_tan.campaign.plots`), so neither imports the other.
+Matplotlib is imported when a figure is finished, not on import.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["POLICY_COLORS", "DPI", "finish_figure"]
+
+#: line colours of the policies (others cycle through matplotlib's defaults)
+POLICY_COLORS = {"fisher": "tab:red", "straight": "tab:blue"}
+#: resolution of saved figures (dots per inch)
+DPI = 150
+
+
+def finish_figure(fig, path):
+    """Save ``fig`` to ``path`` (PNG at :data:`DPI`, tight box) unless ``path`` is None.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure or SubFigure
+        A sub-figure is saved as the figure it is part of.
+    path : path-like or None
+        Where to write; missing parent folders are made.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or SubFigure
+        ``fig``.
+    """
+    if path is not None:
+        from matplotlib.figure import Figure
+
+        while not isinstance(fig, Figure):  # a SubFigure: save the figure it is in
+            fig = fig.figure
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=DPI, bbox_inches="tight")
+    return fig

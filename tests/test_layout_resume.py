@@ -1,0 +1,68 @@
+"""Run files written before the package moved into stage subpackages still resume.
+
+``tests/data/flat_layout_campaign`` is a 1-run campaign (``sqp-tan run --T 3
+--particles 200 --ns 10 --runs 1 --seed 3``) written by the flat layout of the
+package (release 0.1.0, before the move). The content hash of a run must not
+depend on where a class lives, so the same command today reuses both files,
+computes nothing, and writes the same summary numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from sqp_tan import cli
+from sqp_tan._moved import published_name
+from sqp_tan.loop.record import RunResult
+
+DATA = Path(__file__).parent / "data" / "flat_layout_campaign"
+ARGS = ["run", "--T", "3", "--particles", "200", "--ns", "10", "--runs", "1", "--seed", "3",
+        "--no-plots"]
+
+
+def without_timing(obj):
+    """A summary without its timing fields (the only numbers that differ run to run)."""
+    if isinstance(obj, dict):
+        return {k: without_timing(v) for k, v in obj.items() if k != "time_s"}
+    if isinstance(obj, list):
+        return [without_timing(v) for v in obj]
+    return obj
+
+
+def test_published_names_are_those_of_the_flat_layout():
+    from sqp_tan.world.dem import GridTerrain
+    from sqp_tan.world.terrain import DefaultTerrain
+
+    assert published_name(DefaultTerrain) == "sqp_tan.terrain.DefaultTerrain"
+    assert published_name(GridTerrain) == "sqp_tan.dem.GridTerrain"
+    assert published_name(np.ndarray) == "numpy.ndarray"
+
+
+def test_a_campaign_of_the_flat_layout_resumes_with_nothing_recomputed(tmp_path, capsys):
+    out = tmp_path / "camp"
+    shutil.copytree(DATA, out)
+    before = {f.name: f.read_bytes() for f in (out / "runs").glob("*.npz")}
+    assert len(before) == 2
+    assert cli.main([*ARGS, "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "0 run(s) computed, 2 reused" in captured.out
+    assert "recomputed" not in captured.err
+    after = {f.name: f.read_bytes() for f in (out / "runs").glob("*.npz")}
+    assert after == before                            # not rewritten
+    old, new = (json.loads((d / "summary.json").read_text()) for d in (DATA, out))
+    assert without_timing(new) == without_timing(old)
+
+
+def test_the_same_runs_computed_again_are_bit_identical(tmp_path):
+    """Computed afresh by today's code, the runs equal the flat layout's arrays."""
+    out = tmp_path / "fresh"
+    assert cli.main([*ARGS, "--quiet", "--out", str(out)]) == 0
+    for name in ("fisher_0000.npz", "straight_0000.npz"):
+        a, b = RunResult.load(DATA / "runs" / name), RunResult.load(out / "runs" / name)
+        for field in ("x_true", "x_est", "u", "scp_nit"):
+            np.testing.assert_array_equal(getattr(b, field), getattr(a, field), field)
+        assert a.scenario_hash == b.scenario_hash
