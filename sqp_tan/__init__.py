@@ -7,23 +7,27 @@ make the future estimate better, by rewarding Fisher information
 deterministic particle problem ``P_CF^l`` by trust-region sequential convex
 programming (CVXPY with OSQP or Clarabel).
 
-The layers, in the order data flows through them:
+The package has one subpackage per stage of the method, in the order data flows
+through them; each imports only from the stages before it (a test holds that):
 
-* models: :mod:`~sqp_tan.dynamics`, :mod:`~sqp_tan.terrain`, :mod:`~sqp_tan.dem`,
-  :mod:`~sqp_tan.terrain_io`, :mod:`~sqp_tan.geo` (geo-referenced rasters),
-  :mod:`~sqp_tan.infomap` (the information map), :mod:`~sqp_tan.measurement`;
-* estimation: :mod:`~sqp_tan.filter`, :mod:`~sqp_tan.mpf`,
-  :mod:`~sqp_tan.estimators` (registry), :mod:`~sqp_tan.fixed_flight`
-  (:func:`~sqp_tan.fixed_flight.estimate`),
-  :mod:`~sqp_tan.resampling`,
-  :mod:`~sqp_tan.fisher` (PCRB and its control derivatives), :mod:`~sqp_tan.kalman`;
-* control: :mod:`~sqp_tan.problem` (``ParticleOCP``), :mod:`~sqp_tan.scp`
-  (``solve_scp``) with :mod:`~sqp_tan.trust_region`, :mod:`~sqp_tan.subproblem`,
-  :mod:`~sqp_tan.solvers` and :mod:`~sqp_tan.scp_options`;
-* studies: :mod:`~sqp_tan.scenario`, :mod:`~sqp_tan.policies`,
-  :mod:`~sqp_tan.closed_loop`, :mod:`~sqp_tan.run_record`,
-  :mod:`~sqp_tan.experiments`, :mod:`~sqp_tan.plots`, :mod:`~sqp_tan.cli`,
-  :mod:`sqp_tan.compare` (the solver comparison, imported on demand).
+* :mod:`sqp_tan.world`: dynamics, the altimeter, terrain models, maps and DEMs,
+  the geo-referenced frame, the information map;
+* :mod:`sqp_tan.estimation`: the particle filters (``pf``, ``mpf``), resampling,
+  the planning set, the estimator registry, Fisher information, the PCRB, the
+  Kalman filter;
+* :mod:`sqp_tan.planning`: the particle OCP ``P_CF^l``, the Fisher models, the
+  trust-region SCP (:func:`~sqp_tan.planning.scp.solve_scp`) with its options,
+  statuses, subproblems and solvers, the closed loop's planners;
+* :mod:`sqp_tan.loop`: one closed-loop run (:class:`~sqp_tan.loop.closed_loop.ClosedLoop`,
+  steppable), its record, provenance and replay on a fixed flight;
+* :mod:`sqp_tan.campaign`: scenarios, campaigns, ``summary.json``, the xarray view
+  and the figures;
+* :mod:`sqp_tan.cli` (``sqp-tan``) and :mod:`sqp_tan.compare` (the solver
+  comparison) on top.
+
+The most used names are re-exported here (``sqp_tan.solve_scp``,
+``sqp_tan.Scenario``, ...). The module paths of the flat layout of release 0.1
+(``sqp_tan.scp``, ``sqp_tan.filter``, ...) still import, as the same module objects.
 
 >>> import numpy as np, sqp_tan
 >>> sc = sqp_tan.Scenario.default(T=5, Ns=8)

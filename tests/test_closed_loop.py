@@ -241,3 +241,32 @@ def test_auto_seeding_reseeds_over_flat_ground():
     planner = SeedProbe(sc)
     run_closed_loop(sc, planner, rng=0, options=ClosedLoopOptions(seeding="auto"))
     assert [r.step for r in planner.requests if r.seeded] == list(range(sc.T))
+
+
+def test_closed_loop_steps_give_the_run():
+    """Stepping a ClosedLoop by hand flies exactly the run of run_closed_loop."""
+    from sqp_tan.errors import ParameterError
+    from sqp_tan.loop.closed_loop import ClosedLoop, LoopStep
+
+    sc = Scenario.default(T=3, N=150, Ns=6)
+    whole = run_closed_loop(sc, "fisher", rng=11)
+    loop = ClosedLoop(sc, "fisher", rng=11)
+    with pytest.raises(ParameterError, match="0 of 3 steps"):
+        loop.result()
+    steps = list(loop)
+    assert [s.l for s in steps] == [0, 1, 2] and all(isinstance(s, LoopStep) for s in steps)
+    assert len(repr(loop)) < 200 and len(repr(steps[0])) < 200
+    res = loop.result()
+    np.testing.assert_array_equal(res.u, whole.u)
+    np.testing.assert_array_equal(res.x_est, whole.x_est)
+    np.testing.assert_array_equal(np.stack([s.u for s in steps]), whole.u)
+    np.testing.assert_array_equal(np.stack([s.x_true for s in steps]), whole.x_true[1:])
+    np.testing.assert_array_equal(np.stack([s.mean for s in steps]), whole.x_est[1:])
+    with pytest.raises(StopIteration):
+        next(loop)
+
+
+def test_result_reprs_are_short():
+    sc = Scenario.default(T=3, N=150, Ns=6)
+    res = run_closed_loop(sc, "straight", rng=2)
+    assert len(repr(res).splitlines()) <= 6 and len(repr(res)) < 600

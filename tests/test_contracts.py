@@ -25,7 +25,7 @@ import pytest
 
 from sqp_tan import cli, run_campaign
 from sqp_tan.campaign.scenario import Scenario
-from sqp_tan.loop.record import _ARRAY_FIELDS
+from sqp_tan.loop.record import _ARRAY_FIELDS, RunResult
 from sqp_tan.world.geo import GeoReference, LocalFrame
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,6 +146,29 @@ def test_exit_codes_have_rows():
 
 
 # ----------------------------------------------------------------------------- run files
+def test_the_run_arrays_table_is_the_schema():
+    """The table of run-file arrays is the one the schema renders, row for row."""
+    from sqp_tan.loop.record import run_arrays_table
+
+    assert run_arrays_table() in PAGE, "regenerate the table with run_arrays_table()"
+
+
+def test_run_files_hold_what_the_schema_says(campaign):
+    from sqp_tan.loop.record import RUN_ARRAYS
+
+    _, run_file = campaign
+    run = RunResult.load(run_file)
+    T = run.T
+    for f in RUN_ARRAYS:
+        a = getattr(run, f.name)
+        sizes = {"T+1": T + 1, "T": T}
+        want = [sizes.get(d, d) for d in f.shape]
+        got = [a.shape[i] if isinstance(d, int) or d in sizes else d
+               for i, d in enumerate(f.shape)]
+        assert a.ndim == len(f.shape) and got == want, (f.name, a.shape, f.shape)
+        assert a.dtype == np.dtype(f.dtype), (f.name, a.dtype, f.dtype)
+
+
 def test_every_run_file_array_has_a_row(campaign):
     arrays = section("Arrays", section("Run files `runs/<policy>_<r:04d>.npz`"))
     missing = [k for k in _ARRAY_FIELDS if not rows_naming(k, arrays)]

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from sqp_tan import cli
-from sqp_tan.campaign.runner import run_campaign, run_file_name
+from sqp_tan.campaign.runner import RunFileVerdict, run_campaign, run_file_name
 from sqp_tan.campaign.scenario import Scenario
 from sqp_tan.errors import SqpTanWarning
 from sqp_tan.loop.record import RunResult
@@ -245,6 +245,7 @@ def test_damaged_run_file_is_recomputed_with_a_warning(damage, campaign, tmp_pat
     with pytest.warns(SqpTanWarning, match=f"{victim.name} is incomplete"):
         res = run_campaign(tiny(), out=out, progress=False)
     assert (res.computed, res.reused) == (1, 3)
+    assert res.recomputed == {RunFileVerdict.UNREADABLE: 1}
     assert not list((out / "runs").glob(".tmp_*"))
     after = finished(out)
     assert {k: v for k, v in after.items() if k != victim.name} == \
@@ -391,10 +392,10 @@ def test_fresh_through_a_symlinked_runs_folder(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("change, reason", [
-    ("terrain", "terrain contents changed"),
-    ("options", "options changed"),
-    ("version", "package version changed"),
-    ("scenario", "scenario changed"),
+    ("terrain", RunFileVerdict.TERRAIN_CHANGED),
+    ("options", RunFileVerdict.OPTIONS_CHANGED),
+    ("version", RunFileVerdict.VERSION_CHANGED),
+    ("scenario", RunFileVerdict.SCENARIO_CHANGED),
 ])
 def test_stale_runs_are_recomputed_with_the_reason(change, reason, tmp_path, monkeypatch):
     import sqp_tan
@@ -513,5 +514,5 @@ def test_a_run_file_without_provenance_is_recomputed(campaign, tmp_path):
     assert RunResult.load(victim).provenance == {}
     with pytest.warns(SqpTanWarning, match="1 run file.* recomputed: written by an older"):
         res = run_campaign(tiny(), out=out, progress=False)
-    assert res.recomputed == {"written by an older version": 1}
+    assert res.recomputed == {RunFileVerdict.OLDER_VERSION: 1}
     assert RunResult.load(victim).provenance["version"]

@@ -17,7 +17,7 @@ import numpy as np
 
 from sqp_tan import cli
 from sqp_tan._moved import published_name
-from sqp_tan.loop.record import RunResult
+from sqp_tan.loop.record import RUN_ARRAYS, RunResult
 
 DATA = Path(__file__).parent / "data" / "flat_layout_campaign"
 ARGS = ["run", "--T", "3", "--particles", "200", "--ns", "10", "--runs", "1", "--seed", "3",
@@ -63,6 +63,9 @@ def test_the_same_runs_computed_again_are_bit_identical(tmp_path):
     assert cli.main([*ARGS, "--quiet", "--out", str(out)]) == 0
     for name in ("fisher_0000.npz", "straight_0000.npz"):
         a, b = RunResult.load(DATA / "runs" / name), RunResult.load(out / "runs" / name)
-        for field in ("x_true", "x_est", "u", "scp_nit"):
-            np.testing.assert_array_equal(getattr(b, field), getattr(a, field), field)
+        for f in RUN_ARRAYS:
+            if f.unit == "s":                       # timings differ from run to run
+                continue
+            np.testing.assert_array_equal(getattr(b, f.name), getattr(a, f.name), f.name)
+        assert (b.events, b.scenario, b.provenance) == (a.events, a.scenario, a.provenance)
         assert a.scenario_hash == b.scenario_hash

@@ -1,5 +1,6 @@
 """SCP: exact optimum of the convex case, KKT of subproblems, solver agreement, descent."""
 
+import json
 import warnings
 
 import cvxpy as cp
@@ -10,6 +11,7 @@ from scipy.optimize import lsq_linear, minimize
 from sqp_tan.errors import ParameterError, SolverFailure, SolverWarning, UnknownNameError
 from sqp_tan.planning.options import SCPOptions
 from sqp_tan.planning.scp import solve_scp
+from sqp_tan.planning.status import SCPStatus, StopReason
 from sqp_tan.planning.subproblem import ConvexSubproblem, get_subproblem
 from sqp_tan.planning.trust_region import TrustRegionOptions, stopping_reason, update_radius
 
@@ -226,17 +228,33 @@ def test_update_radius_caps_at_max():
 
 
 @pytest.mark.parametrize("kw, expected", [
-    (dict(predicted=1e-12), "converged: predicted decrease"),
-    (dict(step=1e-12), "converged: step"),
-    (dict(it=30), "iteration limit"),
-    (dict(radius=1e-9), "trust region collapsed"),
+    (dict(predicted=1e-12), StopReason.PREDICTED_DECREASE),
+    (dict(step=1e-12), StopReason.STEP),
+    (dict(it=30), StopReason.ITERATION_LIMIT),
+    (dict(radius=1e-9), StopReason.RADIUS_COLLAPSED),
     (dict(), None),
 ])
 def test_stopping_reason_branches(kw, expected):
     args = dict(predicted=1.0, cost=10.0, step=0.1, it=3, radius=0.5)
     args.update(kw)
-    assert stopping_reason(**args, tol_pred=1e-9, tol_step=1e-7, max_iter=30,
-                           radius_min=1e-7) == expected
+    got = stopping_reason(**args, tol_pred=1e-9, tol_step=1e-7, max_iter=30, radius_min=1e-7)
+    assert got is expected
+
+
+def test_statuses_are_constants_whose_text_is_the_message():
+    assert {r.status for r in StopReason} == set(SCPStatus)
+    for reason in StopReason:
+        assert isinstance(reason, str) and str(reason) == reason.value == f"{reason}"
+        assert {reason.value: 1}[reason] == 1            # hashes as its text
+    assert StopReason.STEP.status is SCPStatus.CONVERGED
+    assert StopReason.NON_FINITE.status is SCPStatus.SOLVER_FAILED
+    assert json.dumps([SCPStatus.CONVERGED]) == '["converged"]'
+
+
+def test_scp_result_fields_are_constants(make_ocp):
+    res = solve_scp(make_ocp(beta=1e-3, seed=4))
+    assert isinstance(res.status, SCPStatus) and isinstance(res.message, StopReason)
+    assert res.message.status is res.status and res.fun == res.cost
 
 
 # ---------------------------------------------------------------- options and failures
@@ -277,7 +295,7 @@ def test_solver_failure_gives_failed_status_and_finite_controls(make_ocp, monkey
                         lambda self, v, s, o: (None, "solver_error", 0.0, 0.0))
     u0 = ocp.straight_guidance()
     res = solve_scp(ocp, u0, **CVXPY_PATH)
-    assert res.status == "solver_failed" and not res.success
+    assert res.status is SCPStatus.SOLVER_FAILED and not res.success
     np.testing.assert_array_equal(res.u, u0)
     with pytest.raises(SolverFailure):
         solve_scp(ocp, u0, raise_on_failure=True, **CVXPY_PATH)
@@ -304,7 +322,7 @@ def test_nan_solution_is_never_applied(make_ocp, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         res = solve_scp(ocp, None, **CVXPY_PATH)
-    assert np.all(np.isfinite(res.u)) and res.status == "solver_failed"
+    assert np.all(np.isfinite(res.u)) and res.status is SCPStatus.SOLVER_FAILED
 
 
 def test_cvxpy_solver_error_is_caught(make_ocp, monkeypatch):
@@ -315,7 +333,7 @@ def test_cvxpy_solver_error_is_caught(make_ocp, monkeypatch):
 
     monkeypatch.setattr(cp.Problem, "solve", boom)
     res = solve_scp(ocp, None, **CVXPY_PATH)
-    assert res.status == "solver_failed"
+    assert res.status is SCPStatus.SOLVER_FAILED
 
 
 def test_nonfinite_model_values_count_as_consecutive_failures(make_ocp, monkeypatch):
@@ -325,7 +343,7 @@ def test_nonfinite_model_values_count_as_consecutive_failures(make_ocp, monkeypa
     monkeypatch.setattr(ConvexModel, "value",
                         lambda self, d: 0.0 if not np.any(d) else np.nan)
     res = solve_scp(ocp, None, max_iter=30, max_solver_retries=3, **CVXPY_PATH)
-    assert res.status == "solver_failed"
+    assert res.status is SCPStatus.SOLVER_FAILED
     assert res.nit == 3
     assert all(h.solver_status == "nonfinite_model" for h in res.history)
     np.testing.assert_array_equal(res.u, ocp.clip(ocp.straight_guidance()))

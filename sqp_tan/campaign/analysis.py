@@ -49,31 +49,24 @@ STATE_NAMES = ("x1", "x2", "x3", "v1", "v2", "v3")
 #: labels of the ``control`` dimension (accelerations, m/s^2)
 CONTROL_NAMES = ("u1", "u2", "u3")
 
-# run-record field -> (dims after (policy, run), description, units)
-_K_VARS = {
-    "x_true": (("k", "state"), "true state", "m, m/s"),
-    "x_est": (("k", "state"), "filter estimate (weighted particle mean)", "m, m/s"),
-    "z": (("k",), "altimeter measurement", "m"),
-    "measured": (("k",), "the filter used z[k] (false: dropout, outlier or collapse)", "1"),
-    "ess": (("k",), "effective sample size after the update, before resampling", "1"),
-    "ess_final": (("k",), "effective sample size of the final weights", "1"),
-    "nees": (("k",), "horizontal NEES / 2 (1 when consistent)", "1"),
-    "resampled": (("k",), "the filter resampled at step k", "1"),
-    "tempering_stages": (("k",), "intermediate likelihood-tempering stages", "1"),
-    "collapse_detected": (("k",), "the filter detected a collapse", "1"),
-}
-_L_VARS = {
-    "u": (("l", "control"), "applied control, between k = l and k = l + 1", "m/s^2"),
-    "scp_nit": (("l",), "SCP iterations", "1"),
-    "scp_success": (("l",), "the SCP reported success", "1"),
-    "scp_status": (("l",), "the SCP's status", ""),
-    "scp_cost": (("l",), "the SCP's final cost", "1"),
-    "scp_time": (("l",), "SCP wall time", "s"),
-    "solver_time": (("l",), "time inside the convex solver", "s"),
-    "step_time": (("l",), "wall time of the receding step (planning + filter)", "s"),
-    "seeded": (("l",), "the solve was given seeded starts", "1"),
-    "fallback": (("l",), "0 planned, 1 previous plan, 2 straight, 3 zero", "1"),
-}
+#: the run-record arrays over the filter's steps ``k`` and the receding steps ``l``
+#: that become variables (their meaning and unit come from the record's schema)
+_K_NAMES = ("x_true", "x_est", "z", "measured", "ess", "ess_final", "nees", "resampled",
+            "tempering_stages", "collapse_detected")
+_L_NAMES = ("u", "scp_nit", "scp_success", "scp_status", "scp_cost", "scp_time",
+            "solver_time", "step_time", "seeded", "fallback")
+
+
+def _variables(names) -> dict:
+    """``field -> (dims after (policy, run), meaning, unit)`` from the run-record schema."""
+    from ..loop.record import RUN_FIELDS
+
+    out = {}
+    for name in names:
+        f = RUN_FIELDS[name]
+        inner = {6: ("state",), 3: ("control",)}.get(f.shape[1], ()) if len(f.shape) > 1 else ()
+        out[name] = ((f.axis, *inner), f.meaning, f.unit)
+    return out
 
 
 def _xarray():
@@ -166,7 +159,7 @@ def open_campaign(out_dir):
         return (("policy", "run", *dims), data, attrs)
 
     data_vars = {}
-    for name, (dims, desc, units) in {**_K_VARS, **_L_VARS}.items():
+    for name, (dims, desc, units) in {**_variables(_K_NAMES), **_variables(_L_NAMES)}.items():
         data_vars[name] = var(lambda rec, n=name: getattr(rec, n), dims,
                               {"long_name": desc, "units": units})
     data_vars["error"] = var(lambda rec: rec.error, ("k", "state"),

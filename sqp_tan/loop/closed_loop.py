@@ -253,7 +253,7 @@ class ClosedLoop:
         rec.J[l + 1] = (tracker.step(u, prev_p, prev_w, est.particles, est.weights)
                         if rec.measured[l + 1] else
                         tracker.skip_measurement_step(u, prev_p, prev_w))
-        rec.times["step"][l] = time.perf_counter() - t_step
+        rec.step_time[l] = time.perf_counter() - t_step
         self.steps_done = l + 1
         return LoopStep(l=l, u=u.copy(), plan=plan, fallback=how,
                         x_true=self._world.x[l + 1].copy(), mean=rec.x_est[l + 1].copy(),

@@ -235,33 +235,24 @@ class Recorder:
     options : ClosedLoopOptions
     """
 
-    _PLAN_TIMES = ("total_s", "solver_s", "cvxpy_s", "linearize_s")
+    #: the planner's timings -> the run-record array they go in
+    _PLAN_TIMES = {"total_s": "scp_time", "solver_s": "solver_time", "cvxpy_s": "cvxpy_time",
+                   "linearize_s": "linearize_time"}
 
     def __init__(self, T: int, N: int, options) -> None:
+        from .record import RUN_ARRAYS
+
         self.T = T
         self.events = dict.fromkeys(EVENT_NAMES, 0)
-        e = np.empty
-        self.x_est, self.P, self.J = e((T + 1, 6)), e((T + 1, 6, 6)), e((T + 1, 6, 6))
-        self.z, self.nees = e(T + 1), e(T + 1)
-        self.ess, self.ess_final = np.full(T + 1, np.nan), np.full(T + 1, np.nan)
-        self.measured = np.zeros(T + 1, dtype=bool)
-        self.resampled = np.zeros(T + 1, dtype=bool)
-        self.collapse = np.zeros(T + 1, dtype=bool)
-        self.tempering = np.zeros(T + 1, dtype=np.int64)
-        self.u = e((T, 3))
-        self.nit = np.zeros(T, dtype=np.int64)
-        self.success = np.zeros(T, dtype=bool)
-        self.status = e(T, dtype="<U32")
-        self.message = e(T, dtype="<U200")
-        self.cost = np.full(T, np.nan)
-        self.seeded = np.zeros(T, dtype=bool)
-        self.fallback = np.zeros(T, dtype=np.int64)
-        self.times = {k: np.full(T, np.nan) for k in ("step",) + self._PLAN_TIMES}
-        self.snap_steps = _snapshot_steps(T, options.n_snapshots)
+        self.snapshot_steps = _snapshot_steps(T, options.n_snapshots)
         m = min(options.snapshot_particles, N)
         self.snap_idx = np.unique(np.linspace(0, N - 1, m).round().astype(int))
-        self.snap_p = e((self.snap_steps.size, self.snap_idx.size, 6))
-        self.snap_w = e((self.snap_steps.size, self.snap_idx.size))
+        S, M = self.snapshot_steps.size, self.snap_idx.size
+        # every array the recorder fills, as the run record's schema defines it
+        self._fields = [f.name for f in RUN_ARRAYS
+                        if f.source == "recorder" and f.name != "snapshot_steps"]
+        for name in self._fields:
+            setattr(self, name, next(f for f in RUN_ARRAYS if f.name == name).allocate(T, S, M))
 
     def measurement(self, k: int, z: float, info, estimator) -> None:
         """Record step ``k``'s reading, the update (``None``: rejected) and the estimate:
@@ -271,13 +262,13 @@ class Recorder:
         if info is not None:
             self.ess[k] = float(getattr(info, "ess_after", estimator.ess))
             self.resampled[k] = bool(getattr(info, "resampled", False))
-            self.tempering[k] = int(getattr(info, "tempering_stages", 0) or 0)
-            self.collapse[k] = bool(getattr(info, "collapse_detected", False))
+            self.tempering_stages[k] = int(getattr(info, "tempering_stages", 0) or 0)
+            self.collapse_detected[k] = bool(getattr(info, "collapse_detected", False))
             skipped = bool(getattr(info, "skipped", False))
             self.measured[k] = not skipped
             ev["filter_resampled"] += int(self.resampled[k])
-            ev["filter_tempered"] += int(self.tempering[k] > 0)
-            ev["filter_collapse_detected"] += int(self.collapse[k])
+            ev["filter_tempered"] += int(self.tempering_stages[k] > 0)
+            ev["filter_collapse_detected"] += int(self.collapse_detected[k])
             ev["measurement_skipped"] += int(skipped)
         self.ess_final[k] = float(estimator.ess)
         if not np.isfinite(self.ess[k]):
@@ -286,10 +277,10 @@ class Recorder:
         if mean is None or cov is None:       # no update at k: the predicted cloud
             mean, cov = estimator.mean(), estimator.cov()
         self.x_est[k], self.P[k] = mean, cov
-        hit = np.flatnonzero(self.snap_steps == k)
+        hit = np.flatnonzero(self.snapshot_steps == k)
         if hit.size:
-            self.snap_p[hit[0]] = estimator.particles[self.snap_idx]
-            self.snap_w[hit[0]] = estimator.weights[self.snap_idx]
+            self.snapshot_particles[hit[0]] = estimator.particles[self.snap_idx]
+            self.snapshot_weights[hit[0]] = estimator.weights[self.snap_idx]
 
     def consistency(self, k: int, x_true) -> None:
         """The horizontal NEES of step ``k`` against the true state."""
@@ -298,16 +289,16 @@ class Recorder:
     def plan(self, l: int, plan, used_fallback: Fallback, seeded: bool, finite: bool) -> None:
         """Record the planner's answer at step ``l`` and the fallback taken."""
         ev = self.events
-        self.nit[l] = int(plan.nit)
-        self.success[l] = bool(plan.success)
-        self.status[l] = str(plan.status)[:32]
-        self.message[l] = str(plan.message)[:200]
-        self.cost[l] = float(plan.cost)
+        self.scp_nit[l] = int(plan.nit)
+        self.scp_success[l] = bool(plan.success)
+        self.scp_status[l] = str(plan.status)[:32]
+        self.scp_message[l] = str(plan.message)[:200]
+        self.scp_cost[l] = float(plan.cost)
         self.seeded[l] = seeded
         self.fallback[l] = int(used_fallback)
-        for key in self._PLAN_TIMES:
+        for key, name in self._PLAN_TIMES.items():
             if key in plan.timings:
-                self.times[key][l] = float(plan.timings[key])
+                getattr(self, name)[l] = float(plan.timings[key])
         ev["seeded_solves"] += int(seeded)
         ev["scp_not_success"] += int(not plan.success)
         for key, v in (getattr(plan, "solver_events", None) or {}).items():
@@ -318,26 +309,17 @@ class Recorder:
             ev[used_fallback.event] += 1
 
     def result(self, **kw):
-        """The :class:`~sqp_tan.run_record.RunResult`; ``kw`` gives the identity
+        """The :class:`~sqp_tan.loop.record.RunResult`; ``kw`` gives the identity
         fields (policy, run_index, scenario_hash, wall_time, x_true, truth, target,
-        scenario)."""
+        scenario, provenance, estimator)."""
         from .record import RunResult
 
         truth = kw.pop("truth")
-        t = self.times
         return RunResult(
-            **kw, x_est=self.x_est, P=self.P, J=self.J, u=self.u, z=self.z,
-            measured=self.measured, ess=self.ess, ess_final=self.ess_final,
-            resampled=self.resampled, tempering_stages=self.tempering,
-            collapse_detected=self.collapse, nees=self.nees, scp_nit=self.nit,
-            scp_success=self.success, scp_status=self.status, scp_message=self.message,
-            scp_cost=self.cost, seeded=self.seeded, fallback=self.fallback,
-            step_time=t["step"], scp_time=t["total_s"], solver_time=t["solver_s"],
-            cvxpy_time=t["cvxpy_s"], linearize_time=t["linearize_s"],
+            **kw, **{name: getattr(self, name) for name in self._fields},
             process_noise=np.asarray(truth.process_noise, float),
             measurement_noise=np.asarray(truth.measurement_noise, float),
-            snapshot_steps=self.snap_steps, snapshot_particles=self.snap_p,
-            snapshot_weights=self.snap_w, events=self.events)
+            snapshot_steps=self.snapshot_steps, events=self.events)
 
 
 def _nees_horizontal(err: np.ndarray, P: np.ndarray) -> float:

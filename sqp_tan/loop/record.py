@@ -11,17 +11,132 @@ import numpy as np
 from .._io import atomic_write
 from .._validation import compact_repr
 
-__all__ = ["RunResult"]
+__all__ = ["RunResult", "RecordField", "RUN_ARRAYS", "RUN_FIELDS", "run_arrays_table"]
 
 
-_ARRAY_FIELDS = (
-    "x_true", "x_est", "P", "J", "u", "z", "measured", "ess", "ess_final", "resampled",
-    "tempering_stages", "collapse_detected", "nees", "scp_nit", "scp_success",
-    "scp_status", "scp_message", "scp_cost", "seeded", "fallback", "step_time", "scp_time",
-    "solver_time", "cvxpy_time", "linearize_time", "process_noise",
-    "measurement_noise", "target", "snapshot_steps", "snapshot_particles",
-    "snapshot_weights",
+@dataclass(frozen=True)
+class RecordField:
+    """One array of a run record: its name, shape, dtype, unit and meaning.
+
+    ``shape`` names its axes (``"T+1"``: the filter's steps ``k = 0..T``; ``"T"``:
+    the receding steps ``l = 0..T-1``; ``"S"``, ``"M"``: snapshots and particles per
+    snapshot; integers: fixed sizes). ``source`` says who fills it: the loop's
+    :class:`~sqp_tan.loop.parts.Recorder` (``"recorder"``, which allocates it with
+    ``fill``) or the simulated world and the scenario (``"world"``).
+    """
+
+    name: str
+    shape: tuple
+    dtype: str
+    unit: str
+    meaning: str
+    source: str = "recorder"
+    fill: object = 0
+
+    @property
+    def axis(self) -> str | None:
+        """``"k"`` for arrays over the filter's steps, ``"l"`` over the receding
+        steps, else None."""
+        head = self.shape[0] if self.shape else None
+        return {"T+1": "k", "T": "l"}.get(head)
+
+    def allocate(self, T: int, S: int = 0, M: int = 0) -> np.ndarray:
+        """A new array of this field for ``T`` steps (``S`` snapshots of ``M``)."""
+        sizes = {"T+1": T + 1, "T": T, "S": S, "M": M}
+        shape = tuple(sizes.get(d, d) for d in self.shape)
+        return np.full(shape, self.fill, dtype=self.dtype)
+
+
+_F, _I, _B = "float64", "int64", "bool"
+_NAN = float("nan")
+
+#: the arrays of a run record, in file order: the one definition that the recorder,
+#: the writer and reader (:meth:`RunResult.save`, :meth:`RunResult.load`), the xarray
+#: view (:func:`sqp_tan.campaign.analysis.open_campaign`) and the contracts page use
+RUN_ARRAYS: tuple[RecordField, ...] = (
+    RecordField("x_true", ("T+1", 6), _F, "m, m/s", "true states", "world"),
+    RecordField("x_est", ("T+1", 6), _F, "m, m/s",
+                "filter estimates: the weighted mean of the updated cloud, before "
+                "resampling and jitter", fill=_NAN),
+    RecordField("P", ("T+1", 6, 6), _F, "m^2, m^2/s, m^2/s^2",
+                "covariance of the estimate (weighted covariance of the same cloud)",
+                fill=_NAN),
+    RecordField("J", ("T+1", 6, 6), _F, "1/m^2, s/m^2, s^2/m^2",
+                "filter-conditioned information matrices: the PCRB recursion over this "
+                "run's filter particles (not the bound itself)", fill=_NAN),
+    RecordField("u", ("T", 3), _F, "m/s^2", "applied controls", fill=_NAN),
+    RecordField("z", ("T+1",), _F, "m", "altimeter measurements", fill=_NAN),
+    RecordField("measured", ("T+1",), _B, "1",
+                "whether the filter used z[k] (false: dropout, outlier or collapse)",
+                fill=False),
+    RecordField("ess", ("T+1",), _F, "1",
+                "effective sample size after the measurement update, before any "
+                "resampling", fill=_NAN),
+    RecordField("ess_final", ("T+1",), _F, "1",
+                "effective sample size of the filter's final weights at step k (N after "
+                "a resampling)", fill=_NAN),
+    RecordField("resampled", ("T+1",), _B, "1", "the filter resampled at step k",
+                fill=False),
+    RecordField("tempering_stages", ("T+1",), _I, "1",
+                "intermediate likelihood-tempering stages of the update (0: one step)"),
+    RecordField("collapse_detected", ("T+1",), _B, "1",
+                "the filter's collapse detector fired", fill=False),
+    RecordField("nees", ("T+1",), _F, "1",
+                "horizontal NEES divided by 2, e^T P[:2,:2]^-1 e / 2 (1 on average when "
+                "consistent)", fill=_NAN),
+    RecordField("scp_nit", ("T",), _I, "1", "SCP iterations of each receding step"),
+    RecordField("scp_success", ("T",), _B, "1", "whether the SCP solve reported success",
+                fill=False),
+    RecordField("scp_status", ("T",), "<U32", "", "the planner's status", fill=""),
+    RecordField("scp_message", ("T",), "<U200", "",
+                "why the SCP stopped, or the exception it raised", fill=""),
+    RecordField("scp_cost", ("T",), _F, "1", "cost of the returned plan", fill=_NAN),
+    RecordField("seeded", ("T",), _B, "1", "whether the solve was given seeded starts",
+                fill=False),
+    RecordField("fallback", ("T",), _I, "1",
+                "control applied: 0 the plan, 1 the previous plan shifted, 2 straight "
+                "guidance, 3 zero acceleration"),
+    RecordField("step_time", ("T",), _F, "s",
+                "wall time of each receding step, planning and filter", fill=_NAN),
+    RecordField("scp_time", ("T",), _F, "s",
+                "the planner's wall time (NaN where the planner does not report it)",
+                fill=_NAN),
+    RecordField("solver_time", ("T",), _F, "s",
+                "time inside the convex solver (NaN where not reported)", fill=_NAN),
+    RecordField("cvxpy_time", ("T",), _F, "s",
+                "CVXPY's own time around the solver (NaN where not reported)", fill=_NAN),
+    RecordField("linearize_time", ("T",), _F, "s",
+                "time evaluating the cost and its derivatives (NaN where not reported)",
+                fill=_NAN),
+    RecordField("process_noise", ("T", 6), _F, "m, m/s",
+                "the true process noise (shared by the policies of one run index)",
+                "world"),
+    RecordField("measurement_noise", ("T+1",), _F, "m", "the true measurement noise",
+                "world"),
+    RecordField("target", (6,), _F, "m, m/s", "the target state", "world"),
+    RecordField("snapshot_steps", ("S",), _I, "1",
+                "steps at which a particle subsample was kept (5 by default, including 0 "
+                "and T)"),
+    RecordField("snapshot_particles", ("S", "M", 6), _F, "m, m/s",
+                "a deterministic particle subsample (300 by default)", fill=_NAN),
+    RecordField("snapshot_weights", ("S", "M"), _F, "1", "their weights, as in the filter",
+                fill=_NAN),
 )
+RUN_FIELDS = {f.name: f for f in RUN_ARRAYS}
+_ARRAY_FIELDS = tuple(RUN_FIELDS)
+
+
+def run_arrays_table() -> str:
+    """The markdown table of :data:`RUN_ARRAYS` (the contracts page shows it)."""
+    rows = ["| array | shape, dtype | unit | meaning |", "|---|---|---|---|"]
+    kind = {_F: "float", _I: "int", _B: "bool"}
+    for f in RUN_ARRAYS:
+        shape = "(" + ", ".join(map(str, f.shape)) + ("," if len(f.shape) == 1 else "") + ")"
+        rows.append(f"| `{f.name}` | {shape} {kind.get(f.dtype, 'str')} | {f.unit or '-'} "
+                    f"| {f.meaning} |")
+    return "\n".join(rows)
+
+
 _SCALAR_FIELDS = ("policy", "run_index", "scenario_hash", "wall_time")
 
 
