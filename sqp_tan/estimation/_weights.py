@@ -68,6 +68,56 @@ def largest_phi(ess_at, hi: float, target: float) -> float:
     return max(lo_p, 1e-6 * hi)
 
 
+class TemperingStages:
+    """How one filter applies its likelihood in stages (progressive correction).
+
+    A filter that tempers subclasses this with its own state (the cloud it moves)
+    and implements the four steps; :meth:`run` is the one loop both filters use.
+    ``phi`` is a fraction of the likelihood, ``lw`` the normalised log-weights.
+    """
+
+    def ess_rest(self, lw: np.ndarray, remaining: float) -> float:
+        """ESS if the ``remaining`` fraction were applied in one step."""
+        raise NotImplementedError
+
+    def ess_search(self, lw: np.ndarray):
+        """``phi -> ESS`` after applying ``phi`` (the function :func:`largest_phi` searches)."""
+        raise NotImplementedError
+
+    def tempered(self, lw: np.ndarray, phi: float) -> np.ndarray:
+        """Unnormalised log-weights after applying ``phi`` of the likelihood."""
+        raise NotImplementedError
+
+    def move(self, phi: float, lw: np.ndarray) -> bool:
+        """Resample by ``lw`` (normalised) and move the cloud after a stage of ``phi``;
+        returns whether the jitter floor was applied."""
+        raise NotImplementedError
+
+    def run(self, lw: np.ndarray, n: int, options) -> tuple[np.ndarray, float, int, float,
+                                                             bool]:
+        """Apply stages until the rest can be applied in one step (or ``max_stages - 1``
+        stages are done); returns ``(lw, remaining, stages, log_evidence, floor_used)``.
+
+        Each stage applies the largest fraction that keeps ``stage_ess`` of the ESS
+        it starts with, then resamples and moves the cloud; the rest is applied once
+        its ESS would stay above ``tempering_ess * n``.
+        """
+        stages, log_ev, floor_used, remaining = 0, 0.0, False, 1.0
+        while stages < options.max_stages - 1:
+            target = options.stage_ess * ess_of(lw)
+            if self.ess_rest(lw, remaining) >= options.tempering_ess * n:
+                break  # the rest can be applied in one step
+            phi = largest_phi(self.ess_search(lw), remaining, target)
+            lw_s = self.tempered(lw, phi)
+            s = logsumexp(lw_s)
+            log_ev += s
+            floor_used |= self.move(phi, lw_s - s)
+            lw = np.full(n, -math.log(n))
+            remaining -= phi
+            stages += 1
+        return lw, remaining, stages, log_ev, floor_used
+
+
 def spread_collapsed(C: np.ndarray, scale: np.ndarray, threshold: float) -> bool:
     """Whether the smallest standard deviation of ``C``, in units of ``scale``, is below
     ``threshold`` (components with zero scale are ignored)."""

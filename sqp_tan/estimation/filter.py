@@ -48,238 +48,23 @@ never warns.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .._validation import as_array, compact_repr, covariance, number, positive_int, short
+from .._validation import as_array, covariance
 from ..errors import (
     FilterCollapseError,
-    ParameterError,
     ShapeError,
 )
-from ._weights import WeightedCloud, floor_cov, largest_phi, normalized_log_weights
+from ._weights import TemperingStages, WeightedCloud, floor_cov, normalized_log_weights
 from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
-from .resampling import get_resampler
+from .options import FilterOptions, UpdateInfo, silverman_bandwidth
 
-__all__ = ["FilterOptions", "UpdateInfo", "ParticleFilter", "silverman_bandwidth"]
-
-
-def silverman_bandwidth(n: int, d: int = 6) -> float:
-    """Silverman's rule-of-thumb bandwidth ``(4 / (n (d + 2)))^(1 / (d + 4))``.
-
-    The optimal Gaussian-kernel bandwidth (in units of the sample covariance) for
-    a Gaussian density in ``d`` dimensions from ``n`` samples.
-
-    Parameters
-    ----------
-    n : int
-        Number of particles, >= 1.
-    d : int
-        Dimension, >= 1.
-
-    Returns
-    -------
-    float
-
-    Examples
-    --------
-    >>> round(silverman_bandwidth(10_000, 6), 4)
-    0.3714
-    """
-    n = positive_int("n", n)
-    d = positive_int("d", d)
-    return (4.0 / (n * (d + 2))) ** (1.0 / (d + 4))
-
-
-def _fraction(name: str, value, *, low_open: bool = True, allow_zero: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name} must be a number in (0, 1]; got {value!r}") from exc
-    if allow_zero:
-        ok = 0.0 <= v <= 1.0
-        rng = "[0, 1]"
-    else:
-        ok = 0.0 < v <= 1.0
-        rng = "(0, 1]"
-    if not ok or not math.isfinite(v):
-        raise ParameterError(f"{name} must be in {rng}; got {value!r}")
-    return v
-
-
-@dataclass(frozen=True)
-class FilterOptions:
-    """Options of :class:`ParticleFilter` (immutable; checked on construction).
-
-    Unknown keyword arguments raise :class:`TypeError`; out-of-range values raise
-    :class:`~sqp_tan.errors.ParameterError` naming the value and the allowed range.
-    """
-
-    resampling: str = "systematic"
-    """Resampling scheme, a name of :data:`sqp_tan.resampling.RESAMPLERS`."""
-
-    ess_threshold: float = 0.5
-    """Resample when the ESS after an update is below ``ess_threshold * N``, in
-    ``(0, 1]``; ``1.0`` resamples at every update."""
-
-    regularize: bool = True
-    """Add Gaussian jitter ``N(0, h^2 C)`` after every resampling (regularised PF),
-    ``C`` the weighted covariance of the cloud before resampling."""
-
-    bandwidth_scale: float = 1.0
-    """Factor on Silverman's bandwidth ``h``, > 0 and <= 10."""
-
-    shrinkage: bool = True
-    """Liu & West (2001) kernel shrinkage: move resampled particles towards the
-    weighted mean, ``x <- a x + (1 - a) m`` with ``a = sqrt(1 - h^2)``, before the
-    jitter, so that resampling plus jitter keeps the mean and covariance (ignored
-    when ``h >= 1``). Without it every resampling inflates the covariance by
-    ``1 + h^2`` (1.19 at ``N = 2000``) and, on the default scenario, the NEES
-    falls to ~0.2 (overdispersed) after a dozen resamplings. Its price: separate
-    modes of a multimodal posterior are pulled together by ``1 - a`` (10 % at
-    ``N = 2000``) per resampling, which the next updates correct."""
-
-    jitter_floor: float = 0.01
-    """Floor on the jitter covariance relative to the spread of the cloud before
-    the update (the "prior scale"): in coordinates scaled by the prior standard
-    deviations, the eigenvalues of ``C`` are raised to at least
-    ``jitter_floor^2``. Keeps jitter alive when the weights degenerate onto a few
-    particles; in ``[0, 1]`` (0 disables the floor)."""
-
-    tempering: bool = True
-    """Progressive correction: apply a sharp likelihood in stages (see the module
-    docstring) instead of in one step. Needs the jitter of ``regularize=True``
-    (without a move step between stages, staging only discards information) and
-    is ignored when ``regularize`` is False."""
-
-    tempering_ess: float = 0.1
-    """Temper when the full update would leave an ESS below ``tempering_ess * N``;
-    in ``(0, 1]``."""
-
-    stage_ess: float = 0.5
-    """Each tempering stage keeps this fraction of the ESS it starts with; in
-    ``(0, 1)``."""
-
-    max_stages: int = 12
-    """Most tempering stages per update (the last stage applies whatever
-    likelihood power remains); integer >= 1."""
-
-    collapse_ess: float = 0.005
-    """Collapse is detected when the ESS after an update is below
-    ``collapse_ess * N`` (10 particles at ``N = 2000``); in ``[0, 1]``."""
-
-    collapse_spread: float = 1e-3
-    """Collapse is also detected when, in coordinates scaled by the standard
-    deviations of the cloud before the update, the posterior's smallest standard
-    deviation (square root of the smallest covariance eigenvalue) is below
-    ``collapse_spread``; in ``[0, 1]``. One altimeter update legitimately shrinks
-    the spread along the measured direction by about ``sqrt(R / var(z_pred))``
-    (0.05 for 7 m noise over 120 m of predicted-height spread), so the default
-    leaves a wide margin."""
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.resampling, str):
-            raise ParameterError(f"resampling must be a scheme name; got {short(self.resampling)}")
-        get_resampler(self.resampling)  # UnknownNameError listing the valid names
-        try:
-            ess = number("ess_threshold", self.ess_threshold)
-        except ParameterError:  # a bool, a string, ...: reported with the range below
-            ess = float("nan")
-        if not (0.0 < ess <= 1.0):
-            raise ParameterError(
-                f"ess_threshold must be in (0, 1]; got {short(self.ess_threshold)}")
-        object.__setattr__(self, "ess_threshold", ess)
-        for name in ("regularize", "shrinkage", "tempering"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ParameterError(
-                    f"{name} must be true or false; got {short(getattr(self, name))}")
-            object.__setattr__(self, name, bool(getattr(self, name)))
-        b = self.bandwidth_scale
-        if not isinstance(b, (int, float, np.floating, np.integer)) or not (0 < b <= 10):
-            raise ParameterError(f"bandwidth_scale must be in (0, 10]; got {b!r}")
-        _fraction("jitter_floor", self.jitter_floor, allow_zero=True)
-        _fraction("tempering_ess", self.tempering_ess)
-        s = self.stage_ess
-        if not isinstance(s, (int, float, np.floating, np.integer)) or not (0 < s < 1):
-            raise ParameterError(f"stage_ess must be in (0, 1); got {s!r}")
-        positive_int("max_stages", self.max_stages)
-        _fraction("collapse_ess", self.collapse_ess, allow_zero=True)
-        _fraction("collapse_spread", self.collapse_spread, allow_zero=True)
-
-    @classmethod
-    def plain_sir(cls, resampling: str = "systematic") -> FilterOptions:
-        """Plain SIR (bootstrap) filter: resample every step, no jitter, no tempering.
-
-        Parameters
-        ----------
-        resampling : str
-            Resampling scheme.
-
-        Returns
-        -------
-        FilterOptions
-        """
-        return cls(resampling=resampling, ess_threshold=1.0, regularize=False,
-                   shrinkage=False, jitter_floor=0.0, tempering=False)
-
-    def to_dict(self) -> dict:
-        """The options as a plain dict (for run records).
-
-        Returns
-        -------
-        dict
-        """
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-@dataclass(frozen=True)
-class UpdateInfo:
-    """What one :meth:`ParticleFilter.update` did."""
-
-    ess_before: float
-    """ESS of the weights before the update (of the predicted cloud)."""
-
-    ess_after: float
-    """ESS of the weights after the measurement update (after the last tempering
-    stage), *before* any resampling: the degeneracy the update caused."""
-
-    resampled: bool
-    """Whether the cloud was resampled after the (last stage of the) update."""
-
-    tempering_stages: int
-    """Number of intermediate tempering stages (0: the likelihood was applied in
-    one step); each stage was followed by a resampling."""
-
-    collapse_detected: bool
-    """Weight degeneracy or spread collapse was detected (see
-    :attr:`FilterOptions.collapse_ess` and :attr:`FilterOptions.collapse_spread`)."""
-
-    skipped: bool
-    """The measurement was missing or not finite: no update was made."""
-
-    log_evidence: float
-    """Estimate of ``log p(z_k | z_0..z_{k-1})`` (product over tempering stages);
-    0.0 when skipped."""
-
-    ess_untempered: float
-    """ESS the update would have left if applied in one step (equals
-    ``ess_after`` when not tempered)."""
-
-    jitter_floor_applied: bool = False
-    """Whether :attr:`FilterOptions.jitter_floor` raised the jitter covariance."""
-
-    mean: np.ndarray | None = None
-    """Weighted mean of the posterior cloud *before* any final resampling and
-    jitter (the paper's ``sum_i w_i x_i``); the predicted cloud's when skipped."""
-
-    cov: np.ndarray | None = None
-    """Weighted covariance of the same cloud (the estimate's covariance)."""
-
-    def __repr__(self) -> str:
-        return compact_repr(self)
+# FilterOptions, UpdateInfo and silverman_bandwidth live in .options (shared with the
+# marginalised filter) and stay importable from here
+__all__ = ["ParticleFilter"]
 
 
 class ParticleFilter(WeightedCloud):
@@ -548,32 +333,14 @@ class ParticleFilter(WeightedCloud):
         lw_full = lw0 + ll
         ess_full = _ess_of(lw_full)
 
-        stages = 0
-        log_ev = 0.0
-        floor_used = False
+        stages, log_ev, floor_used, remaining = 0, 0.0, False, 1.0
         prior_scale = None  # std of the cloud before the update, computed lazily
         lw = lw0
-        remaining = 1.0
         if opt.tempering and opt.regularize and ess_full < opt.tempering_ess * n:
             prior_scale = self._prior_scale(x, self._w)
-            while stages < opt.max_stages - 1:
-                ess_start = _ess_of(lw)
-                target = opt.stage_ess * ess_start
-                if _ess_of(lw + remaining * ll) >= opt.tempering_ess * n:
-                    break  # the rest can be applied in one step
-                llc = ll - ll[np.isfinite(ll)].max()  # shift: the weights do not change
-                phi = largest_phi(lambda p, lw=lw, llc=llc: _ess_of(lw + p * llc),
-                                  remaining, target)
-                lw_s = lw + phi * ll
-                s = _logsumexp(lw_s)
-                log_ev += s
-                lw_s = lw_s - s
-                x, flo = self._resample_move(x, lw_s, prior_scale)
-                floor_used |= flo
-                lw = np.full(n, -math.log(n))
-                remaining -= phi
-                stages += 1
-                ll = self._loglik(zf, x)
+            stage = _Stages(self, zf, x, ll, prior_scale)
+            lw, remaining, stages, log_ev, floor_used = stage.run(lw, n, opt)
+            x, ll = stage.x, stage.ll
         lw_post = lw + remaining * ll
         s = _logsumexp(lw_post)
         log_ev += s
@@ -653,3 +420,26 @@ class ParticleFilter(WeightedCloud):
     def __repr__(self) -> str:
         return (f"ParticleFilter(n_particles={self.n_particles}, "
                 f"resampling={self.options.resampling!r})")
+
+
+class _Stages(TemperingStages):
+    """The particle filter's tempering stages: the likelihood ``phi * ll`` of the
+    cloud ``x``, which each stage resamples and jitters."""
+
+    def __init__(self, pf: ParticleFilter, z: float, x, ll, prior_scale) -> None:
+        self.pf, self.z, self.x, self.ll, self.prior_scale = pf, z, x, ll, prior_scale
+
+    def ess_rest(self, lw, remaining):
+        return _ess_of(lw + remaining * self.ll)
+
+    def ess_search(self, lw):
+        llc = self.ll - self.ll[np.isfinite(self.ll)].max()  # shift: the weights do not change
+        return lambda p: _ess_of(lw + p * llc)
+
+    def tempered(self, lw, phi):
+        return lw + phi * self.ll
+
+    def move(self, phi, lw):
+        self.x, flo = self.pf._resample_move(self.x, lw, self.prior_scale)
+        self.ll = self.pf._loglik(self.z, self.x)
+        return flo

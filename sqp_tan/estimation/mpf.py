@@ -97,11 +97,12 @@ from ..errors import (
     ShapeError,
 )
 from ..world.measurement import Altimeter
-from ._weights import WeightedCloud, floor_cov, largest_phi, normalized_log_weights
+from ._mpf_parts import MPFStages, check_linear, pinv_psd
+from ._weights import WeightedCloud, floor_cov, normalized_log_weights
 from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
-from .filter import FilterOptions, UpdateInfo, silverman_bandwidth
+from .options import FilterOptions, UpdateInfo, silverman_bandwidth
 
 __all__ = ["MarginalizedParticleFilter", "NONLINEAR", "LINEAR"]
 
@@ -113,44 +114,6 @@ LINEAR = (2, 3, 4, 5)
 _N = list(NONLINEAR)
 _L = list(LINEAR)
 _LOG2PI = math.log(2.0 * math.pi)
-
-
-def _pinv_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
-    """Pseudo-inverse of a small PSD matrix (eigenvalues below ``rtol * max`` dropped)."""
-    lam, V = np.linalg.eigh(0.5 * (C + C.T))
-    keep = lam > rtol * max(float(lam.max()), 0.0)
-    return (V[:, keep] / lam[keep]) @ V[:, keep].T
-
-
-def _check_linear(dynamics) -> tuple[np.ndarray, np.ndarray]:
-    """``(F, B)`` of linear dynamics, or a ParameterError saying why not."""
-    name = type(dynamics).__name__
-    if not bool(getattr(dynamics, "is_linear", False)):
-        raise ParameterError(
-            f"the marginalised particle filter needs dynamics that are linear in the "
-            f"altitude and velocity (x3, v1, v2, v3); {name} is not (is_linear is false). "
-            "Use the regularised particle filter (estimator 'pf') for this model.")
-    F = getattr(dynamics, "F", None)
-    B = getattr(dynamics, "B", None)
-    try:
-        F = as_array("dynamics.F", F, (6, 6))
-        B = as_array("dynamics.B", B, (6, 3))
-    except ShapeError as exc:
-        raise ParameterError(
-            f"the marginalised particle filter needs linear dynamics with matrices F (6, 6) "
-            f"and B (6, 3); {name}: {exc}") from exc
-    # the model must really be x' = F x + B u: probe step() at fixed points
-    xs = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [1e3, -2e3, 1.5e3, 50.0, -20.0, 3.0],
-                   [-7e2, 3e2, 9e2, -30.0, 40.0, -5.0]])
-    us = np.array([[0.0, 0.0, 0.0], [1.0, -2.0, 0.5], [-3.0, 0.25, 2.0]])
-    for x, u in zip(xs, us, strict=True):
-        got = np.asarray(dynamics.step(x, u), dtype=np.float64)
-        want = F @ x + B @ u
-        if got.shape != (6,) or not np.allclose(got, want, rtol=1e-9, atol=1e-9):
-            raise ParameterError(
-                f"{name}.step(x, u) differs from F x + B u although is_linear is true; the "
-                "marginalised particle filter would be wrong. Use the estimator 'pf'.")
-    return F, B
 
 
 class MarginalizedParticleFilter(WeightedCloud):
@@ -205,7 +168,7 @@ class MarginalizedParticleFilter(WeightedCloud):
 
     def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
                  options: FilterOptions | None = None) -> None:
-        F, B = _check_linear(dynamics)
+        F, B = check_linear(dynamics)
         if not isinstance(measurement, Altimeter):
             raise ParameterError(
                 "the marginalised particle filter needs the altimeter model "
@@ -219,7 +182,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         self._Fnn_eye = bool(np.array_equal(self._Fnn, np.eye(2)))
         Qn, Qnl, Ql = Q[np.ix_(_N, _N)], Q[np.ix_(_N, _L)], Q[np.ix_(_L, _L)]
         self._Qn = Qn
-        D = Qnl.T @ _pinv_psd(Qn)                    # Qln Qn^+ (4, 2)
+        D = Qnl.T @ pinv_psd(Qn)                    # Qln Qn^+ (4, 2)
         self._D = D
         self._Abar = self._Al - D @ self._An
         Qbar = Ql - D @ Qnl
@@ -258,7 +221,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         m0 = as_array("m0", m0, (6,))
         P0 = covariance("P0", P0, 6)
         Pnn = P0[np.ix_(_N, _N)]
-        G = P0[np.ix_(_L, _N)] @ _pinv_psd(Pnn)
+        G = P0[np.ix_(_L, _N)] @ pinv_psd(Pnn)
         L = _sqrt_psd(Pnn)
         n = self.n_particles
         xn = m0[_N] + self.rng.standard_normal((n, L.shape[1])) @ L.T
@@ -460,7 +423,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         An, Qn = self._An, self._Qn
         Nn = An @ P @ An.T + Qn                        # covariance of xn' given xn, z
         Ln = _sqrt_psd(Nn)                             # (2, r)
-        M = P @ An.T @ _pinv_psd(Nn)                   # gain of the measurement zeta of xl
+        M = P @ An.T @ pinv_psd(Nn)                   # gain of the measurement zeta of xl
         IMA = np.eye(4) - M @ An
         P_c = IMA @ P @ IMA.T + M @ Qn @ M.T           # Joseph form
         P_new = self._Abar @ P_c @ self._Abar.T + self._Qbar
@@ -552,22 +515,9 @@ class MarginalizedParticleFilter(WeightedCloud):
         prior_scale = self._scale(xn, ml, P, self._w)
         stages, log_ev, floor_used, remaining = 0, 0.0, False, 1.0
         if opt.tempering and opt.regularize and ess_full < opt.tempering_ess * n:
-            while stages < opt.max_stages - 1:
-                if _ess_of(lw + self._loglik(r, P[0, 0], remaining)) >= opt.tempering_ess * n:
-                    break  # the rest can be applied in one step
-                phi = largest_phi(lambda p, lw=lw, r=r, p00=P[0, 0]:
-                                  _ess_of(lw + self._loglik(r, p00, p)),
-                                  remaining, opt.stage_ess * _ess_of(lw))
-                lw_s = lw + self._loglik(r, P[0, 0], phi)
-                s = _logsumexp(lw_s)
-                log_ev += s
-                ml, P = self._kalman(r, ml, P, phi)
-                xn, ml, flo = self._resample_move(xn, ml, P, lw_s - s, prior_scale)
-                floor_used |= flo
-                lw = np.full(n, -math.log(n))
-                remaining -= phi
-                stages += 1
-                r = self._residual(zf, xn, ml)
+            stage = MPFStages(self, zf, xn, ml, P, r, prior_scale)
+            lw, remaining, stages, log_ev, floor_used = stage.run(lw, n, opt)
+            xn, ml, P, r = stage.xn, stage.ml, stage.P, stage.r
         lw_post = lw + self._loglik(r, P[0, 0], remaining)
         s = _logsumexp(lw_post)
         if not np.isfinite(s):  # only possible after a stage moved the cloud off the map
@@ -621,7 +571,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         Cn = (dn.T * w) @ dn
         Cln = (dl.T * w) @ dn
         Cn_j, floored = floor_cov(0.5 * (Cn + Cn.T), scale[_N], opt.jitter_floor)
-        G = Cln @ _pinv_psd(Cn)
+        G = Cln @ pinv_psd(Cn)
         h = opt.bandwidth_scale * silverman_bandwidth(n, 2)
         new = xr
         if opt.shrinkage and h < 1.0:
@@ -636,3 +586,4 @@ class MarginalizedParticleFilter(WeightedCloud):
     def __repr__(self) -> str:
         return (f"MarginalizedParticleFilter(n_particles={self.n_particles}, "
                 f"resampling={self.options.resampling!r})")
+
