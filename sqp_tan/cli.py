@@ -128,7 +128,6 @@ def _nonneg_float(text: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sqp-tan`` (subcommand ``run``; room for more)."""
     from .campaign.scenario import Scenario
-    from .planning.fisher_models import fisher_model_names
 
     d = Scenario.default()
     parser = argparse.ArgumentParser(
@@ -144,6 +143,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    _add_run_parser(sub, d)
+    from .compare.cli import add_compare_parser
+
+    _verbose(add_compare_parser(sub))
+    _add_export_parser(sub)
+    _add_infomap_parser(sub, d)
+    return parser
+
+
+def _add_run_parser(sub, d) -> None:
+    """The ``run`` subcommand: a paired Monte Carlo campaign."""
     run = sub.add_parser(
         "run", help="run a paired Monte Carlo campaign (fisher vs straight)",
         description="Run a paired Monte Carlo campaign: run r of every policy shares the true "
@@ -153,6 +163,16 @@ def build_parser() -> argparse.ArgumentParser:
                     "the embedded default scenario (shown in brackets).",
         epilog=_RUN_FILES + "\n\n" + _EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_run_campaign_args(run, d)
+    _add_run_model_args(run, d)
+    _add_run_controller_args(run, d)
+    _add_run_output_args(run)
+    _verbose(run)
+    run.set_defaults(func=_cmd_run)
+
+
+def _add_run_campaign_args(run: argparse.ArgumentParser, d) -> None:
+    """The ``campaign`` group of ``run``: policy, runs, seed, config file."""
     g = run.add_argument_group("campaign")
     from .planning.policies import policy_names
 
@@ -166,6 +186,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--config", metavar="PATH",
                    help="TOML scenario file (keys of docs/contracts.md, SI units); "
                         "command-line options override it")
+
+
+def _add_run_model_args(run: argparse.ArgumentParser, d) -> None:
+    """The ``model`` group of ``run``: horizon, terrain, start and target, noise."""
     m = run.add_argument_group("model")
     m.add_argument("--T", type=_pos_int, metavar="T",
                    help=f"number of control steps; measurements at k = 0..T [{d.T}]")
@@ -188,6 +212,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="target as longitude,latitude (degrees); instead of --target")
     m.add_argument("--R", type=_pos_float, metavar="R",
                    help=f"altimeter noise variance (m^2) [{d.R:g}]")
+
+
+def _add_run_controller_args(run: argparse.ArgumentParser, d) -> None:
+    """The ``controller and filter`` group of ``run``: particles, estimator, weights, solver."""
+    from .planning.fisher_models import fisher_model_names
+
     c = run.add_argument_group("controller and filter")
     c.add_argument("--particles", type=_pos_int, metavar="N",
                    help=f"particles of the filter [{d.N}]")
@@ -218,6 +248,10 @@ def build_parser() -> argparse.ArgumentParser:
                         f"iterates, less overhead) [{d.solver}]")
     c.add_argument("--fisher-model", choices=fisher_model_names(), dest="fisher_model",
                    help=f"SCP model of the Fisher term [{d.fisher_model}]")
+
+
+def _add_run_output_args(run: argparse.ArgumentParser) -> None:
+    """The ``execution and output`` group of ``run``: jobs, Dask, output directory, resume."""
     e = run.add_argument_group("execution and output")
     e.add_argument("--jobs", type=_jobs, default=1, metavar="J",
                    help="parallel local processes (joblib), -1 = all cores [1]")
@@ -238,11 +272,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not write the PNG figures")
     e.add_argument("--quiet", "-q", action="store_true",
                    help="no progress bar and no table, only errors")
-    _verbose(run)
-    run.set_defaults(func=_cmd_run)
-    from .compare.cli import add_compare_parser
 
-    _verbose(add_compare_parser(sub))
+
+def _add_export_parser(sub) -> None:
+    """The ``export`` subcommand: a campaign as one netCDF file."""
     exp = sub.add_parser(
         "export", help="write a campaign as one netCDF file (needs the analysis extra)",
         description="Read the run files of a campaign (OUT/runs/*.npz) into one "
@@ -253,8 +286,6 @@ def build_parser() -> argparse.ArgumentParser:
                      help="netCDF file to write (e.g. campaign.nc)")
     _verbose(exp)
     exp.set_defaults(func=_cmd_export)
-    _add_infomap_parser(sub, d)
-    return parser
 
 
 def _verbose(p: argparse.ArgumentParser) -> None:
