@@ -269,6 +269,150 @@ def _fisher_scalar(ca, J, w6, d, kind: str):
 
 _CASADI_CACHE: dict[tuple, CasadiProblem] = {}
 
+# scale of the lifted formulation's state variables (positions in km, velocities in 10 m/s)
+_XSCALE = (1000.0, 1000.0, 1000.0, 10.0, 10.0, 10.0)
+
+
+@dataclass
+class _Symbols:
+    """The symbolic pieces both formulations share: parameters, dynamics, terrain, ``u``."""
+
+    ca: object
+    par: dict
+    F: object
+    B: object
+    gfun: object
+    wR: object
+    u: object
+    ones: object
+    n: int
+    ns: int
+    dscale: np.ndarray
+    fc: str
+
+    def step_x(self, Xk, k):
+        """The particle states after step ``k`` from states ``Xk`` (6, Ns)."""
+        ca, u, ns = self.ca, self.u, self.ns
+        return (ca.mtimes(self.F, Xk) + ca.mtimes(ca.mtimes(self.B, u[3 * k:3 * k + 3]),
+                                                   self.ones)
+                + self.par["noise"][:, k * ns:(k + 1) * ns])
+
+    def information(self, Jprev, pos):
+        """``J_k`` from ``J_{k-1}`` and the particle positions ``pos`` (2, Ns) at step k."""
+        ca = self.ca
+        return (_phi(ca, Jprev, self.F, self.par["Q"], self.dscale)
+                + _measurement_info(ca, self.gfun, pos, self.wR))
+
+    def fisher_term(self, J):
+        """The Fisher-cost scalar of one step's ``J``."""
+        return _fisher_scalar(self.ca, J, self.par["w6"], self.dscale, self.fc)
+
+
+def _check_request(ocp, formulation: str, hessian: str) -> None:
+    """Refuse a formulation, Hessian or dynamics that the CasADi model does not cover."""
+    if formulation not in ("condensed", "lifted"):
+        raise ParameterError(f"formulation must be 'condensed' or 'lifted'; got {formulation!r}")
+    if hessian not in ("exact", "lbfgs"):
+        raise ParameterError(f"hessian must be 'exact' or 'lbfgs'; got {hessian!r}")
+    if not getattr(ocp.dynamics, "is_linear", False):
+        raise CasadiUnavailable("the CasADi formulation covers linear dynamics (F, B) only")
+
+
+def _problem_key(ocp, formulation, hessian, ipopt_options, fc, dscale) -> tuple:
+    """The cache key: everything that the built problem does not take as a parameter."""
+    dyn = ocp.dynamics
+    opts_key = tuple(sorted((ipopt_options or {}).items()))
+    return (formulation, hessian, ocp.n, ocp.particles.shape[0], float(dyn.dt),
+            _terrain_key(ocp.measurement.terrain), fc, tuple(dscale), opts_key,
+            tuple(np.asarray(dyn.F).ravel()), tuple(np.asarray(dyn.B).ravel()))
+
+
+def _symbols(ca, ocp, lay, fc, dscale):
+    """The parameter vector ``p`` (layout ``lay``) and the :class:`_Symbols` built on it."""
+    n, ns = ocp.n, ocp.particles.shape[0]
+    p = ca.SX.sym("p", lay["_size"][1])
+
+    def par(name, shape=None):
+        a, b = lay[name]
+        v = p[a:b]
+        return v if shape is None else ca.reshape(v, *shape)
+
+    pars = dict(X0=par("X0", (6, ns)), w=par("w"), noise=par("noise", (6, ns * n)),
+                J0=par("J0", (6, 6)), target=par("target"), w6=par("w6"), Q=par("Q", (6, 6)))
+    for k in ("alpha", "beta", "gamma", "R", "scale"):
+        pars[k] = par(k)
+    dyn = ocp.dynamics
+    F = ca.sparsify(ca.DM(np.asarray(dyn.F)))
+    B = ca.sparsify(ca.DM(np.asarray(dyn.B)))
+    xy = ca.SX.sym("xy", 2)
+    h = casadi_height(ocp.measurement.terrain, xy[0], xy[1])
+    gfun = ca.Function("terrain_grad", [xy], [ca.gradient(h, xy)]).map(ns)
+    wR = pars["w"] / pars["R"]
+    u = ca.SX.sym("u", 3 * n)
+    return p, _Symbols(ca=ca, par=pars, F=F, B=B, gfun=gfun, wR=wR, u=u,
+                       ones=ca.DM.ones(1, ns), n=n, ns=ns, dscale=dscale, fc=fc)
+
+
+def _condensed(s: _Symbols):
+    """Condensed: states and ``J_k`` are expressions of ``u``.
+
+    Returns ``(fisher, X_n, extra variables, constraints)``.
+    """
+    fisher = 0
+    X, J = s.par["X0"], s.par["J0"]
+    for k in range(s.n):
+        X = s.step_x(X, k)
+        J = s.information(J, X[0:2, :])
+        fisher = fisher + s.fisher_term(J)
+    return fisher, X, [], []
+
+
+def _lifted(s: _Symbols, xscale: np.ndarray):
+    """Lifted: scaled states and ``D J_k D`` (upper triangle) are variables.
+
+    Equality constraints tie them to the recursions. Returns
+    ``(fisher, X_n, extra variables, constraints)``.
+    """
+    ca, ns, ones = s.ca, s.ns, s.ones
+    iu = np.triu_indices(6)
+    dd = np.outer(s.dscale, s.dscale)
+    fisher = 0
+    g_list = []
+    Xv = ca.SX.sym("X", 6 * ns * s.n)    # scaled states, (n, Ns, 6) row-major
+    Jv = ca.SX.sym("J", 21 * s.n)        # scaled information D J D, upper triangle
+    xs = ca.DM(xscale)
+    Xprev, Jprev = s.par["X0"], s.par["J0"]
+    for k in range(s.n):
+        Xk = ca.reshape(Xv[6 * ns * k:6 * ns * (k + 1)], 6, ns) * ca.mtimes(xs, ones)
+        g_list.append(ca.vec((Xk - s.step_x(Xprev, k)) / ca.mtimes(xs, ones)))
+        Jt = ca.SX.zeros(6, 6)
+        jk = Jv[21 * k:21 * (k + 1)]
+        for idx, (a, b) in enumerate(zip(iu[0], iu[1], strict=True)):
+            Jt[a, b] = jk[idx]
+            Jt[b, a] = jk[idx]
+        Jk = Jt / ca.DM(dd)
+        rhs = s.information(Jprev, Xk[0:2, :])
+        rt = rhs * ca.DM(dd)
+        g_list.append(ca.vertcat(*[jk[i] - rt[a, b]
+                                   for i, (a, b) in enumerate(zip(iu[0], iu[1],
+                                                                  strict=True))]))
+        fisher = fisher + s.fisher_term(Jk)
+        Xprev, Jprev = Xk, Jk
+    return fisher, Xprev, [Xv, Jv], g_list
+
+
+def _ipopt_settings(hessian: str, ipopt_options: dict | None) -> dict:
+    """The IPOPT options of a build: defaults, the L-BFGS tolerances, then the caller's."""
+    ip = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 3000, "print_level": 0,
+          "sb": "yes", "max_wall_time": 60.0}
+    if hessian == "lbfgs":
+        # L-BFGS reaches the optimal cost long before a 1e-10 dual tolerance (which it
+        # may never meet); stop on a tolerance it can reach
+        ip.update(hessian_approximation="limited-memory", tol=1e-8, acceptable_tol=1e-6,
+                  acceptable_iter=10, max_iter=1000)
+    ip.update(ipopt_options or {})
+    return ip
+
 
 def build_casadi_problem(ocp, formulation: str = "condensed", hessian: str = "exact",
                          ipopt_options: dict | None = None) -> CasadiProblem:
@@ -295,104 +439,31 @@ def build_casadi_problem(ocp, formulation: str = "condensed", hessian: str = "ex
         CasADi is missing, or the terrain, dynamics or Fisher cost has no symbolic form.
     """
     ca = _casadi()
-    if formulation not in ("condensed", "lifted"):
-        raise ParameterError(f"formulation must be 'condensed' or 'lifted'; got {formulation!r}")
-    if hessian not in ("exact", "lbfgs"):
-        raise ParameterError(f"hessian must be 'exact' or 'lbfgs'; got {hessian!r}")
-    dyn = ocp.dynamics
-    if not getattr(dyn, "is_linear", False):
-        raise CasadiUnavailable("the CasADi formulation covers linear dynamics (F, B) only")
+    _check_request(ocp, formulation, hessian)
     fc = ocp.fisher_cost.name
-    opts_key = tuple(sorted((ipopt_options or {}).items()))
     dscale = np.sqrt(np.diag(ocp.scenario.P0))
-    key = (formulation, hessian, ocp.n, ocp.particles.shape[0], float(dyn.dt),
-           _terrain_key(ocp.measurement.terrain), fc, tuple(dscale), opts_key,
-           tuple(np.asarray(dyn.F).ravel()), tuple(np.asarray(dyn.B).ravel()))
+    key = _problem_key(ocp, formulation, hessian, ipopt_options, fc, dscale)
     if key in _CASADI_CACHE:
         return _CASADI_CACHE[key]
     t0 = time.perf_counter()
     n, ns = ocp.n, ocp.particles.shape[0]
     lay = _param_layout(n, ns)
-    p = ca.SX.sym("p", lay["_size"][1])
-
-    def par(name, shape=None):
-        a, b = lay[name]
-        v = p[a:b]
-        return v if shape is None else ca.reshape(v, *shape)
-
-    X0 = par("X0", (6, ns))
-    w = par("w")
-    noise = par("noise", (6, ns * n))
-    J0 = par("J0", (6, 6))
-    target = par("target")
-    w6 = par("w6")
-    Q = par("Q", (6, 6))
-    alpha, beta, gamma, R, scale = (par(k) for k in ("alpha", "beta", "gamma", "R", "scale"))
-    F = ca.sparsify(ca.DM(np.asarray(dyn.F)))
-    B = ca.sparsify(ca.DM(np.asarray(dyn.B)))
-    xy = ca.SX.sym("xy", 2)
-    h = casadi_height(ocp.measurement.terrain, xy[0], xy[1])
-    gfun = ca.Function("terrain_grad", [xy], [ca.gradient(h, xy)]).map(ns)
-    wR = w / R
-    u = ca.SX.sym("u", 3 * n)
-    xscale = np.array([1000.0, 1000.0, 1000.0, 10.0, 10.0, 10.0])
-    iu = np.triu_indices(6)
-    dd = np.outer(dscale, dscale)
-    ones = ca.DM.ones(1, ns)
-
-    def step_x(Xk, k):
-        return (ca.mtimes(F, Xk) + ca.mtimes(ca.mtimes(B, u[3 * k:3 * k + 3]), ones)
-                + noise[:, k * ns:(k + 1) * ns])
-
-    fisher = 0
-    g_list = []
-    extra = []
+    p, s = _symbols(ca, ocp, lay, fc, dscale)
+    xscale = np.array(_XSCALE)
     if formulation == "condensed":
-        X, J = X0, J0
-        for k in range(n):
-            X = step_x(X, k)
-            J = _phi(ca, J, F, Q, dscale) + _measurement_info(ca, gfun, X[0:2, :], wR)
-            fisher = fisher + _fisher_scalar(ca, J, w6, dscale, fc)
-        Xn = X
+        fisher, Xn, extra, g_list = _condensed(s)
     else:
-        Xv = ca.SX.sym("X", 6 * ns * n)    # scaled states, (n, Ns, 6) row-major
-        Jv = ca.SX.sym("J", 21 * n)        # scaled information D J D, upper triangle
-        extra = [Xv, Jv]
-        xs = ca.DM(xscale)
-        Xprev, Jprev = X0, J0
-        for k in range(n):
-            Xk = ca.reshape(Xv[6 * ns * k:6 * ns * (k + 1)], 6, ns) * ca.mtimes(xs, ones)
-            g_list.append(ca.vec((Xk - step_x(Xprev, k)) / ca.mtimes(xs, ones)))
-            Jt = ca.SX.zeros(6, 6)
-            jk = Jv[21 * k:21 * (k + 1)]
-            for idx, (a, b) in enumerate(zip(iu[0], iu[1], strict=True)):
-                Jt[a, b] = jk[idx]
-                Jt[b, a] = jk[idx]
-            Jk = Jt / ca.DM(dd)
-            rhs = _phi(ca, Jprev, F, Q, dscale) + _measurement_info(ca, gfun, Xk[0:2, :], wR)
-            rt = rhs * ca.DM(dd)
-            g_list.append(ca.vertcat(*[jk[i] - rt[a, b]
-                                       for i, (a, b) in enumerate(zip(iu[0], iu[1],
-                                                                      strict=True))]))
-            fisher = fisher + _fisher_scalar(ca, Jk, w6, dscale, fc)
-            Xprev, Jprev = Xk, Jk
-        Xn = Xprev
-    res = Xn - ca.mtimes(target, ones)
-    terminal = gamma * ca.dot(w, ca.sum1(res * res).T)
-    cost = alpha * ca.sumsqr(u) + terminal + beta * fisher
+        fisher, Xn, extra, g_list = _lifted(s, xscale)
+    par, u = s.par, s.u
+    res = Xn - ca.mtimes(par["target"], s.ones)
+    terminal = par["gamma"] * ca.dot(par["w"], ca.sum1(res * res).T)
+    cost = par["alpha"] * ca.sumsqr(u) + terminal + par["beta"] * fisher
     x = ca.vertcat(u, *extra)
     g = ca.vertcat(*g_list) if g_list else ca.SX(0, 1)
-    nlp = {"x": x, "p": p, "f": scale * cost, "g": g}
-    ip = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 3000, "print_level": 0,
-          "sb": "yes", "max_wall_time": 60.0}
-    if hessian == "lbfgs":
-        # L-BFGS reaches the optimal cost long before a 1e-10 dual tolerance (which it
-        # may never meet); stop on a tolerance it can reach
-        ip.update(hessian_approximation="limited-memory", tol=1e-8, acceptable_tol=1e-6,
-                  acceptable_iter=10, max_iter=1000)
-    ip.update(ipopt_options or {})
+    nlp = {"x": x, "p": p, "f": par["scale"] * cost, "g": g}
     solver = ca.nlpsol(f"pcf_{formulation}_{hessian}", "ipopt", nlp,
-                       {"ipopt": ip, "print_time": False, "error_on_fail": False})
+                       {"ipopt": _ipopt_settings(hessian, ipopt_options), "print_time": False,
+                        "error_on_fail": False})
     if formulation == "condensed":
         cost_fun = ca.Function("cost", [u, p], [cost])
     else:
