@@ -148,6 +148,19 @@ def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
     except OSError as exc:
         raise TerrainFileError(f"{path}: cannot read ({exc})") from exc
     lines = text.splitlines()
+    header, first_data = _asc_header(path, lines)
+    ncols, nrows, dx, dy = _asc_geometry(path, header, first_data)
+    zf = _asc_values(path, lines, first_data, nrows, ncols)   # north row first, as in the file
+    x0 = header["xllcenter"] if "xllcenter" in header else header["xllcorner"] + 0.5 * dx
+    y0 = header["yllcenter"] if "yllcenter" in header else header["yllcorner"] + 0.5 * dy
+    x = x0 + dx * np.arange(ncols)
+    y = y0 + dy * np.arange(nrows)
+    _asc_check_holes(path, header, zf, x, y)
+    return _grid(path, x, y, zf[::-1], off_map)
+
+
+def _asc_header(path: Path, lines: list[str]) -> tuple[dict[str, float], int]:
+    """The header keys (lower case) and values, and the index of the first data line."""
     header: dict[str, float] = {}
     k = 0
     while k < len(lines):
@@ -182,7 +195,12 @@ def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
                 f"{path}, line {k + 1}: value of {parts[0]} is beyond the plausible "
                 f"{MAX_POSITION:g} m; got {parts[1]!r}")
         k += 1
-    first_data = k
+    return header, k
+
+
+def _asc_geometry(path: Path, header: dict[str, float],
+                  first_data: int) -> tuple[int, int, float, float]:
+    """``(ncols, nrows, dx, dy)`` from a header, refusing missing or bad keys."""
     need = [name for name, alts in (("ncols", ("ncols",)), ("nrows", ("nrows",)),
                                     ("xllcorner|xllcenter", ("xllcorner", "xllcenter")),
                                     ("yllcorner|yllcenter", ("yllcorner", "yllcenter")),
@@ -206,8 +224,12 @@ def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
     for name, v in (("cellsize", dx), ("cellsize (dy)", dy)):
         if not (math.isfinite(v) and v > 0):
             raise TerrainFileError(f"{path}: {name} must be > 0; got {v:g}")
+    return ncols, nrows, dx, dy
 
-    # data: nrows * ncols numbers, north row first (rows may wrap across lines)
+
+def _asc_values(path: Path, lines: list[str], first_data: int, nrows: int,
+                ncols: int) -> np.ndarray:
+    """The data as an (nrows, ncols) array, north row first (rows may wrap across lines)."""
     counts = []
     tokens: list[str] = []
     for line in lines[first_data:]:
@@ -240,11 +262,13 @@ def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
                     f"{path}, line {line_no + 1}: non-numeric value {tok!r} "
                     f"(data row {m // ncols + 1}, column {m % ncols + 1})") from None
         raise  # pragma: no cover - float() and numpy agree on what is a number
-    zf = vals.reshape(nrows, ncols)              # north row first, as in the file
-    x0 = header["xllcenter"] if "xllcenter" in header else header["xllcorner"] + 0.5 * dx
-    y0 = header["yllcenter"] if "yllcenter" in header else header["yllcorner"] + 0.5 * dy
-    x = x0 + dx * np.arange(ncols)
-    y = y0 + dy * np.arange(nrows)
+    return vals.reshape(nrows, ncols)
+
+
+def _asc_check_holes(path: Path, header: dict[str, float], zf: np.ndarray, x: np.ndarray,
+                     y: np.ndarray) -> None:
+    """Refuse NODATA or non-finite cells of ``zf`` (north row first), naming the first."""
+    nrows = zf.shape[0]
     holes = ~np.isfinite(zf)
     if "nodata_value" in header:
         holes |= _is_nodata(zf, header["nodata_value"])
@@ -255,7 +279,6 @@ def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
             f"(value {header.get('nodata_value', float('nan')):g}) or not finite; the first "
             f"is data row {r + 1} (from the north), column {c + 1} at x = {x[c]:.6g}, "
             f"y = {y[nrows - 1 - r]:.6g}; fill the holes before loading")
-    return _grid(path, x, y, zf[::-1], off_map)
 
 
 def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") -> GridTerrain:
