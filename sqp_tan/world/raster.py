@@ -297,47 +297,7 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
     with _open(path) as src:
         if src.count < 1:
             raise TerrainFileError(f"{path}: the raster has no band")
-        t = src.transform
-        if t.b != 0 or t.d != 0:
-            raise TerrainFileError(
-                f"{path}: rotated raster (geotransform {tuple(t)[:6]}); warp it north-up first, "
-                "e.g. gdalwarp in.tif out.tif")
-        georeferenced = src.crs is not None or not t.is_identity
-        scrs = _source_crs(src, crs, path)
-        if not georeferenced and crs is not None:
-            raise TerrainFileError(
-                f"{path}: no geotransform, so crs= alone cannot place its pixels; pass "
-                "cellsize= (m) and optionally origin= instead")
-        if not georeferenced:
-            if cellsize is None:
-                raise TerrainFileError(
-                    f"{path}: no georeferencing (no CRS, no geotransform); pass cellsize= (m) "
-                    "and optionally origin=(x0, y0), the south-west pixel centre")
-            cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
-            if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
-                raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); "
-                                     f"got {cellsize!r}")
-            from .._validation import as_array
-
-            ox, oy = as_array("origin", (0.0, 0.0) if origin is None else origin, (2,))
-            from affine import Affine
-
-            t = Affine(cs[0], 0.0, ox - 0.5 * cs[0], 0.0, -cs[-1],
-                       oy + (src.height - 0.5) * cs[-1])
-            how = "metres, stated by cellsize="
-        elif cellsize is not None or origin is not None:
-            raise ParameterError(f"{path} is georeferenced; drop cellsize/origin")
-        elif scrs is None:
-            if units != "m":
-                raise TerrainFileError(
-                    f"{path}: has a geotransform but no coordinate reference system, so the "
-                    "units of its coordinates cannot be established; state them: units='m' "
-                    "(a local grid in metres) or crs='EPSG:...'")
-            how = "metres, stated by units='m'"
-        else:
-            if units is not None:
-                raise ParameterError(f"{path} has a CRS ({_crs_label(scrs)}); drop units=")
-            how = "from the CRS"
+        t, scrs, how = _placement(src, path, crs, units, cellsize, origin)
         frame = None if scrs is None else _frame_of(src, scrs)
         rows, cols = src.height, src.width
         r0, c0, nr, nc = 0, 0, rows, cols
@@ -375,6 +335,57 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
         raise TerrainFileError(f"{path}: {exc}") from exc
     ter.georef = georef
     return ter
+
+
+def _placement(src, path, crs, units, cellsize, origin):
+    """The north-up geotransform, source CRS and units statement of an open raster.
+
+    Refuses rotated rasters and options that contradict the file (see
+    :func:`load_raster`); a raster without georeferencing is placed by ``cellsize``
+    and ``origin``.
+    """
+    t = src.transform
+    if t.b != 0 or t.d != 0:
+        raise TerrainFileError(
+            f"{path}: rotated raster (geotransform {tuple(t)[:6]}); warp it north-up first, "
+            "e.g. gdalwarp in.tif out.tif")
+    georeferenced = src.crs is not None or not t.is_identity
+    scrs = _source_crs(src, crs, path)
+    if not georeferenced and crs is not None:
+        raise TerrainFileError(
+            f"{path}: no geotransform, so crs= alone cannot place its pixels; pass "
+            "cellsize= (m) and optionally origin= instead")
+    if not georeferenced:
+        if cellsize is None:
+            raise TerrainFileError(
+                f"{path}: no georeferencing (no CRS, no geotransform); pass cellsize= (m) "
+                "and optionally origin=(x0, y0), the south-west pixel centre")
+        cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
+        if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
+            raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); "
+                                 f"got {cellsize!r}")
+        from .._validation import as_array
+
+        ox, oy = as_array("origin", (0.0, 0.0) if origin is None else origin, (2,))
+        from affine import Affine
+
+        t = Affine(cs[0], 0.0, ox - 0.5 * cs[0], 0.0, -cs[-1],
+                   oy + (src.height - 0.5) * cs[-1])
+        how = "metres, stated by cellsize="
+    elif cellsize is not None or origin is not None:
+        raise ParameterError(f"{path} is georeferenced; drop cellsize/origin")
+    elif scrs is None:
+        if units != "m":
+            raise TerrainFileError(
+                f"{path}: has a geotransform but no coordinate reference system, so the "
+                "units of its coordinates cannot be established; state them: units='m' "
+                "(a local grid in metres) or crs='EPSG:...'")
+        how = "metres, stated by units='m'"
+    else:
+        if units is not None:
+            raise ParameterError(f"{path} has a CRS ({_crs_label(scrs)}); drop units=")
+        how = "from the CRS"
+    return t, scrs, how
 
 
 def _pixel_window(window, t, frame, scrs, rows, cols, path):
