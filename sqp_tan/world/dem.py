@@ -22,8 +22,8 @@ True
 
 **Interpolant.** The B-spline coefficients are computed once, at
 construction, by solving the interpolation conditions ``s(x_i, y_j) = z_ji``
-along each axis (a banded solve per axis, all grid lines at once) with
-**not-a-knot** end conditions:
+along each axis (a banded solve per axis, all grid lines at once,
+:func:`sqp_tan.world.bspline.prefilter`) with **not-a-knot** end conditions:
 the third derivative is continuous across the second and the second-to-last
 node, so the first and the last two cells of every grid line share one
 cubic. Unlike mirror/reflect or natural end conditions this reproduces every
@@ -49,23 +49,16 @@ import copy
 import threading
 
 import numpy as np
-from scipy.linalg import solve_banded
 
 from .._validation import as_array
 from ..errors import OffMapError, ParameterError, ShapeError, TerrainError
+from .bspline import BSPLINE_POWER, prefilter
 from .terrain import Terrain
 
 __all__ = ["GridTerrain", "OFF_MAP_POLICIES"]
 
 #: Accepted values of the ``off_map`` option of :class:`GridTerrain`.
 OFF_MAP_POLICIES = ("clamp", "raise", "nan")
-
-# Uniform cubic B-spline on a cell, t in [0, 1]: the weight of coefficient
-# c_{i-1+b} is sum_q _BSPLINE_POWER[q, b] t**q (rows: powers 1, t, t^2, t^3).
-_BSPLINE_POWER = np.array([[1.0, 4.0, 1.0, 0.0],
-                           [-3.0, 0.0, 3.0, 0.0],
-                           [3.0, -6.0, 3.0, 0.0],
-                           [-1.0, 3.0, -3.0, 1.0]]) / 6.0
 
 # The per-cell coefficient table (16 floats per cell) is used while it stays
 # below this size; larger grids gather from the flat coefficient array instead
@@ -104,59 +97,6 @@ def _check_axis(name: str, values) -> tuple[np.ndarray, float]:
             f"{name} must be regularly spaced; its steps range from {step.min():.6g} to "
             f"{step.max():.6g} (mean {h:.6g}); resample the map onto a regular grid")
     return arr, float(h)
-
-
-def _not_a_knot_matrix(n: int) -> tuple[np.ndarray, tuple[int, int]]:
-    """Banded form of the not-a-knot cubic B-spline interpolation system.
-
-    Unknowns are the ``n + 2`` coefficients ``c_{-1} .. c_n`` of a uniform cubic
-    B-spline with knots at the nodes. Row 0 and row ``n + 1`` say that the
-    fourth difference of the coefficients vanishes at each end (third
-    derivative continuous across node 1 and node ``n - 2``); rows ``1..n`` are
-    the interpolation conditions ``(c_{i-1} + 4 c_i + c_{i+1}) / 6 = f_i``.
-    """
-    m = n + 2
-    u = 4                                   # ab[u + r - c, c] = A[r, c]
-    ab = np.zeros((2 * u + 1, m))
-    r = np.arange(1, n + 1)                 # interpolation rows
-    ab[u + 1, r - 1] = 1.0 / 6.0
-    ab[u, r] = 4.0 / 6.0
-    ab[u - 1, r + 1] = 1.0 / 6.0
-    fourth = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
-    c = np.arange(5)
-    ab[u - c, c] = fourth                   # row 0, columns 0..4
-    c = np.arange(m - 5, m)
-    ab[u + m - 1 - c, c] = fourth           # row m - 1, columns m - 5 .. m - 1
-    lu = (u, u)
-    return ab, lu
-
-
-# Right-hand sides per banded solve: LAPACK's banded solve with thousands of
-# right-hand sides at once is up to 40x slower than the same work in blocks
-# (measured on a 2500 x 2500 grid: 32 s at once, 0.8 s in blocks of 512); each
-# column is solved independently, so the result does not depend on the block.
-_RHS_BLOCK = 512
-
-
-def _solve_columns(lu, ab, rhs: np.ndarray) -> np.ndarray:
-    out = np.empty_like(rhs)
-    for lo in range(0, rhs.shape[1], _RHS_BLOCK):
-        out[:, lo:lo + _RHS_BLOCK] = solve_banded(lu, ab, rhs[:, lo:lo + _RHS_BLOCK],
-                                                  check_finite=False)
-    return out
-
-
-def _prefilter(z: np.ndarray) -> np.ndarray:
-    """B-spline coefficients ``(ny + 2, nx + 2)`` interpolating ``z`` (ny, nx)."""
-    ny, nx = z.shape
-    ab, lu = _not_a_knot_matrix(ny)
-    rhs = np.zeros((ny + 2, nx))
-    rhs[1:-1] = z
-    cy = _solve_columns(lu, ab, rhs)                            # (ny + 2, nx)
-    ab, lu = _not_a_knot_matrix(nx)
-    rhs = np.zeros((nx + 2, ny + 2))
-    rhs[1:-1] = cy.T
-    return np.ascontiguousarray(_solve_columns(lu, ab, rhs).T)
 
 
 class GridTerrain(Terrain):
@@ -274,7 +214,7 @@ class GridTerrain(Terrain):
         self._nx, self._ny = x.size, y.size
         self._inv_h = (1.0 / hx, 1.0 / hy)
 
-        coef = _prefilter(z)                     # (ny + 2, nx + 2)
+        coef = prefilter(z)                      # (ny + 2, nx + 2)
         self._coef = coef
         ncx = coef.shape[1]
         # flat offsets of the 4x4 neighbourhood, row-major (y index a, x index b)
@@ -282,8 +222,8 @@ class GridTerrain(Terrain):
         # 16x16 map from the 4x4 B-spline coefficients of a cell to the power-basis
         # coefficients of its polynomial in the local offsets (dx, dy) in metres:
         # row 4p + q is the coefficient of dy**p dx**q.
-        py = _BSPLINE_POWER / (hy ** np.arange(4))[:, None]
-        px = _BSPLINE_POWER / (hx ** np.arange(4))[:, None]
+        py = BSPLINE_POWER / (hy ** np.arange(4))[:, None]
+        px = BSPLINE_POWER / (hx ** np.arange(4))[:, None]
         self._to_power = np.kron(py, px)
         ncells = (self._ny - 1) * (self._nx - 1)
         if cell_table is None:

@@ -461,12 +461,12 @@ def _node_transform(back, xl, yl, tol: float):
 
     pyproj transforms a lattice of nodes about every ``_LATTICE_M`` metres
     exactly; between them the (very smooth) map is interpolated by the
-    not-a-knot bicubic spline of :mod:`sqp_tan.dem`, evaluated separably on the
+    not-a-knot bicubic spline of :mod:`sqp_tan.world.bspline`, evaluated separably on the
     tensor grid of nodes. The interpolant is checked against the exact
     transform at 2000 nodes off the lattice; if it is off by more than ``tol``
     (source units) every node is transformed exactly.
     """
-    from .dem import _BSPLINE_POWER, _prefilter
+    from .bspline import BSPLINE_POWER, prefilter
 
     def exact(x, y):
         XX, YY = np.meshgrid(x, y)
@@ -479,13 +479,13 @@ def _node_transform(back, xl, yl, tol: float):
         return exact
     cx, cy = np.linspace(xl[0], xl[-1], mx), np.linspace(yl[0], yl[-1], my)
     lattice = exact(cx, cy)                                   # (my, mx, 2)
-    coef = [_prefilter(lattice[..., k]) for k in (0, 1)]      # (my + 2, mx + 2) each
+    coef = [prefilter(lattice[..., k]) for k in (0, 1)]       # (my + 2, mx + 2) each
 
     def weights(q, c):
         u = (q - c[0]) / (c[1] - c[0])
         i = np.clip(np.floor(u).astype(np.intp), 0, c.size - 2)
         t = u - i
-        w = np.stack([np.ones_like(t), t, t * t, t**3], axis=-1) @ _BSPLINE_POWER
+        w = np.stack([np.ones_like(t), t, t * t, t**3], axis=-1) @ BSPLINE_POWER
         return i, w                                           # coefficients i .. i + 3
 
     ix, wx = weights(xl, cx)
