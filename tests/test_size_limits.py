@@ -26,8 +26,6 @@ MAX_MODULE_LINES = 600
 # an entry that no longer offends only warns.
 KNOWN_EXCEPTIONS: set[str] = {
     "sqp_tan/planning/scp.py::_run",
-    "sqp_tan/estimation/filter.py",
-    "sqp_tan/estimation/mpf.py",
 }
 
 

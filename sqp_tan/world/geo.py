@@ -54,6 +54,7 @@ __all__ = [
     "flight_window",
     "terrain_window",
     "georef_record",
+    "is_raster_file",
     "RASTER_SUFFIXES",
 ]
 
@@ -259,7 +260,18 @@ def georef_record(terrain) -> dict:
     return {} if georef is None else {"terrain_georef": georef.to_dict()}
 
 
-def _is_raster_file(terrain: str) -> bool:
+def is_raster_file(terrain: str) -> bool:
+    """Whether ``terrain`` names a raster file read with rasterio (by its suffix, see
+    :data:`RASTER_SUFFIXES`), not a registered map name.
+
+    Parameters
+    ----------
+    terrain : str
+
+    Returns
+    -------
+    bool
+    """
     from .terrain import terrain_names
 
     if terrain in terrain_names():
@@ -283,7 +295,7 @@ def terrain_window(sc):
     tuple or None
         ``(xmin, xmax, ymin, ymax)`` (m, local frame) or ``None``.
     """
-    if sc.start is None or sc.target_xy is None or not _is_raster_file(sc.terrain):
+    if sc.start is None or sc.target_xy is None or not is_raster_file(sc.terrain):
         return None
     if not all(importlib.util.find_spec(m) for m in ("rasterio", "pyproj")):
         return None            # the tifffile fallback reads whole files

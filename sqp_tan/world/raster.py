@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError, TerrainFileError
-from .geo import GeoReference, LocalFrame, _is_raster_file
+from .geo import GeoReference, LocalFrame, is_raster_file
 
 __all__ = [
     "load_raster",
@@ -570,7 +570,7 @@ def lonlat_to_terrain(terrain: str, lonlat, *, name: str = "lonlat") -> tuple[fl
     lon, lat = (float(v) for v in lonlat)
     if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
         raise ParameterError(f"{name} must be (longitude, latitude) in degrees; got {lonlat!r}")
-    frame = raster_frame(terrain) if _is_raster_file(str(terrain)) else None
+    frame = raster_frame(terrain) if is_raster_file(str(terrain)) else None
     if frame is None:
         raise ParameterError(
             f"{name} needs a geo-referenced terrain (a raster file with a CRS, e.g. a "
