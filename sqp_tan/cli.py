@@ -421,9 +421,26 @@ def _table(summary: dict) -> str:
                  "medians (ln 2 = 0.69 when consistent).")
     if "comparison" in summary:
         cmp_ = summary["comparison"]
-        lines.append(f"fisher/straight: RMSE_h avg x{_fmt(cmp_['rmse_horizontal_time_avg'], '.2f')}"
-                     f", RMSE_h end x{_fmt(cmp_['rmse_horizontal_final'], '.2f')}")
+        ci = cmp_.get("intervals") or {}
+        lines.append(
+            f"fisher/straight: RMSE_h avg x{_fmt(cmp_['rmse_horizontal_time_avg'], '.2f')}"
+            f"{_ci(ci.get('rmse_horizontal_time_avg'), '.2f')}, RMSE_h end "
+            f"x{_fmt(cmp_['rmse_horizontal_final'], '.2f')}"
+            f"{_ci(ci.get('rmse_horizontal_final'), '.2f')}")
+    per = [f"{name} RMSE_h avg{_ci(p['intervals'].get('rmse_horizontal_time_avg'))}, NEES"
+           f"{_ci(p['intervals'].get('nees_pooled_mean'), '.2f')}"
+           for name, p in summary["policies"].items() if p.get("intervals")]
+    if per:
+        lines.append("paired 95% intervals over the worlds (runs resampled; '[-]' with fewer "
+                     "than 3 runs): " + "; ".join(per))
     return "\n".join(lines)
+
+
+def _ci(lo_hi, spec=".1f") -> str:
+    """`` [lo, hi]`` of an interval from summary.json (`` [-]`` when it is null)."""
+    if not lo_hi:
+        return " [-]"
+    return f" [{format(lo_hi[0], spec)}, {format(lo_hi[1], spec)}]"
 
 
 def _cmd_run(args) -> int:

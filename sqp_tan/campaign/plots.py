@@ -192,7 +192,9 @@ def _time_axis(summary: Mapping, n: int) -> np.ndarray:
 def plot_rmse(summary: Mapping, path=None, *, log: bool = True, ax=None) -> Figure:
     """RMSE of ``x1`` and ``x2`` over runs against time, each policy with its PCRB.
 
-    The dashed "PCRB" is the Monte Carlo posterior CRB over the runs' true states
+    The shaded band is the RMSE's paired bootstrap 95% interval over the worlds
+    (``intervals.rmse`` of the summary, when it has one). The dashed "PCRB" is the
+    Monte Carlo posterior CRB over the runs' true states
     (``pcrb_mc_std``); the dotted line is the filter-conditioned recursion
     (``pcrb_std``), drawn for comparison and labelled as such. Where the summary
     has the converged-filter yardstick (``converged``, campaign option
@@ -223,6 +225,13 @@ def plot_rmse(summary: Mapping, path=None, *, log: bool = True, ax=None) -> Figu
             t = _time_axis(summary, rm.size)
             c = _color(name, i)
             a.plot(t, rm, "-o", color=c, ms=3, label=f"{name} RMSE ({p['runs']} runs)")
+            band = ((p.get("intervals") or {}).get("rmse") or {}).get(coord)
+            if band and band.get("low") is not None:
+                lo = np.asarray(band["low"], dtype=float)
+                hi = np.asarray(band["high"], dtype=float)
+                if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
+                    a.fill_between(t, lo, hi, color=c, alpha=0.15, lw=0,
+                                   label=f"{name} 95% interval (paired bootstrap)")
             if p.get("pcrb_mc_std"):
                 a.plot(t, np.asarray(p["pcrb_mc_std"][coord], dtype=float), "--", color=c,
                        label=f"{name} PCRB")

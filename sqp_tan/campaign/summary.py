@@ -22,6 +22,14 @@ import numpy as np
 
 from .._io import atomic_write
 from ..loop.record import RunResult
+from .intervals import (
+    CONFIDENCE_LEVEL,
+    METHOD,
+    N_RESAMPLES,
+    SEED,
+    comparison_intervals,
+    policy_intervals,
+)
 
 __all__ = ["summarize", "load_runs", "write_json_atomic", "rmse_over_runs", "HEALTH_THRESHOLD"]
 
@@ -286,6 +294,9 @@ def summarize(run_files: Iterable, scenario: dict | None = None, *,
     scen["scenario_hash"] = first.scenario_hash
     models = _flight_models(first.scenario)
     policies = {p: _policy_summary(groups[p], models) for p in sorted(groups)}
+    for p, block in policies.items():
+        mc = block.get("pcrb_mc_std") or {}
+        block["intervals"] = policy_intervals(groups[p], pcrb_h=mc.get("horizontal"))
     for p, block in (converged or {}).items():
         if p in policies:
             policies[p]["converged"] = block
@@ -314,7 +325,15 @@ def summarize(run_files: Iterable, scenario: dict | None = None, *,
             "rmse_horizontal_final": ratio(f["rmse_horizontal_final"],
                                            s["rmse_horizontal_final"]),
             "target_miss_mean": ratio(f["target_miss_m"]["mean"], s["target_miss_m"]["mean"]),
+            "intervals": comparison_intervals(groups["fisher"], groups["straight"]),
         }
+    summary["intervals"] = {
+        "method": METHOD, "confidence_level": CONFIDENCE_LEVEL, "n_resamples": N_RESAMPLES,
+        "seed": SEED,
+        "definition": "95% intervals over the choice of worlds: runs resampled with "
+                      "replacement, the same run indices for every policy; null with fewer "
+                      "than 3 runs. rmse_over_pcrb_horizontal holds the PCRB at its "
+                      "campaign value (its own Monte Carlo error is not included)"}
     try:
         from .. import __version__
     except ImportError:  # pragma: no cover
