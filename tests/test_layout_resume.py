@@ -25,9 +25,10 @@ ARGS = ["run", "--T", "3", "--particles", "200", "--ns", "10", "--runs", "1", "-
 
 
 def without_timing(obj):
-    """A summary without its timing fields (the only numbers that differ run to run)."""
+    """A summary without its timing fields (the only numbers that differ run to run) and
+    without the intervals, which the flat layout's release did not write yet."""
     if isinstance(obj, dict):
-        return {k: without_timing(v) for k, v in obj.items() if k != "time_s"}
+        return {k: without_timing(v) for k, v in obj.items() if k not in ("time_s", "intervals")}
     if isinstance(obj, list):
         return [without_timing(v) for v in obj]
     return obj
