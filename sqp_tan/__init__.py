@@ -66,6 +66,7 @@ _NAMES = {
                "UnknownNameError"),
     "campaign.runner": ("CampaignResult", "run_campaign"),
     "campaign.summary": ("summarize",),
+    "campaign.sweep": ("run_sweep", "open_sweep"),
     "campaign.analysis": ("open_campaign",),
     "estimation.filter": ("FilterOptions", "ParticleFilter", "UpdateInfo"),
     "loop.fixed_flight": ("EstimateResult", "estimate"),
@@ -110,7 +111,7 @@ __all__ = [
     # studies
     "Scenario", "WorldModel", "Campaign", "load_scenario", "run_closed_loop", "ClosedLoop",
     "ClosedLoopOptions", "RunResult",
-    "run_campaign", "CampaignResult", "summarize", "open_campaign",
+    "run_campaign", "CampaignResult", "summarize", "open_campaign", "run_sweep", "open_sweep",
     # errors and warnings
     "SqpTanError", "ParameterError", "ShapeError", "TerrainError", "TerrainFileError",
     "OffMapError", "UnknownNameError", "FilterCollapseError", "SolverFailure",

@@ -65,10 +65,11 @@ def gated(fn, when=lambda n: True):
     return wrapper
 
 import sqp_tan.cli as cli
+import sqp_tan.cli.commands as commands
 import sqp_tan.campaign.runner as ex
 import sqp_tan.campaign.plots as plots
 if phase == "startup":
-    cli._scenario = gated(cli._scenario)
+    commands._scenario = gated(commands._scenario)
 elif phase == "run":
     ex._run_one = gated(ex._run_one, when=lambda n: n == 2)
 elif phase == "between":

@@ -195,6 +195,8 @@ def test_rmse_figure_draws_the_converged_line(mpf_campaign):
 
 def test_cli_converged_n_flag():
     args = cli.build_parser().parse_args(["run", "--converged-n", "500"])
-    sc, _ = cli._scenario(args)
+    from sqp_tan.cli.commands import _scenario
+
+    sc, _ = _scenario(args)
     assert sc.converged_n == 500
     assert cli.build_parser().parse_args(["run"]).converged_n is None

@@ -15,7 +15,7 @@ from sqp_tan.campaign.scenario import Scenario
 
 PKG = Path(sqp_tan.__file__).parent
 # the command-line front ends may print their tables and messages
-CLI_FILES = {PKG / "cli.py", PKG / "compare" / "cli.py"}
+CLI_FILES = {PKG / "cli" / "__init__.py", PKG / "cli" / "commands.py", PKG / "compare" / "cli.py"}
 
 
 def tiny() -> Scenario:

@@ -1,8 +1,9 @@
 """Stage 5, campaigns: many runs, their configuration, summary, analysis and figures.
 
 The campaign part of a scenario (:mod:`.config`), scenarios (:mod:`.scenario`),
-the campaign runner (:mod:`.runner`), ``summary.json`` (:mod:`.summary`), the
-xarray view (:mod:`.analysis`) and the figures (:mod:`.plots`).
+the campaign runner (:mod:`.runner`), ``summary.json`` (:mod:`.summary`) with its
+paired bootstrap intervals (:mod:`.intervals`), parameter sweeps (:mod:`.sweep`),
+the xarray view (:mod:`.analysis`) and the figures (:mod:`.plots`).
 
 May import: every stage below (:mod:`sqp_tan.loop`, :mod:`sqp_tan.planning`,
 :mod:`sqp_tan.estimation`, :mod:`sqp_tan.world`) and the base modules; only the
@@ -13,7 +14,8 @@ from .._lazy import lazy_attributes
 
 # submodules load on first use, so that importing the stage stays cheap
 _NAMES = {"config": ("Campaign", "HORIZONS")}
-_MODULES = ("config", "scenario", "runner", "summary", "analysis", "plots")
+_MODULES = ("config", "scenario", "runner", "summary", "intervals", "sweep", "analysis",
+            "plots")
 # the names of the flat layout's module ``sqp_tan.campaign``, which this package replaces
 __all__ = ["Campaign", "HORIZONS"]
 

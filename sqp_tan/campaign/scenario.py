@@ -50,7 +50,7 @@ from ..errors import ParameterError
 from ..estimation.filter import FilterOptions
 from ..planning.options import SCPOptions
 from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
-from ..world.model import WORLD_LIMITS, WorldModel
+from ..world.model import WORLD_LIMITS, WorldModel, implausible_speed
 from .config import HORIZONS, Campaign
 
 try:  # Python >= 3.11
@@ -59,9 +59,6 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS", "KEYS", "RECORDED_KEYS"]
-
-#: fastest plausible flight speed (m/s): the speed of sound at sea level
-MAX_CRUISE = 343.0
 
 #: physically plausible ranges ``(low, high, unit)`` of the scalar keys (those of
 #: the world and of the costs)
@@ -95,6 +92,9 @@ KEYS: dict[str, tuple[str, str]] = {
 #: keys a run record and ``summary.json`` add to a scenario's keys (what was flown,
 #: not parameters): :func:`load_scenario` accepts and ignores them
 RECORDED_KEYS = ("terrain_source", "scenario_hash", "terrain_georef")
+#: the TOML table that holds a sweep's grid (``[sweep]``, read by ``sqp-tan sweep``);
+#: :func:`load_scenario` ignores it, so one file serves ``run`` and ``sweep``
+SWEEP_TABLE = "sweep"
 
 
 @dataclass(frozen=True, eq=False, init=False)
@@ -397,31 +397,6 @@ class Scenario:
         return self.replace(m0=m0, target=target, start=tuple(start), target_xy=tuple(tgt))
 
 
-def implausible_speed(m0, target, T: int, dt: float) -> str | None:
-    """:meth:`Scenario.implausible_speed` from the plain values (e.g. of a run file).
-
-    Parameters
-    ----------
-    m0, target : array (6,)
-    T : int
-    dt : float
-
-    Returns
-    -------
-    str or None
-    """
-    m0, target = np.asarray(m0, dtype=float), np.asarray(target, dtype=float)
-    span = T * dt
-    line = float(np.linalg.norm(target[:3] - m0[:3])) / span
-    v0 = float(np.linalg.norm(m0[3:]))
-    if max(line, v0) <= MAX_CRUISE:
-        return None
-    what = (f"the straight line from start to target needs {line:.4g} m/s over T dt = "
-            f"{span:g} s" if line >= v0 else f"the initial speed is {v0:.4g} m/s")
-    return (f"{what}, beyond a plausible flight speed ({MAX_CRUISE:g} m/s); check the "
-            "start, the target, T and dt")
-
-
 #: default instances of the parts whose fields a scenario records only in part
 _DEFAULT_PARTS: dict[str, Any] = {}
 
@@ -540,6 +515,7 @@ def load_scenario(path=None, **overrides) -> Scenario:
     ignored, in a file as in the overrides, so the ``scenario`` of a
     ``summary.json`` or of a run file reads back as it is:
     ``load_scenario(**summary["scenario"])`` gives the scenario that was flown.
+    A ``[sweep]`` table (the grid of ``sqp-tan sweep``) is ignored too.
 
     A relative terrain file named in the TOML (``terrain = "maps/hills.npz"``)
     is found relative to the TOML file's folder, not to the current directory,
@@ -569,6 +545,7 @@ def load_scenario(path=None, **overrides) -> Scenario:
         except OSError as exc:
             raise ParameterError(f"scenario file {str(p)!r} cannot be read: {exc}") from exc
         _resolve_relative_paths(data, p.parent)
+    data.pop(SWEEP_TABLE, None)  # the grid of ``sqp-tan sweep``, not a scenario key
     data.update({k: v for k, v in overrides.items() if v is not None})
     for key in RECORDED_KEYS:  # what a run recorded, not a parameter
         data.pop(key, None)

@@ -302,7 +302,7 @@ def summarize(run_files: Iterable, scenario: dict | None = None, *,
             policies[p]["converged"] = block
     summary: dict[str, Any] = {"scenario": scen, "policies": policies}
     alarms = _health_warnings(policies)
-    from .scenario import implausible_speed
+    from ..world.model import implausible_speed
 
     try:
         fast = implausible_speed(scen["m0"], scen["target"], scen["T"], scen["dt"])

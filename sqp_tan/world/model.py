@@ -32,7 +32,10 @@ from .._validation import (
 from ..errors import ParameterError
 from .dynamics import DYNAMICS, acceleration_noise_cov, dynamics_names
 
-__all__ = ["WorldModel", "WORLD_LIMITS"]
+__all__ = ["WorldModel", "WORLD_LIMITS", "MAX_CRUISE", "implausible_speed"]
+
+#: fastest plausible flight speed (m/s): the speed of sound at sea level
+MAX_CRUISE = 343.0
 
 _M0 = (0.0, 0.0, 1500.0, 50.0, 0.0, 0.0)
 _P0_STD = (300.0, 300.0, 20.0, 2.0, 2.0, 0.5)
@@ -158,3 +161,29 @@ class WorldModel:
     def derived_Q(self) -> np.ndarray:
         """The process noise ``Q`` derived from ``sigma_a`` (what ``Q=None`` gives)."""
         return acceleration_noise_cov(self.dt, self.sigma_a, "discrete")
+
+
+def implausible_speed(m0, target, T: int, dt: float) -> str | None:
+    """:meth:`Scenario.implausible_speed <sqp_tan.campaign.scenario.Scenario.implausible_speed>`
+    from the plain values (e.g. of a run file).
+
+    Parameters
+    ----------
+    m0, target : array (6,)
+    T : int
+    dt : float
+
+    Returns
+    -------
+    str or None
+    """
+    m0, target = np.asarray(m0, dtype=float), np.asarray(target, dtype=float)
+    span = T * dt
+    line = float(np.linalg.norm(target[:3] - m0[:3])) / span
+    v0 = float(np.linalg.norm(m0[3:]))
+    if max(line, v0) <= MAX_CRUISE:
+        return None
+    what = (f"the straight line from start to target needs {line:.4g} m/s over T dt = "
+            f"{span:g} s" if line >= v0 else f"the initial speed is {v0:.4g} m/s")
+    return (f"{what}, beyond a plausible flight speed ({MAX_CRUISE:g} m/s); check the "
+            "start, the target, T and dt")

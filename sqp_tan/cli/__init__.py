@@ -19,14 +19,18 @@ the same command again to resume).
 from __future__ import annotations
 
 import argparse
-import logging
 import re
 import sys
-import time
 import warnings
-from pathlib import Path
 
-from .errors import SqpTanError
+from ..errors import SqpTanError
+from .commands import (
+    _cmd_export,
+    _cmd_infomap,
+    _cmd_run,
+    _cmd_sweep,
+    _InputError,
+)
 
 __all__ = ["main", "build_parser"]
 
@@ -47,10 +51,6 @@ _RUN_FILES = """files written in OUT:
   rmse.png              RMSE of x1 and x2 against time, with the PCRB
   scp.png               SCP iterations and solve time per step
   nees.png              filter consistency (NEES)"""
-
-
-class _InputError(Exception):
-    """Bad user input found after parsing (reported with exit code 2)."""
 
 
 # ----------------------------------------------------------------------------- types
@@ -127,14 +127,14 @@ def _nonneg_float(text: str) -> float:
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sqp-tan`` (subcommand ``run``; room for more)."""
-    from .campaign.scenario import Scenario
+    from ..campaign.scenario import Scenario
 
     d = Scenario.default()
     parser = argparse.ArgumentParser(
         prog=_PROG,
         description="Dual control for terrain-aided navigation: Fisher-information particle "
                     "output feedback by sequential convex programming.")
-    from . import __version__
+    from .. import __version__
 
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--verbose", "-v", action="count", default=0,
@@ -144,7 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     _add_run_parser(sub, d)
-    from .compare.cli import add_compare_parser
+    _add_sweep_parser(sub, d)
+    from ..compare.cli import add_compare_parser
 
     _verbose(add_compare_parser(sub))
     _add_export_parser(sub)
@@ -174,7 +175,7 @@ def _add_run_parser(sub, d) -> None:
 def _add_run_campaign_args(run: argparse.ArgumentParser, d) -> None:
     """The ``campaign`` group of ``run``: policy, runs, seed, config file."""
     g = run.add_argument_group("campaign")
-    from .planning.policies import policy_names
+    from ..planning.policies import policy_names
 
     g.add_argument("--policy", choices=(*policy_names(), "both"), default="both",
                    help="policy to fly: fisher (beta > 0), straight (beta = 0) or both "
@@ -216,12 +217,12 @@ def _add_run_model_args(run: argparse.ArgumentParser, d) -> None:
 
 def _add_run_controller_args(run: argparse.ArgumentParser, d) -> None:
     """The ``controller and filter`` group of ``run``: particles, estimator, weights, solver."""
-    from .planning.fisher_models import fisher_model_names
+    from ..planning.fisher_models import fisher_model_names
 
     c = run.add_argument_group("controller and filter")
     c.add_argument("--particles", type=_pos_int, metavar="N",
                    help=f"particles of the filter [{d.N}]")
-    from .estimation.estimators import estimator_names
+    from ..estimation.estimators import estimator_names
 
     c.add_argument("--estimator", choices=estimator_names(),
                    help="state estimator: pf (regularised particle filter) or mpf "
@@ -240,7 +241,7 @@ def _add_run_controller_args(run: argparse.ArgumentParser, d) -> None:
                         f"default horizontal weights; 0 = straight) [{d.beta:g}]")
     c.add_argument("--gamma", type=_pos_float, metavar="G",
                    help=f"terminal weight of gamma |x_T - target|^2 (1/m^2) [{d.gamma:g}]")
-    from .planning.solvers import solver_names
+    from ..planning.solvers import solver_names
 
     c.add_argument("--solver", choices=solver_names(), type=str.lower,
                    help="convex solver of the SCP subproblems: osqp or clarabel through "
@@ -250,7 +251,38 @@ def _add_run_controller_args(run: argparse.ArgumentParser, d) -> None:
                    help=f"SCP model of the Fisher term [{d.fisher_model}]")
 
 
-def _add_run_output_args(run: argparse.ArgumentParser) -> None:
+_SWEEP_FILES = """files written in OUT:
+  sweep.json            the grid and, per point, its fisher/straight ratios and RMSE with
+                        their paired 95% intervals; sqp_tan.open_sweep(OUT) reads it
+  sweep.csv             the same, one row per point
+  sweep.png             the ratio against each swept key, with bands (unless --no-plots)
+  <key>=<value>__.../   one campaign per point (summary.json, runs/, figures), which
+                        resumes like sqp-tan run"""
+
+
+def _add_sweep_parser(sub, d) -> None:
+    """The ``sweep`` subcommand: one paired campaign per point of a grid."""
+    sw = sub.add_parser(
+        "sweep", help="run a paired campaign at every point of a grid over scenario keys",
+        description="Run the campaign of sqp-tan run at every point of a grid over scenario "
+                    "keys (--grid beta=1e-3,1e-2 R=49,100, or a [sweep] table in --config). "
+                    "Every point flies the same worlds (the same seed); each point is a "
+                    "campaign in its own subfolder of OUT and resumes as sqp-tan run does, so "
+                    "an interrupted sweep resumes point by point.",
+        epilog=_SWEEP_FILES + "\n\n" + _EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sw.add_argument("--grid", nargs="+", metavar="KEY=V1,V2",
+                    help="the values of each swept scenario key (overrides the [sweep] "
+                         "table of --config)")
+    _add_run_campaign_args(sw, d)
+    _add_run_model_args(sw, d)
+    _add_run_controller_args(sw, d)
+    _add_run_output_args(sw, default_out="sqp_tan_sweep")
+    _verbose(sw)
+    sw.set_defaults(func=_cmd_sweep)
+
+
+def _add_run_output_args(run: argparse.ArgumentParser, default_out: str = "sqp_tan_out") -> None:
     """The ``execution and output`` group of ``run``: jobs, Dask, output directory, resume."""
     e = run.add_argument_group("execution and output")
     e.add_argument("--jobs", type=_jobs, default=1, metavar="J",
@@ -259,8 +291,8 @@ def _add_run_output_args(run: argparse.ArgumentParser) -> None:
                    help="run on the Dask scheduler at ADDRESS (e.g. tcp://host:8786), or "
                         "'local' / 'local:N' to start a local cluster of N worker processes "
                         "(default: one per core); needs the dask extra")
-    e.add_argument("--out", default="sqp_tan_out", metavar="DIR",
-                   help="output directory [./sqp_tan_out]")
+    e.add_argument("--out", default=default_out, metavar="DIR",
+                   help=f"output directory [./{default_out}]")
     rg = e.add_mutually_exclusive_group()
     rg.add_argument("--resume", dest="resume", action="store_true", default=True,
                     help="keep finished runs of the same scenario found in DIR/runs "
@@ -326,178 +358,6 @@ def _add_infomap_parser(sub, d) -> None:
     im.set_defaults(func=_cmd_infomap)
 
 
-def _cmd_infomap(args) -> int:
-    import json
-
-    import numpy as np
-
-    from .campaign.plots import frame_caption
-    from .campaign.scenario import Scenario, load_scenario
-    from .world.infomap import information_map, plot_information_map
-
-    paths = None
-    try:
-        if args.campaign is not None:
-            camp = Path(args.campaign)
-            summ = camp / "summary.json"
-            if not summ.is_file():
-                raise _InputError(f"campaign folder {str(camp)!r} has no summary.json")
-            scen = dict(json.loads(summ.read_text())["scenario"])
-            keep = {k: scen[k] for k in ("terrain", "R", "P0", "m0", "target", "start",
-                                         "target_xy", "T", "dt", "u_max") if k in scen}
-            if args.terrain is not None:
-                keep["terrain"] = args.terrain
-            sc = Scenario(**keep)
-            from .campaign.summary import load_runs
-
-            groups = load_runs(sorted((camp / "runs").glob("*.npz")))
-            paths = {p: [r.x_true[:, :2] for r in rs] for p, rs in groups.items()}
-        else:
-            sc = load_scenario(args.config, terrain=args.terrain, start=args.start,
-                               target_xy=args.target, start_lonlat=args.start_lonlat,
-                               target_lonlat=args.target_lonlat)
-        ter = sc.terrain_model()
-        R = sc.R if args.R is None else args.R
-        scale = args.scale if args.scale is not None else \
-            float(np.sqrt(0.5 * (sc.P0[0, 0] + sc.P0[1, 1])))
-        extent = getattr(ter, "extent", None)
-        if extent is None:   # analytic map: a box around start and target
-            pts = np.array([sc.m0[:2], sc.target[:2]])
-            lo, hi = pts.min(axis=0), pts.max(axis=0)
-            pad = 0.3 * max(float(np.max(hi - lo)), 1000.0)
-            extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
-        imap = information_map(ter, R, scale, extent=extent, resolution=args.resolution)
-        plot_information_map(imap, args.out, quantity=args.quantity, start=sc.m0[:2],
-                             target=sc.target[:2], paths=paths, caption=frame_caption(ter),
-                             title=f"information map of {Path(str(sc.terrain)).name}: "
-                                   f"R = {R:g} m$^2$, smoothed at {scale:g} m")
-    except (SqpTanError, ValueError, OSError, KeyError) as exc:
-        raise _InputError(str(exc)) from exc
-    print(f"information map written to {args.out} (max {args.quantity}: "
-          f"{float(np.max(imap.trace if args.quantity == 'trace' else imap.min_eig)):.3g} "
-          "1/m^2)")
-    return 0
-
-
-# ----------------------------------------------------------------------------- run
-def _scenario(args):
-    from .campaign.scenario import load_scenario
-    from .loop.provenance import scenario_terrain
-
-    overrides = dict(runs=args.runs, seed=args.seed, T=args.T, dt=args.dt, N=args.particles,
-                     Ns=args.ns, alpha=args.alpha, beta=args.beta, gamma=args.gamma,
-                     terrain=args.terrain, start=args.start, target_xy=args.target,
-                     start_lonlat=args.start_lonlat, target_lonlat=args.target_lonlat,
-                     solver=args.solver, fisher_model=args.fisher_model, R=args.R,
-                     estimator=args.estimator, converged_n=args.converged_n)
-    # load_scenario places start and target on a map with an extent unless given
-    sc = load_scenario(args.config, **overrides)
-    ter = scenario_terrain(sc)
-    sc.check_on_map(ter)
-    return sc, ter
-
-
-def _fmt(v, spec=".1f") -> str:
-    return "-" if v is None else format(v, spec)
-
-
-def _table(summary: dict) -> str:
-    head = (f"{'policy':<10} {'runs':>4} {'RMSE_h avg':>11} {'RMSE_h end':>11} "
-            f"{'miss mean':>10} {'NEES mean':>10} {'NEES med':>9} {'SCP it':>7} "
-            f"{'wall s':>8}")
-    lines = [head, "-" * len(head)]
-    for name, p in summary["policies"].items():
-        lines.append(
-            f"{name:<10} {p['runs']:>4d} {_fmt(p['rmse_horizontal_time_avg']):>11} "
-            f"{_fmt(p['rmse_horizontal_final']):>11} "
-            f"{_fmt(p['target_miss_m']['mean']):>10} "
-            f"{_fmt(p['nees']['pooled_mean'], '.2f'):>10} "
-            f"{_fmt(p['nees']['median_of_run_medians'], '.2f'):>9} "
-            f"{_fmt(p['scp_iterations']['median'], '.0f'):>7} "
-            f"{_fmt(p['time_s']['total'], '.1f'):>8}")
-    lines.append("RMSE_h: horizontal position RMSE over runs (m), time-averaged and at k = T; "
-                 "miss: 3-D distance of the true final position to the target (m); "
-                 "NEES: horizontal, /2, pooled mean (1 when consistent) and median of run "
-                 "medians (ln 2 = 0.69 when consistent).")
-    if "comparison" in summary:
-        cmp_ = summary["comparison"]
-        ci = cmp_.get("intervals") or {}
-        lines.append(
-            f"fisher/straight: RMSE_h avg x{_fmt(cmp_['rmse_horizontal_time_avg'], '.2f')}"
-            f"{_ci(ci.get('rmse_horizontal_time_avg'), '.2f')}, RMSE_h end "
-            f"x{_fmt(cmp_['rmse_horizontal_final'], '.2f')}"
-            f"{_ci(ci.get('rmse_horizontal_final'), '.2f')}")
-    per = [f"{name} RMSE_h avg{_ci(p['intervals'].get('rmse_horizontal_time_avg'))}, NEES"
-           f"{_ci(p['intervals'].get('nees_pooled_mean'), '.2f')}"
-           for name, p in summary["policies"].items() if p.get("intervals")]
-    if per:
-        lines.append("paired 95% intervals over the worlds (runs resampled; '[-]' with fewer "
-                     "than 3 runs): " + "; ".join(per))
-    return "\n".join(lines)
-
-
-def _ci(lo_hi, spec=".1f") -> str:
-    """`` [lo, hi]`` of an interval from summary.json (`` [-]`` when it is null)."""
-    if not lo_hi:
-        return " [-]"
-    return f" [{format(lo_hi[0], spec)}, {format(lo_hi[1], spec)}]"
-
-
-def _cmd_run(args) -> int:
-    from ._io import check_output_dir
-    from .campaign.runner import describe_recomputed, run_campaign
-    from .campaign.summary import load_runs
-    from .errors import OutputDirError, ParameterError
-
-    out = Path(args.out)
-    try:
-        check_output_dir(out)  # before any work: a bad --out fails at once
-        sc, ter = _scenario(args)
-    except (SqpTanError, ValueError, OSError) as exc:
-        raise _InputError(str(exc)) from exc
-    policies = ("fisher", "straight") if args.policy == "both" else (args.policy,)
-    t0 = time.perf_counter()
-    try:
-        res = run_campaign(sc, policies, out, jobs=args.jobs, dask_address=args.dask,
-                           resume=args.resume, progress=False if args.quiet else None)
-    except (OutputDirError, ParameterError) as exc:
-        raise _InputError(str(exc)) from exc
-    except OSError as exc:  # e.g. the disk filled up: finished run files are kept
-        raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; finished "
-                          "run files are kept, run the same command again to resume"
-                          ) from exc
-    if args.plots:
-        from .campaign.plots import save_campaign_figures
-
-        groups = load_runs(f for p in policies for f in res.run_files[p])
-        save_campaign_figures(out, res.summary, groups, ter)
-    wall = time.perf_counter() - t0
-    if res.recomputed:
-        print(f"{sum(res.recomputed.values())} run(s) recomputed: "
-              f"{describe_recomputed(res.recomputed)}", file=sys.stderr)
-    if not args.quiet:
-        print(_table(res.summary))
-        print(f"{res.computed} run(s) computed, {res.reused} reused; {wall:.1f} s; "
-              f"results in {out}/ (summary.json, runs/*.npz"
-              f"{', *.png' if args.plots else ''})")
-    return 0
-
-
-def _cmd_export(args) -> int:
-    from .campaign.analysis import open_campaign, write_netcdf
-
-    try:
-        ds = open_campaign(args.out)
-    except ImportError as exc:
-        raise _InputError(str(exc)) from exc
-    except SqpTanError as exc:
-        raise _InputError(str(exc)) from exc
-    path = write_netcdf(ds, args.netcdf)
-    logging.getLogger("sqp_tan").info("wrote %s (%s)", path, ", ".join(
-        f"{d} {n}" for d, n in ds.sizes.items()))
-    return 0
-
-#: a value that starts with "-" but is a number or a list of numbers ("-5e3", "-50000,700")
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
 
 
@@ -537,7 +397,7 @@ def _one_line(exc) -> str:
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Warnings of the package as one ``sqp-tan: warning:`` line on stderr."""
-    from .errors import SqpTanWarning
+    from ..errors import SqpTanWarning
 
     if issubclass(category, SqpTanWarning):
         print(f"{_PROG}: warning: {message}", file=sys.stderr)
@@ -567,7 +427,7 @@ def main(argv=None) -> int:
         args = parser.parse_args(_join_negative_values(parser, argv))
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
-    from ._progress import configure_logging
+    from .._progress import configure_logging
 
     configure_logging(args.verbose, quiet=getattr(args, "quiet", False))
     try:

@@ -1,0 +1,252 @@
+"""The commands of ``sqp-tan`` (``run``, ``sweep``, ``export``, ``infomap``): each turns
+parsed arguments into work and an exit code. The parser and the entry point are in
+:mod:`sqp_tan.cli`."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+
+from ..errors import SqpTanError
+
+__all__: list = []
+
+
+class _InputError(Exception):
+    """Bad user input found after parsing (reported with exit code 2)."""
+
+
+def _cmd_infomap(args) -> int:
+    import json
+
+    import numpy as np
+
+    from ..campaign.plots import frame_caption
+    from ..campaign.scenario import Scenario, load_scenario
+    from ..world.infomap import information_map, plot_information_map
+
+    paths = None
+    try:
+        if args.campaign is not None:
+            camp = Path(args.campaign)
+            summ = camp / "summary.json"
+            if not summ.is_file():
+                raise _InputError(f"campaign folder {str(camp)!r} has no summary.json")
+            scen = dict(json.loads(summ.read_text())["scenario"])
+            keep = {k: scen[k] for k in ("terrain", "R", "P0", "m0", "target", "start",
+                                         "target_xy", "T", "dt", "u_max") if k in scen}
+            if args.terrain is not None:
+                keep["terrain"] = args.terrain
+            sc = Scenario(**keep)
+            from ..campaign.summary import load_runs
+
+            groups = load_runs(sorted((camp / "runs").glob("*.npz")))
+            paths = {p: [r.x_true[:, :2] for r in rs] for p, rs in groups.items()}
+        else:
+            sc = load_scenario(args.config, terrain=args.terrain, start=args.start,
+                               target_xy=args.target, start_lonlat=args.start_lonlat,
+                               target_lonlat=args.target_lonlat)
+        ter = sc.terrain_model()
+        R = sc.R if args.R is None else args.R
+        scale = args.scale if args.scale is not None else \
+            float(np.sqrt(0.5 * (sc.P0[0, 0] + sc.P0[1, 1])))
+        extent = getattr(ter, "extent", None)
+        if extent is None:   # analytic map: a box around start and target
+            pts = np.array([sc.m0[:2], sc.target[:2]])
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            pad = 0.3 * max(float(np.max(hi - lo)), 1000.0)
+            extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
+        imap = information_map(ter, R, scale, extent=extent, resolution=args.resolution)
+        plot_information_map(imap, args.out, quantity=args.quantity, start=sc.m0[:2],
+                             target=sc.target[:2], paths=paths, caption=frame_caption(ter),
+                             title=f"information map of {Path(str(sc.terrain)).name}: "
+                                   f"R = {R:g} m$^2$, smoothed at {scale:g} m")
+    except (SqpTanError, ValueError, OSError, KeyError) as exc:
+        raise _InputError(str(exc)) from exc
+    print(f"information map written to {args.out} (max {args.quantity}: "
+          f"{float(np.max(imap.trace if args.quantity == 'trace' else imap.min_eig)):.3g} "
+          "1/m^2)")
+    return 0
+
+
+# ----------------------------------------------------------------------------- run
+def _scenario(args):
+    from ..campaign.scenario import load_scenario
+    from ..loop.provenance import scenario_terrain
+
+    overrides = dict(runs=args.runs, seed=args.seed, T=args.T, dt=args.dt, N=args.particles,
+                     Ns=args.ns, alpha=args.alpha, beta=args.beta, gamma=args.gamma,
+                     terrain=args.terrain, start=args.start, target_xy=args.target,
+                     start_lonlat=args.start_lonlat, target_lonlat=args.target_lonlat,
+                     solver=args.solver, fisher_model=args.fisher_model, R=args.R,
+                     estimator=args.estimator, converged_n=args.converged_n)
+    # load_scenario places start and target on a map with an extent unless given
+    sc = load_scenario(args.config, **overrides)
+    ter = scenario_terrain(sc)
+    sc.check_on_map(ter)
+    return sc, ter
+
+
+def _fmt(v, spec=".1f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _table(summary: dict) -> str:
+    head = (f"{'policy':<10} {'runs':>4} {'RMSE_h avg':>11} {'RMSE_h end':>11} "
+            f"{'miss mean':>10} {'NEES mean':>10} {'NEES med':>9} {'SCP it':>7} "
+            f"{'wall s':>8}")
+    lines = [head, "-" * len(head)]
+    for name, p in summary["policies"].items():
+        lines.append(
+            f"{name:<10} {p['runs']:>4d} {_fmt(p['rmse_horizontal_time_avg']):>11} "
+            f"{_fmt(p['rmse_horizontal_final']):>11} "
+            f"{_fmt(p['target_miss_m']['mean']):>10} "
+            f"{_fmt(p['nees']['pooled_mean'], '.2f'):>10} "
+            f"{_fmt(p['nees']['median_of_run_medians'], '.2f'):>9} "
+            f"{_fmt(p['scp_iterations']['median'], '.0f'):>7} "
+            f"{_fmt(p['time_s']['total'], '.1f'):>8}")
+    lines.append("RMSE_h: horizontal position RMSE over runs (m), time-averaged and at k = T; "
+                 "miss: 3-D distance of the true final position to the target (m); "
+                 "NEES: horizontal, /2, pooled mean (1 when consistent) and median of run "
+                 "medians (ln 2 = 0.69 when consistent).")
+    if "comparison" in summary:
+        cmp_ = summary["comparison"]
+        ci = cmp_.get("intervals") or {}
+        lines.append(
+            f"fisher/straight: RMSE_h avg x{_fmt(cmp_['rmse_horizontal_time_avg'], '.2f')}"
+            f"{_ci(ci.get('rmse_horizontal_time_avg'), '.2f')}, RMSE_h end "
+            f"x{_fmt(cmp_['rmse_horizontal_final'], '.2f')}"
+            f"{_ci(ci.get('rmse_horizontal_final'), '.2f')}")
+    per = [f"{name} RMSE_h avg{_ci(p['intervals'].get('rmse_horizontal_time_avg'))}, NEES"
+           f"{_ci(p['intervals'].get('nees_pooled_mean'), '.2f')}"
+           for name, p in summary["policies"].items() if p.get("intervals")]
+    if per:
+        lines.append("paired 95% intervals over the worlds (runs resampled; '[-]' with fewer "
+                     "than 3 runs): " + "; ".join(per))
+    return "\n".join(lines)
+
+
+def _ci(lo_hi, spec=".1f") -> str:
+    """`` [lo, hi]`` of an interval from summary.json (`` [-]`` when it is null)."""
+    if not lo_hi:
+        return " [-]"
+    return f" [{format(lo_hi[0], spec)}, {format(lo_hi[1], spec)}]"
+
+
+def _cmd_run(args) -> int:
+    from .._io import check_output_dir
+    from ..campaign.runner import describe_recomputed, run_campaign
+    from ..campaign.summary import load_runs
+    from ..errors import OutputDirError, ParameterError
+
+    out = Path(args.out)
+    try:
+        check_output_dir(out)  # before any work: a bad --out fails at once
+        sc, ter = _scenario(args)
+    except (SqpTanError, ValueError, OSError) as exc:
+        raise _InputError(str(exc)) from exc
+    policies = ("fisher", "straight") if args.policy == "both" else (args.policy,)
+    t0 = time.perf_counter()
+    try:
+        res = run_campaign(sc, policies, out, jobs=args.jobs, dask_address=args.dask,
+                           resume=args.resume, progress=False if args.quiet else None)
+    except (OutputDirError, ParameterError) as exc:
+        raise _InputError(str(exc)) from exc
+    except OSError as exc:  # e.g. the disk filled up: finished run files are kept
+        raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; finished "
+                          "run files are kept, run the same command again to resume"
+                          ) from exc
+    if args.plots:
+        from ..campaign.plots import save_campaign_figures
+
+        groups = load_runs(f for p in policies for f in res.run_files[p])
+        save_campaign_figures(out, res.summary, groups, ter)
+    wall = time.perf_counter() - t0
+    if res.recomputed:
+        print(f"{sum(res.recomputed.values())} run(s) recomputed: "
+              f"{describe_recomputed(res.recomputed)}", file=sys.stderr)
+    if not args.quiet:
+        print(_table(res.summary))
+        print(f"{res.computed} run(s) computed, {res.reused} reused; {wall:.1f} s; "
+              f"results in {out}/ (summary.json, runs/*.npz"
+              f"{', *.png' if args.plots else ''})")
+    return 0
+
+
+def _sweep_grid(args) -> dict:
+    """The grid of ``sqp-tan sweep``: ``--grid``, else the ``[sweep]`` table of ``--config``."""
+    from ..campaign.scenario import SWEEP_TABLE, tomllib
+    from ..campaign.sweep import parse_grid
+
+    if args.grid:
+        return parse_grid(args.grid)
+    if args.config is not None:
+        try:
+            table = tomllib.loads(Path(args.config).read_text(encoding="utf-8")).get(SWEEP_TABLE)
+        except (OSError, ValueError):
+            table = None  # load_scenario reports an unreadable file
+        if isinstance(table, dict):
+            return {str(k): (v if isinstance(v, list) else [v]) for k, v in table.items()}
+    raise _InputError("sqp-tan sweep needs a grid: --grid KEY=V1,V2 ... or a [sweep] table "
+                      "in --config")
+
+
+def _cmd_sweep(args) -> int:
+    from .._io import check_output_dir
+    from ..campaign.sweep import check_grid, plot_sweep, run_sweep
+    from ..errors import OutputDirError, ParameterError
+
+    out = Path(args.out)
+    try:
+        sc, _ = _scenario(args)
+        grid = _sweep_grid(args)
+        points = check_grid(sc, grid)  # a bad grid fails before any work, and any folder
+        check_output_dir(out)
+    except (SqpTanError, ValueError, OSError) as exc:
+        raise _InputError(str(exc)) from exc
+    policies = ("fisher", "straight") if args.policy == "both" else (args.policy,)
+    t0 = time.perf_counter()
+    try:
+        res = run_sweep(sc, grid, policies, out, jobs=args.jobs, dask_address=args.dask,
+                        resume=args.resume, progress=False if args.quiet else None)
+    except (OutputDirError, ParameterError) as exc:
+        raise _InputError(str(exc)) from exc
+    except OSError as exc:
+        raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; finished "
+                          "points and runs are kept, run the same command again to resume"
+                          ) from exc
+    if args.plots:
+        plot_sweep(out, out / "sweep.png")
+    if not args.quiet:
+        for rec in res.points:
+            c = rec["comparison"] or {}
+            line = f"{rec['folder']}: "
+            if c:
+                line += (f"fisher/straight RMSE_h avg x{_fmt(c['rmse_horizontal_time_avg'], '.2f')}"
+                         f"{_ci(c.get('rmse_horizontal_time_avg_interval'), '.2f')}, end "
+                         f"x{_fmt(c['rmse_horizontal_final'], '.2f')}"
+                         f"{_ci(c.get('rmse_horizontal_final_interval'), '.2f')}")
+            print(line + f" ({rec['computed']} computed, {rec['reused']} reused)")
+        print(f"{len(points)} point(s), {res.computed} run(s) computed, {res.reused} reused; "
+              f"{time.perf_counter() - t0:.1f} s; results in {out}/ (sweep.json, sweep.csv"
+              f"{', sweep.png' if args.plots else ''})")
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from ..campaign.analysis import open_campaign, write_netcdf
+
+    try:
+        ds = open_campaign(args.out)
+    except ImportError as exc:
+        raise _InputError(str(exc)) from exc
+    except SqpTanError as exc:
+        raise _InputError(str(exc)) from exc
+    path = write_netcdf(ds, args.netcdf)
+    logging.getLogger("sqp_tan").info("wrote %s (%s)", path, ", ".join(
+        f"{d} {n}" for d, n in ds.sizes.items()))
+    return 0
+
+#: a value that starts with "-" but is a number or a list of numbers ("-5e3", "-50000,700")
