@@ -517,3 +517,33 @@ def test_a_run_file_without_provenance_is_recomputed(campaign, tmp_path):
         res = run_campaign(tiny(), out=out, progress=False)
     assert res.recomputed == {RunFileVerdict.OLDER_VERSION: 1}
     assert RunResult.load(victim).provenance["version"]
+
+
+def _fake_versions(path: Path, **changes) -> None:
+    """Rewrite a run file as if it had been flown with other dependency versions."""
+    import dataclasses
+
+    run = RunResult.load(path)
+    dataclasses.replace(run, versions={**run.versions, **changes}).save(path)
+
+
+def test_a_dependency_version_change_recomputes_unless_accepted(campaign, tmp_path):
+    import shutil
+
+    from sqp_tan.loop.provenance import dependency_versions
+
+    out = tmp_path / "copy"
+    shutil.copytree(campaign.out, out)
+    victim = out / "runs" / run_file_name("straight", 0)
+    assert RunResult.load(victim).versions == dependency_versions()
+    _fake_versions(victim, numpy="1.0.0")
+    before = finished(out)
+    accepted = run_campaign(tiny(), out=out, progress=False, accept_versions=True)
+    assert (accepted.computed, accepted.reused) == (0, 4)
+    assert finished(out) == before
+    with pytest.warns(SqpTanWarning, match=r"numpy 1\.0\.0 -> "):
+        again = run_campaign(tiny(), out=out, progress=False)
+    assert (again.computed, again.reused) == (1, 3)
+    assert again.recomputed == {RunFileVerdict.DEPENDENCIES_CHANGED: 1}
+    assert RunResult.load(victim).versions == dependency_versions()
+    assert strip_timing(again.summary) == strip_timing(campaign.summary)

@@ -49,6 +49,7 @@ from .._progress import advance, progress_bar
 from .._validation import compact_repr, positive_int
 from ..errors import ParameterError, SqpTanWarning
 from ..loop.closed_loop import ClosedLoopOptions, run_closed_loop, run_provenance, scenario_hash
+from ..loop.provenance import version_changes
 from ..loop.record import RunResult
 from ..planning.policies import make_planner, policy_names
 from ..planning.status import TextEnum
@@ -131,6 +132,7 @@ class RunFileVerdict(TextEnum):
     UNREADABLE = "unreadable or incomplete"
     MISLABELLED = "not the run its name says"
     OLDER_VERSION = "written by an older version"
+    DEPENDENCIES_CHANGED = "numerical dependencies changed"
     FRESH_REQUESTED = "fresh requested"
     SCENARIO_CHANGED = "scenario changed"
     TERRAIN_CHANGED = "terrain contents changed"
@@ -153,7 +155,8 @@ def _recompute_key(verdicts: tuple) -> str:
     return verdicts[0] if len(verdicts) == 1 else ", ".join(verdicts)
 
 
-def _stale_reasons(path: Path, h: str, prov: dict, policy: str, r: int) -> tuple:
+def _stale_reasons(path: Path, h: str, prov: dict, policy: str, r: int,
+                   accept_versions: bool = False, changes: dict | None = None) -> tuple:
     """``()`` when ``path`` is a finished run of this campaign, else the
     :class:`RunFileVerdict` s that say why not.
 
@@ -168,6 +171,11 @@ def _stale_reasons(path: Path, h: str, prov: dict, policy: str, r: int) -> tuple
     if run.policy != policy or run.run_index != r:
         return (RunFileVerdict.MISLABELLED,)
     if run.scenario_hash == h:
+        moved = {} if accept_versions else version_changes(run.versions)
+        if moved:
+            if changes is not None:
+                changes.update(moved)
+            return (RunFileVerdict.DEPENDENCIES_CHANGED,)
         return ()
     if not run.provenance:
         return (RunFileVerdict.OLDER_VERSION,)
@@ -334,7 +342,8 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
 
 def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_out", *,
                  jobs: int = 1, dask_address=None, resume: bool = True, progress=None,
-                 options: ClosedLoopOptions | None = None) -> CampaignResult:
+                 options: ClosedLoopOptions | None = None,
+                 accept_versions: bool = False) -> CampaignResult:
     """Run (or resume) a paired Monte Carlo campaign and write ``summary.json``.
 
     The output folder is locked for the whole call (a second campaign on the
@@ -360,13 +369,19 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
         ``"local:N"`` to start (and close afterwards) a ``LocalCluster`` of N
         single-threaded worker processes (default: one per core).
     resume : bool
-        Keep the finished run files whose :func:`~sqp_tan.closed_loop.scenario_hash`
-        matches: same scenario, terrain data, options and package version
-        (default); ``False`` recomputes (and replaces) every requested run.
+        Keep the finished run files whose :func:`~sqp_tan.loop.provenance.scenario_hash`
+        matches (same scenario, terrain data, options and package version) and that
+        were flown with the same numerical dependencies (numpy, scipy, cvxpy, osqp,
+        clarabel, numba, Python, platform; a file that recorded none, written before
+        0.2, is reused as it is) (default); ``False`` recomputes (and replaces)
+        every requested run.
     progress : bool or None
         Show a tqdm progress bar; ``None``: only when stderr is a terminal.
     options : ClosedLoopOptions, optional
         Closed-loop settings (seeding rule, snapshots).
+    accept_versions : bool
+        Reuse run files flown with other versions of the numerical dependencies
+        (default ``False``: they are recomputed, with a warning naming the versions).
 
     Returns
     -------
@@ -407,21 +422,22 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
             clean_stale_temps(d)
         check_resources(sc, K * len(policies), runs_dir, jobs=jobs, options=options)
         return _campaign_locked(sc, policies, out, K, jobs, dask_address, resume, progress,
-                                options)
+                                options, accept_versions)
 
 
 def _campaign_locked(sc, policies, out: Path, K: int, jobs, dask_address, resume, progress,
-                     options) -> CampaignResult:
+                     options, accept_versions=False) -> CampaignResult:
     runs_dir = out / "runs"
     prov = run_provenance(sc, options)
     h = scenario_hash(sc, options)
     files = {p: [runs_dir / run_file_name(p, r) for r in range(K)] for p in policies}
     todo, reused = [], 0
     recomputed: dict[str, int] = {}
+    changes: dict[str, tuple] = {}
     for p in policies:
         for r, f in enumerate(files[p]):
             if f.exists():
-                why = (_stale_reasons(f, h, prov, p, r) if resume
+                why = (_stale_reasons(f, h, prov, p, r, accept_versions, changes) if resume
                        else (RunFileVerdict.FRESH_REQUESTED,))
                 if not why:
                     reused += 1
@@ -435,6 +451,12 @@ def _campaign_locked(sc, policies, out: Path, K: int, jobs, dask_address, resume
                     warnings.warn(f"{f} holds another run than its name says; recomputing it",
                                   SqpTanWarning, stacklevel=3)
             todo.append((sc, p, r, options))
+    if changes:
+        moved = ", ".join(f"{k} {a} -> {b}" for k, (a, b) in sorted(changes.items()))
+        warnings.warn(f"run files written with other versions of the numerical dependencies "
+                      f"({moved}) are recomputed: those versions can move the numbers; pass "
+                      "--accept-versions (accept_versions=True) to reuse them",
+                      SqpTanWarning, stacklevel=3)
     stale = {k: v for k, v in recomputed.items() if k not in _NOT_STALE}
     if stale:
         warnings.warn(f"{sum(stale.values())} run file(s) from another scenario or version "

@@ -216,7 +216,7 @@ def _point_record(point: dict, folder: str, res) -> dict:
 
 def run_sweep(sc, grid: Mapping[str, Sequence], policies=("fisher", "straight"),
               out="sqp_tan_sweep", *, jobs: int = 1, dask_address=None, resume: bool = True,
-              progress=None, options=None) -> SweepResult:
+              progress=None, options=None, accept_versions: bool = False) -> SweepResult:
     """Fly the campaign of every point of ``grid`` and write the sweep's tables.
 
     Parameters
@@ -229,7 +229,7 @@ def run_sweep(sc, grid: Mapping[str, Sequence], policies=("fisher", "straight"),
     out : path-like
         The sweep's folder: one campaign subfolder per point (:func:`point_folder`),
         plus ``sweep.json`` and ``sweep.csv``.
-    jobs, dask_address, resume, options
+    jobs, dask_address, resume, options, accept_versions
         As :func:`~sqp_tan.campaign.runner.run_campaign`, for every point.
     progress : bool or None
         A bar over the points (``None``: when stderr is a terminal).
@@ -256,7 +256,7 @@ def run_sweep(sc, grid: Mapping[str, Sequence], policies=("fisher", "straight"),
             logger.info("sweep point %d of %d: %s", i + 1, len(points), folder)
             res = run_campaign(sc.replace(**point), policies, out / folder, jobs=jobs,
                                dask_address=dask_address, resume=resume, progress=False,
-                               options=options)
+                               options=options, accept_versions=accept_versions)
             records.append(_point_record(point, folder, res))
             advance(bar)
     finally:

@@ -300,6 +300,10 @@ def _add_run_output_args(run: argparse.ArgumentParser, default_out: str = "sqp_t
     rg.add_argument("--fresh", dest="resume", action="store_false",
                     help="recompute the requested runs, replacing only their files in "
                          "DIR/runs (other files are never deleted)")
+    e.add_argument("--accept-versions", action="store_true",
+                   help="on resume, reuse run files flown with other versions of numpy, "
+                        "scipy, cvxpy, osqp, clarabel, numba, Python or the platform "
+                        "(default: recompute them, as those versions can move the numbers)")
     e.add_argument("--no-plots", dest="plots", action="store_false",
                    help="do not write the PNG figures")
     e.add_argument("--quiet", "-q", action="store_true",

@@ -151,7 +151,8 @@ def _cmd_run(args) -> int:
     t0 = time.perf_counter()
     try:
         res = run_campaign(sc, policies, out, jobs=args.jobs, dask_address=args.dask,
-                           resume=args.resume, progress=False if args.quiet else None)
+                           resume=args.resume, progress=False if args.quiet else None,
+                           accept_versions=args.accept_versions)
     except (OutputDirError, ParameterError) as exc:
         raise _InputError(str(exc)) from exc
     except OSError as exc:  # e.g. the disk filled up: finished run files are kept
@@ -210,7 +211,8 @@ def _cmd_sweep(args) -> int:
     t0 = time.perf_counter()
     try:
         res = run_sweep(sc, grid, policies, out, jobs=args.jobs, dask_address=args.dask,
-                        resume=args.resume, progress=False if args.quiet else None)
+                        resume=args.resume, progress=False if args.quiet else None,
+                        accept_versions=args.accept_versions)
     except (OutputDirError, ParameterError) as exc:
         raise _InputError(str(exc)) from exc
     except OSError as exc:

@@ -82,7 +82,13 @@ from ..world.geo import georef_record
 from ..world.measurement import Altimeter
 from .options import ClosedLoopOptions
 from .parts import MeasurementGate, Recorder, World, choose_control, plan_is_finite
-from .provenance import record_dict, run_provenance, scenario_hash, scenario_terrain
+from .provenance import (
+    dependency_versions,
+    record_dict,
+    run_provenance,
+    scenario_hash,
+    scenario_terrain,
+)
 from .record import RunResult
 from .streams import Truth, draw_truth, run_streams
 
@@ -274,6 +280,7 @@ class ClosedLoop:
         return self._rec.result(
             policy=self.name, run_index=self.run_index,
             scenario_hash=scenario_hash(sc, options), provenance=run_provenance(sc, options),
+            versions=dependency_versions(),
             wall_time=time.perf_counter() - self._t_run, x_true=self._world.x,
             truth=self.truth, target=np.asarray(sc.target, float).copy(),
             scenario={**record_dict(sc),

@@ -22,7 +22,10 @@ from ..estimation.estimators import planning_set_rule
 from .options import ClosedLoopOptions
 
 __all__ = ["scenario_hash", "run_provenance", "terrain_digest", "scenario_terrain",
-           "record_dict"]
+           "record_dict", "dependency_versions", "NUMERIC_DEPENDENCIES", "version_changes"]
+
+#: the packages whose versions can move a run's numbers (recorded in every run file)
+NUMERIC_DEPENDENCIES = ("numpy", "scipy", "cvxpy", "osqp", "clarabel", "numba")
 
 
 def scenario_terrain(sc):
@@ -194,3 +197,49 @@ def scenario_hash(sc, options: ClosedLoopOptions | None = None) -> str:
     """
     text = json.dumps(run_provenance(sc, options), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@functools.cache
+def dependency_versions() -> dict[str, str | None]:
+    """The versions that can move a run's numbers: the numerical packages, Python, platform.
+
+    Read from the installed distributions' metadata (nothing is imported).
+
+    Returns
+    -------
+    dict
+        ``numpy``, ``scipy``, ``cvxpy``, ``osqp``, ``clarabel``, ``numba`` (None when not
+        installed), ``python`` (``3.11.7``) and ``platform`` (``Linux-x86_64``).
+    """
+    import platform
+    from importlib import metadata
+
+    out: dict[str, str | None] = {}
+    for name in NUMERIC_DEPENDENCIES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    out["python"] = platform.python_version()
+    out["platform"] = f"{platform.system()}-{platform.machine()}"
+    return out
+
+
+def version_changes(recorded: dict, current: dict | None = None) -> dict[str, tuple]:
+    """``name -> (recorded, current)`` for every recorded version that differs now.
+
+    Parameters
+    ----------
+    recorded : dict
+        A run file's ``versions`` (empty for a file that recorded none: no change
+        can be told, and none is reported).
+    current : dict, optional
+        Default :func:`dependency_versions`.
+
+    Returns
+    -------
+    dict
+    """
+    current = dependency_versions() if current is None else current
+    return {k: (v, current.get(k)) for k, v in (recorded or {}).items()
+            if current.get(k) != v}

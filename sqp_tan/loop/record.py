@@ -208,9 +208,13 @@ class RunResult:
         ``sc.to_dict()`` of the producing scenario, plus ``terrain_source`` (the
         terrain's description: analytic map name or file path).
     provenance : dict
-        :func:`~sqp_tan.closed_loop.run_provenance`: digests of the scenario, the
+        :func:`~sqp_tan.loop.provenance.run_provenance`: digests of the scenario, the
         terrain's data, the options and the package version (empty for a file
         written by a version that did not record them).
+    versions : dict
+        :func:`~sqp_tan.loop.provenance.dependency_versions` of the process that
+        flew the run: numpy, scipy, cvxpy, osqp, clarabel, numba, Python, platform
+        (empty for a file written by a version that did not record them).
     estimator : dict
         :func:`~sqp_tan.estimators.estimator_record`: the estimator's name,
         class, particles, planning-set rule, options and end-of-run counters
@@ -255,6 +259,7 @@ class RunResult:
     events: dict
     scenario: dict
     provenance: dict = field(default_factory=dict)
+    versions: dict = field(default_factory=dict)
     estimator: dict = field(default_factory=dict)
 
     # -------------------------------------------------------------- derived
@@ -299,6 +304,7 @@ class RunResult:
         arrays["events_json"] = np.array(json.dumps(self.events, sort_keys=True))
         arrays["scenario_json"] = np.array(json.dumps(self.scenario, sort_keys=True))
         arrays["provenance_json"] = np.array(json.dumps(self.provenance, sort_keys=True))
+        arrays["versions_json"] = np.array(json.dumps(self.versions, sort_keys=True))
         arrays["estimator_json"] = np.array(json.dumps(self.estimator, sort_keys=True))
         arrays["complete"] = np.array(True)
         atomic_write(path, lambda fh: np.savez(fh, **arrays), binary=True, suffix=".npz")
@@ -324,6 +330,8 @@ class RunResult:
             kw["scenario"] = json.loads(str(f["scenario_json"]))
             kw["provenance"] = (json.loads(str(f["provenance_json"]))
                                 if "provenance_json" in f.files else {})
+            kw["versions"] = (json.loads(str(f["versions_json"]))
+                              if "versions_json" in f.files else {})
             kw["estimator"] = (json.loads(str(f["estimator_json"]))
                                if "estimator_json" in f.files else {})
         return cls(**kw)
