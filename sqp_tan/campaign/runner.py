@@ -54,6 +54,7 @@ from ..loop.record import RunResult
 from ..planning.policies import make_planner, policy_names
 from ..planning.status import TextEnum
 from .summary import HEALTH_THRESHOLD, rmse_over_runs, summarize, write_json_atomic
+from .terrain_paths import TERRAIN_PATHS_KEY, terrain_paths
 
 __all__ = [
     "CampaignResult",
@@ -482,6 +483,9 @@ def _campaign_locked(sc, policies, out: Path, K: int, jobs, dask_address, resume
     converged = (converged_summary(sc, files, n_conv, jobs=jobs, options=options)
                  if n_conv else None)
     summary = summarize(all_files, converged=converged)
+    paths = terrain_paths(str(sc.terrain), out, prov["terrain"])
+    if paths is not None:
+        summary["scenario"][TERRAIN_PATHS_KEY] = paths
     for msg in summary.get("warnings", []):
         warnings.warn(msg, SqpTanWarning, stacklevel=3)
     write_json_atomic(out / "summary.json", summary)

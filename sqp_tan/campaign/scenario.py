@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import short
-from ..errors import ParameterError
+from ..errors import ParameterError, TerrainFileError
 from ..estimation.filter import FilterOptions
 from ..planning.options import SCPOptions
 from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
@@ -91,7 +91,7 @@ KEYS: dict[str, tuple[str, str]] = {
 
 #: keys a run record and ``summary.json`` add to a scenario's keys (what was flown,
 #: not parameters): :func:`load_scenario` accepts and ignores them
-RECORDED_KEYS = ("terrain_source", "scenario_hash", "terrain_georef")
+RECORDED_KEYS = ("terrain_source", "scenario_hash", "terrain_georef", "terrain_paths")
 #: the TOML table that holds a sweep's grid (``[sweep]``, read by ``sqp-tan sweep``);
 #: :func:`load_scenario` ignores it, so one file serves ``run`` and ``sweep``
 SWEEP_TABLE = "sweep"
@@ -502,8 +502,12 @@ def load_scenario(path=None, **overrides) -> Scenario:
     Parameters
     ----------
     path : str or path-like, optional
-        TOML file with the keys of :class:`Scenario` (docs/contracts.md). ``None``
-        starts from :meth:`Scenario.default`.
+        TOML file with the keys of :class:`Scenario` (docs/contracts.md), or a
+        campaign's ``summary.json`` (its ``scenario``; a terrain file is found
+        relative to the summary first, then by its absolute path, then as given,
+        and must hold the heights the campaign recorded:
+        :mod:`sqp_tan.campaign.terrain_paths`). ``None`` starts from
+        :meth:`Scenario.default`.
     **overrides
         Key values that win over the file (``None`` values are ignored, so a
         command line can pass its unset options through).
@@ -532,12 +536,19 @@ def load_scenario(path=None, **overrides) -> Scenario:
         (:meth:`Scenario.placed_on`).
     """
     data: dict[str, Any] = {}
+    digest = None
     if path is not None:
         p = Path(path)
         if p.is_dir():
             raise ParameterError(f"scenario file {str(p)!r} is a directory, not a TOML file")
         if not p.is_file():
             raise ParameterError(f"scenario file {str(p)!r} does not exist")
+    if path is not None and p.suffix.lower() == ".json":
+        from .terrain_paths import summary_scenario
+
+        data = summary_scenario(p)
+        digest = data.pop("_terrain_digest", None)
+    elif path is not None:
         try:
             data = tomllib.loads(p.read_text(encoding="utf-8"))
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -574,4 +585,16 @@ def load_scenario(path=None, **overrides) -> Scenario:
                 keep.update(target=sc.target, target_xy=sc.target_xy)
             sc = placed.replace(**keep) if keep else placed
         sc.check_on_map()
+    if digest is not None:
+        _check_digest(sc, digest)
     return sc
+
+
+def _check_digest(sc: Scenario, digest: str) -> None:
+    """The terrain file found for a summary must hold the map it recorded."""
+    from ..loop.provenance import terrain_digest
+
+    if terrain_digest(sc.terrain_model()) != digest:
+        raise TerrainFileError(f"the terrain file {sc.terrain!r} found for the summary holds "
+                               "other heights than the campaign flew over (content digest "
+                               "differs)")
