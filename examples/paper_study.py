@@ -41,7 +41,8 @@ def main(argv=None) -> int:
     save_campaign_figures(args.out, res.summary, runs, scenario_terrain(sc))
     for name, p in res.summary["policies"].items():
         print(f"{name:>9}: final RMSE x1 {p['rmse']['x1'][-1]:6.1f} m, "
-              f"x2 {p['rmse']['x2'][-1]:6.1f} m; PCRB x1 {p['pcrb_std']['x1'][-1]:6.1f} m")
+              f"x2 {p['rmse']['x2'][-1]:6.1f} m; filter-conditioned bound x1 "
+              f"{p['pcrb_std']['x1'][-1]:6.1f} m")
     print(f"figures and summary.json in {args.out}/")
     return 0
 

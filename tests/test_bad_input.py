@@ -319,11 +319,8 @@ CASES = [
     ("OCP u shape", lambda d: ocp().cost(np.zeros((2, 3))), ShapeError,
      r"u must have shape \(3, 3\); got shape \(2, 3\)"),
     # --- run_closed_loop seeds (a run spawns three streams from one seed)
-    ("run rng Generator", lambda d: run_closed_loop(TINY, "straight",
-                                                    rng=np.random.default_rng(0)),
-     ParameterError, r"rng must be a seed.*got Generator.*cannot be split"),
     ("run rng float", lambda d: run_closed_loop(TINY, "straight", rng=1.5), ParameterError,
-     r"rng must be a seed: an int >= 0 .*got 1\.5"),
+     r"rng must be a seed \(an int >= 0 .*got 1\.5"),
     ("run rng bool", lambda d: run_closed_loop(TINY, "straight", rng=True), ParameterError,
      r"rng must be a seed.*got True"),
     ("run rng negative", lambda d: run_closed_loop(TINY, "straight", rng=-3), ParameterError,

@@ -198,8 +198,6 @@ def test_registry_and_options():
         ClosedLoopOptions(seeding="sometimes")
     with pytest.raises(ParameterError, match="flat_slope"):
         ClosedLoopOptions(flat_slope=-1.0)
-    with pytest.raises(ParameterError, match="give rng"):
-        run_closed_loop(tiny(), "straight")
 
 
 def test_strict_fallback_option():
@@ -270,3 +268,14 @@ def test_result_reprs_are_short():
     sc = Scenario.default(T=3, N=150, Ns=6)
     res = run_closed_loop(sc, "straight", rng=2)
     assert len(repr(res).splitlines()) <= 6 and len(repr(res)) < 600
+
+
+def test_rng_takes_a_seed_a_generator_or_none():
+    sc = Scenario.default(T=2, N=100, Ns=5)
+    a = run_closed_loop(sc, "straight", rng=np.random.default_rng(7))
+    b = run_closed_loop(sc, "straight", rng=np.random.default_rng(7))
+    np.testing.assert_array_equal(a.x_true, b.x_true)        # reproducible from its state
+    c = run_closed_loop(sc, "straight", rng=7)
+    assert not np.array_equal(a.x_true, c.x_true)             # a Generator is not its seed
+    d = run_closed_loop(sc, "straight")                       # fresh entropy
+    assert d.x_true.shape == a.x_true.shape

@@ -38,3 +38,18 @@ def test_bad_local_address(tmp_path, address):
     pytest.importorskip("distributed")
     with pytest.raises(ParameterError, match="local:N"):
         run_campaign(tiny(), out=tmp_path, dask_address=address, progress=False)
+
+
+def test_an_unreachable_scheduler_is_reported_as_such(tmp_path, capsys):
+    dask = pytest.importorskip("dask")
+    pytest.importorskip("distributed")
+    from sqp_tan import cli
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+        code = cli.main(["run", "--T", "2", "--particles", "50", "--ns", "4", "--runs", "1",
+                         "--no-plots", "-q", "--dask", "tcp://127.0.0.1:1",
+                         "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "cannot reach the Dask scheduler at 'tcp://127.0.0.1:1'" in err
+    assert "cannot write the results" not in err and "Traceback" not in err

@@ -370,8 +370,11 @@ def test_fresh_replaces_only_the_runs_it_recomputes(tmp_path, capsys):
     fisher = {f: f.stat().st_mtime_ns for f in (out / "runs").glob("fisher_*.npz")}
     assert len(straight) == len(fisher) == 3
     capsys.readouterr()
-    assert cli.main(["run", *ARGS, "--out", str(out), "--policy", "fisher", "--fresh"]) == 0
+    assert cli.main(["run", *ARGS[:-2], "--no-plots", "--out", str(out), "--policy",
+                     "fisher", "--fresh"]) == 0
     assert "3 run(s) recomputed: fresh requested" in capsys.readouterr().err
+    assert cli.main(["run", *ARGS, "--out", str(out), "--policy", "fisher", "--fresh"]) == 0
+    assert capsys.readouterr().err == ""                    # -q: only errors
     assert own.read_text() == "my thesis" and (out / "notes.txt").read_text() == "keep me"
     assert {f: f.read_bytes() for f in (out / "runs").glob("straight_*.npz")} == straight
     assert all(f.stat().st_mtime_ns != t for f, t in fisher.items())

@@ -201,6 +201,17 @@ def _local_cluster(distributed, address):
                                     dashboard_address=None)
 
 
+def _connect(distributed, cluster, address):
+    """A Dask client of ``cluster`` or of the scheduler at ``address``; an unreachable
+    scheduler is a :class:`~sqp_tan.errors.ParameterError` that says so (not a disk
+    error: the connection failure is an ``OSError`` too)."""
+    try:
+        return distributed.Client(cluster if cluster is not None else address)
+    except OSError as exc:
+        raise ParameterError(f"cannot reach the Dask scheduler at {address!r}: {exc}; check "
+                             "the address and that the scheduler runs") from exc
+
+
 def _results(tasks: list, jobs: int, dask_address):
     """Yield finished :class:`RunResult` s in completion order."""
     from joblib import Parallel, delayed
@@ -218,8 +229,7 @@ def _results(tasks: list, jobs: int, dask_address):
         cluster = _local_cluster(distributed, dask_address)
         own = not isinstance(dask_address, distributed.Client)
         try:
-            client = (dask_address if not own else
-                      distributed.Client(cluster if cluster is not None else dask_address))
+            client = dask_address if not own else _connect(distributed, cluster, dask_address)
             try:
                 with parallel_config(backend="dask"):
                     yield from Parallel(n_jobs=-1, return_as="generator_unordered")(calls)

@@ -147,7 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep_parser(sub, d)
     from ..compare.cli import add_compare_parser
 
-    _verbose(add_compare_parser(sub))
+    compare = add_compare_parser(sub)
+    compare.epilog = (compare.epilog + "\n\n" if compare.epilog else "") + _EXIT_CODES
+    compare.formatter_class = argparse.RawDescriptionHelpFormatter
+    _verbose(compare)
     _add_export_parser(sub)
     _add_infomap_parser(sub, d)
     return parser

@@ -165,7 +165,7 @@ def _cmd_run(args) -> int:
         groups = load_runs(f for p in policies for f in res.run_files[p])
         save_campaign_figures(out, res.summary, groups, ter)
     wall = time.perf_counter() - t0
-    if res.recomputed:
+    if res.recomputed and not args.quiet:
         print(f"{sum(res.recomputed.values())} run(s) recomputed: "
               f"{describe_recomputed(res.recomputed)}", file=sys.stderr)
     if not args.quiet:

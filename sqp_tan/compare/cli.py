@@ -72,7 +72,7 @@ def compare_command(args) -> int:
             print(f"{name:<32s} {m.description}")
         return 0
     if args.repeats < 1:
-        print("compare: --repeats must be >= 1", file=sys.stderr)
+        print("sqp-tan: error: --repeats must be >= 1", file=sys.stderr)
         return 2
     try:
         if args.methods:
@@ -95,7 +95,7 @@ def compare_command(args) -> int:
         rows = run_comparison(instances, methods=args.methods, repeats=args.repeats,
                               out_dir=args.out, progress=False if args.quiet else None)
     except (ParameterError, UnknownNameError) as exc:
-        print(f"compare: {exc}", file=sys.stderr)
+        print(f"sqp-tan: error: {exc}", file=sys.stderr)
         return 2
     with open(os.path.join(args.out, "machine.txt"), "w") as fh:
         fh.write(machine_info() + "\n")

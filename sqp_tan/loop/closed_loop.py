@@ -302,9 +302,10 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     policy : str or Planner
         A registered policy name (:func:`~sqp_tan.planning.policies.policy_names`) or a
         planner object.
-    rng : int or numpy.random.SeedSequence, optional
+    rng : int, numpy.random.SeedSequence, numpy.random.Generator or None, optional
         Root of the run's three streams (:func:`~sqp_tan.loop.streams.run_streams`):
-        truth, filter, controller. Needed unless ``truth``, ``filter_rng`` and
+        truth, filter, controller. ``None`` (the default) draws fresh entropy: the
+        run is not reproducible unless ``truth``, ``filter_rng`` and
         ``controller_rng`` are all given.
     truth : Truth, optional
         Pre-drawn true initial state and noise (:func:`~sqp_tan.loop.streams.draw_truth`).
@@ -332,10 +333,8 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
 
 def _streams(sc, rng, truth, filter_rng, controller_rng):
     """The run's truth and its filter and controller generators."""
-    if rng is None and (truth is None or filter_rng is None or controller_rng is None):
-        raise ParameterError("give rng (a seed), or truth, filter_rng and controller_rng")
-    if rng is not None:
-        t_rng, f_rng, c_rng = run_streams(rng)
+    if rng is not None or truth is None or filter_rng is None or controller_rng is None:
+        t_rng, f_rng, c_rng = run_streams(rng)  # None: fresh entropy
         truth = truth if truth is not None else draw_truth(sc, t_rng)
         filter_rng = filter_rng if filter_rng is not None else f_rng
         controller_rng = controller_rng if controller_rng is not None else c_rng

@@ -61,21 +61,26 @@ def draw_truth(sc, rng) -> Truth:
 def run_streams(seed) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
     """The three independent generators of a run: truth, filter, controller.
 
-    ``seed`` is an int or a :class:`numpy.random.SeedSequence`; the campaign passes
+    ``seed`` is an int, a :class:`numpy.random.SeedSequence`, a
+    :class:`numpy.random.Generator` (the root is drawn from it, so the streams are
+    reproducible from the Generator's state) or None (fresh entropy); the campaign passes
     ``SeedSequence(sc.seed, spawn_key=(r,))`` (equal to
     ``SeedSequence(sc.seed).spawn(K)[r]`` for any ``K > r``), so run ``r`` sees the
     same streams whatever the number of runs, jobs or execution order.
     """
     if isinstance(seed, np.random.SeedSequence):
         ss = seed
+    elif isinstance(seed, np.random.Generator):
+        # the run's root drawn from the Generator (reproducible from its state, and
+        # advancing it, as scipy does with a Generator)
+        ss = np.random.SeedSequence(seed.integers(0, 2**63, size=4, dtype=np.uint64))
+    elif seed is None:
+        ss = np.random.SeedSequence()                # fresh entropy: not reproducible
     elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
         ss = np.random.SeedSequence(int(seed))
     else:
-        hint = (" (a Generator cannot be split into the run's three reproducible streams; "
-                "pass a seed, or truth, filter_rng and controller_rng)"
-                if isinstance(seed, np.random.Generator) else "")
-        raise ParameterError(f"rng must be a seed: an int >= 0 or a numpy.random.SeedSequence; "
-                             f"got {seed!r}{hint}")
+        raise ParameterError("rng must be a seed (an int >= 0 or a numpy.random.SeedSequence), "
+                             f"a numpy.random.Generator or None; got {seed!r}")
     truth, filt, ctrl = ss.spawn(3)
     return (np.random.default_rng(truth), np.random.default_rng(filt),
             np.random.default_rng(ctrl))
