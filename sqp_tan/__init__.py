@@ -58,6 +58,7 @@ _NAMES = {
     "loop.options": ("ClosedLoopOptions",),
     "loop.record": ("RunResult",),
     "world.dem": ("GridTerrain",),
+    "world.derivative_check": ("check_dynamics",),
     "world.dynamics": ("DoubleIntegrator", "DragDoubleIntegrator", "Dynamics",
                  "acceleration_noise_cov", "register_dynamics"),
     "errors": ("FilterCollapseError", "FilterWarning", "MeasurementWarning", "OffMapError",
@@ -94,7 +95,7 @@ _NAMES = {
 __all__ = [
     # models
     "Dynamics", "DoubleIntegrator", "DragDoubleIntegrator", "acceleration_noise_cov",
-    "register_dynamics",
+    "register_dynamics", "check_dynamics",
     "Terrain", "DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "GridTerrain",
     "load_terrain", "save_terrain_npz", "save_terrain_asc", "Altimeter",
     "information_map", "InformationMap",
