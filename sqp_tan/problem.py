@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ._ocp_linear import LinearEvaluator, resolve_backend
 from ._validation import (
     MAX_POSITION,
     MAX_SPEED,
@@ -306,11 +307,17 @@ class ParticleOCP:
     fisher_steps : int, optional
         Count the Fisher terms of the first ``m = min(fisher_steps, n)`` steps only
         (the paper's m-MF class); default all ``n``.
+    backend : {"auto", "numba", "numpy", "reference"}, optional
+        How :meth:`evaluate` and :meth:`fisher_hessian` compute (the same results up
+        to rounding): ``"auto"`` takes the compiled kernel for linear dynamics
+        (``"numba"``), the NumPy adjoint (``"numpy"``) where the kernel does not apply,
+        and the forward-mode ``"reference"`` for nonlinear dynamics
+        (:mod:`sqp_tan._ocp_linear`); resolved name in :attr:`backend`.
     """
 
     def __init__(self, costs, particles, weights, noise, P_l, *, dynamics=None,
                  measurement=None, beta: float | None = None,
-                 fisher_steps: int | None = None) -> None:
+                 fisher_steps: int | None = None, backend: str = "auto") -> None:
         self.scenario = None
         if not isinstance(costs, Costs) and isinstance(getattr(costs, "costs", None), Costs):
             sc = self.scenario = costs  # a Scenario: its costs and its models
@@ -363,6 +370,10 @@ class ParticleOCP:
         self.n_evaluations = 0
         self._cache: tuple[bytes, bool, OCPEvaluation] | None = None
         self._position_jac: np.ndarray | None = None
+        self._hess: tuple[bytes, np.ndarray] | None = None
+        self.backend = resolve_backend(self, backend)
+        self._fast = (LinearEvaluator(self, self.backend)
+                      if self.backend in ("numba", "numpy") else None)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -385,6 +396,10 @@ class ParticleOCP:
                                                                   not derivatives):
             return self._cache[2]
         self.n_evaluations += 1
+        if self._fast is not None:
+            ev = OCPEvaluation(**self._fast(u, derivatives)[0])
+            self._cache = (key, derivatives, ev)
+            return ev
         need_fisher = self.beta > 0
         m = self.fisher_steps
         info = fisher_information(self.dynamics, self.measurement, self.particles,
@@ -462,6 +477,8 @@ class ParticleOCP:
                 "the exact Fisher Hessian needs linear dynamics, fisher_cost 'trace' and a "
                 "terrain with third derivatives (the built-in maps and GridTerrain have "
                 "them); use fisher_model 'hessian' instead")
+        if self._fast is not None:
+            return self._fused_hessian(self.check_u(u))
         ev = self.evaluate(u, derivatives=True)
         Hm, _ = fisher_hessian(self.dynamics, self.measurement, self.weights, ev.info,
                                self.fisher_weights, self.beta, self.fisher_cost.dpsi,
@@ -469,6 +486,22 @@ class ParticleOCP:
         p = 3 * self.fisher_steps
         H = np.zeros((3 * self.n, 3 * self.n))
         H[:p, :p] = Hm
+        return H
+
+    def _fused_hessian(self, u: np.ndarray) -> np.ndarray:
+        """The exact Fisher Hessian (read-only) from one fused call that also
+        evaluates the cost and gradient at ``u`` (both cached)."""
+        key = u.tobytes()
+        if self._hess is not None and self._hess[0] == key:
+            return self._hess[1]
+        cached = self._cache is not None and self._cache[0] == key and self._cache[1]
+        if not cached:
+            self.n_evaluations += 1
+        fields, H = self._fast(u, True, hessian=True)
+        if not cached:
+            self._cache = (key, True, OCPEvaluation(**fields))
+        H.flags.writeable = False
+        self._hess = (key, H)
         return H
 
     def position_jacobian(self, u) -> np.ndarray:

@@ -1,0 +1,175 @@
+"""Dispatch of :meth:`ParticleOCP.evaluate <sqp_tan.problem.ParticleOCP.evaluate>`
+for linear dynamics: the compiled kernel, the NumPy adjoint, or the forward-mode
+reference.
+
+``ParticleOCP(..., backend=...)`` chooses:
+
+- ``"auto"`` (default): ``"numba"`` for linear dynamics with a Fisher cost the
+  kernel knows (:data:`sqp_tan._ocp_kernel.KINDS`) when numba imports, else
+  ``"numpy"`` for linear dynamics, else ``"reference"``;
+- ``"numba"``: :func:`sqp_tan._ocp_kernel.linear_ocp_kernel` (one compiled call:
+  cost, adjoint gradient, ``ds`` and the exact Hessian);
+- ``"numpy"``: :func:`sqp_tan._ocp_adjoint.linear_ocp_numpy` (same algorithm in
+  NumPy; the Hessian through :func:`sqp_tan.fisher.fisher_hessian`);
+- ``"reference"``: the forward-mode NumPy code of :mod:`sqp_tan.fisher` (the only
+  one for nonlinear dynamics and user models).
+
+Both fast paths return the same :class:`~sqp_tan.problem.OCPEvaluation` as the
+reference, up to rounding (``info.dJ`` is ``None``: the tangents are not kept).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ParameterError
+from .fisher import FisherInformation, _linear_sensitivities, fisher_hessian, propagate_particles
+
+__all__ = ["BACKENDS", "numba_available", "resolve_backend", "LinearEvaluator"]
+
+BACKENDS = ("auto", "numba", "numpy", "reference")
+
+_NUMBA: list = []
+
+
+def numba_available() -> bool:
+    """Whether the compiled kernel imports (numba installed and working)."""
+    if not _NUMBA:
+        try:
+            from . import _ocp_kernel  # noqa: F401
+            _NUMBA.append(True)
+        except ImportError:  # pragma: no cover - numba is a dependency
+            _NUMBA.append(False)
+    return _NUMBA[0]
+
+
+def resolve_backend(ocp, backend: str) -> str:
+    """The evaluation path ``backend`` stands for on ``ocp`` (see the module docstring)."""
+    if backend not in BACKENDS:
+        raise ParameterError(f"backend must be one of {list(BACKENDS)}; got {backend!r}")
+    linear = ocp.linear and hasattr(ocp.dynamics, "F") and hasattr(ocp.dynamics, "B")
+    compiled = linear and numba_available()
+    if compiled:
+        from ._ocp_kernel import KINDS
+        compiled = ocp.fisher_cost.name in KINDS
+    if backend == "auto":
+        return "numba" if compiled else ("numpy" if linear else "reference")
+    if backend == "numba" and not compiled:
+        raise ParameterError("backend 'numba' needs linear dynamics, numba and a Fisher "
+                             f"cost among the compiled ones; cost {ocp.fisher_cost.name!r}")
+    if backend == "numpy" and not linear:
+        raise ParameterError("backend 'numpy' needs linear dynamics; use 'reference'")
+    return backend
+
+
+def _c(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+class LinearEvaluator:
+    """Evaluates one :class:`~sqp_tan.problem.ParticleOCP` with linear dynamics."""
+
+    def __init__(self, ocp, backend: str) -> None:
+        self.ocp, self.backend = ocp, backend
+        dyn = ocp.dynamics
+        self.F, self.B, self.Q = _c(dyn.F), _c(dyn.B), _c(dyn.Q)
+        n, m = ocp.n, ocp.fisher_steps
+        self.S = _linear_sensitivities(self.F, self.B, n)
+        self.Sm = self.S if m == n else _linear_sensitivities(self.F, self.B, m)
+        self.C = _c(self.S[1:m + 1, :2, :3 * m])
+        self.Sn = _c(self.S[-1])
+        self.sel = np.flatnonzero(ocp.fisher_weights > 0).astype(np.int64)
+
+    def __call__(self, u: np.ndarray, derivatives: bool, hessian: bool = False):
+        """``(fields, H_fisher (3n, 3n) or None)`` at ``u (n, 3)``: the keyword
+        arguments of :class:`~sqp_tan.problem.OCPEvaluation` and the Hessian."""
+        ocp = self.ocp
+        m = ocp.fisher_steps
+        X, _ = propagate_particles(ocp.dynamics, ocp.particles, ocp.noise, u,
+                                   sensitivities=False)
+        res = X[-1] - ocp.target
+        fisher_on = ocp.beta > 0
+        mk = m if fisher_on else 0
+        ns = X.shape[1]
+        pos = X[1:mk + 1, :, :2]
+        ter = ocp.measurement.terrain
+        if fisher_on:
+            out = ter.evaluate(pos, order=2 if derivatives else 1)
+            g = _c(out[1])
+            hess = _c(out[2]) if derivatives else np.zeros((mk, ns, 2, 2))
+        else:
+            g, hess = np.zeros((0, ns, 2)), np.zeros((0, ns, 2, 2))
+        wR = _c(ocp.weights / ocp.measurement.R)
+        args = (self.F, self.Q, _c(ocp.J0), _c(ocp.fisher_weights))
+        if self.backend == "numba":
+            from ._ocp_kernel import KINDS, linear_ocp_kernel
+
+            T3 = _c(ter.third_derivatives(pos)) if hessian and fisher_on \
+                else np.zeros((0, ns, 2, 2, 2))
+            C = self.C if fisher_on else np.zeros((0, 2, 0))
+            st, s, fisher, control, terminal, grad, ds, H, _, J = linear_ocp_kernel(
+                *args, self.sel, KINDS[ocp.fisher_cost.name], float(ocp.beta), wR, g, hess,
+                T3, C, _c(u.ravel()), float(ocp.alpha), float(ocp.gamma), _c(ocp.weights),
+                _c(res), self.Sn, derivatives, derivatives, hessian)
+            if st != 0:
+                raise np.linalg.LinAlgError(
+                    "the Fisher recursion met a matrix that is not positive definite")
+            H = H if hessian else None
+            ds, grad = (ds, grad) if derivatives else (None, None)
+        else:
+            C = self.C if fisher_on else np.zeros((0, 2, 0))
+            s, fisher, control, terminal, grad, ds, J, dJ = self._numpy(
+                args, wR, g, hess, C, u, res, derivatives or hessian)
+            H = None
+        if not fisher_on:
+            s = np.zeros(m)
+            if derivatives:
+                ds = np.zeros((m, 3 * ocp.n))
+        info = None
+        if fisher_on:
+            info = self._info(J, X[:m + 1], ds, g, hess if derivatives else None)
+            if hessian and self.backend == "numpy":
+                info = FisherInformation(J=info.J, trace=info.trace, dJ=dJ,
+                                         trace_jac=info.trace_jac, X=info.X, S=info.S,
+                                         terrain_hess=info.terrain_hess,
+                                         terrain_grad=info.terrain_grad)
+                H = self._numpy_hessian(info)
+        if hessian and H is None:
+            H = np.zeros((3 * ocp.n, 3 * ocp.n))
+        fields = dict(u=u, cost=control + terminal + fisher, control=control,
+                      terminal=terminal, fisher=fisher, s=np.asarray(s, float),
+                      ds=ds if derivatives else None, grad=grad if derivatives else None,
+                      terminal_residual=res, terminal_jac=self.Sn if derivatives else None,
+                      info=info)
+        return fields, H
+
+    def _numpy(self, args, wR, g, hess, C, u, res, derivatives):
+        from ._ocp_adjoint import linear_ocp_numpy
+
+        ocp = self.ocp
+        return linear_ocp_numpy(*args, ocp.fisher_cost, float(ocp.beta), wR, g, hess, C,
+                                u.ravel(), float(ocp.alpha), float(ocp.gamma), ocp.weights,
+                                res, self.Sn, derivatives, derivatives)
+
+    def _numpy_hessian(self, info) -> np.ndarray:
+        ocp = self.ocp
+        Hm, _ = fisher_hessian(ocp.dynamics, ocp.measurement, ocp.weights, info,
+                               ocp.fisher_weights, ocp.beta, ocp.fisher_cost.dpsi,
+                               ocp.fisher_cost.d2psi)
+        p = 3 * ocp.fisher_steps
+        H = np.zeros((3 * ocp.n, 3 * ocp.n))
+        H[:p, :p] = Hm
+        return H
+
+    def _info(self, J, X, ds, g, hess) -> FisherInformation:
+        ocp = self.ocp
+        m = ocp.fisher_steps
+        trace = np.einsum("kaa,a->k", J, ocp.fisher_weights)
+        tj = None
+        if ds is not None and ocp.fisher_cost.name == "trace":
+            tj = np.zeros((m + 1, 3 * m))
+            tj[1:] = ds[:, :3 * m]
+            tj = tj.reshape(m + 1, m, 3)
+        return FisherInformation(J=J, trace=trace, dJ=None, trace_jac=tj, X=X,
+                                 S=self.Sm if ds is not None else None,
+                                 terrain_hess=hess, terrain_grad=g)
