@@ -11,6 +11,8 @@ Fisher term ``beta sum_k psi(s_k(u))`` is modelled by a :class:`FisherModel`:
   point), the whole model Hessian projected onto the PSD cone;
 - ``exact``: as ``hessian`` with the exact Fisher Hessian
   (:meth:`~sqp_tan.problem.ParticleOCP.fisher_hessian`) at every accepted point;
+- ``exact-abs``: as ``exact``, the negative eigenvalues of the total Hessian
+  flipped (``|lambda|``, a modified Newton step) instead of clipped to zero;
 - ``auto``: ``exact`` where the problem has the exact Hessian
   (:attr:`~sqp_tan.problem.ParticleOCP.supports_exact_hessian`: linear dynamics,
   the ``trace`` cost, a terrain with third derivatives), else ``hessian``;
@@ -23,7 +25,7 @@ point), ``after_trial`` (learn from a trial point) and ``build`` (the
 :data:`FISHER_MODELS`. Tutorial 5 shows how to add one.
 
 >>> fisher_model_names()
-['auto', 'bfgs', 'exact', 'gauss-newton', 'hessian', 'inv-pos', 'linear']
+['auto', 'bfgs', 'exact', 'exact-abs', 'gauss-newton', 'hessian', 'inv-pos', 'linear']
 >>> from sqp_tan import Scenario, ParticleOCP
 >>> sc = Scenario.default(Ns=4, T=3)
 >>> ocp = ParticleOCP(sc, np.tile(sc.m0, (4, 1)), np.full(4, 0.25), np.zeros((3, 4, 6)), sc.P0)
@@ -111,17 +113,19 @@ class ConvexModel:
         self.a = k * s
         self.G = k * self.sig * ds
 
-    def use_total_hessian(self, B: np.ndarray, grad: np.ndarray) -> None:
+    def use_total_hessian(self, B: np.ndarray, grad: np.ndarray,
+                          absolute: bool = False) -> None:
         """Replace the model by ``g^T du + du^T (H_q + B) du / 2`` with the exact
         quadratic curvature ``H_q`` of the control and terminal terms, the Fisher
         Hessian estimate ``B`` (possibly indefinite) and the true gradient, the
-        total Hessian projected onto the PSD cone."""
+        total Hessian projected onto the PSD cone (``absolute``: its eigenvalues
+        replaced by their absolute values)."""
         P = np.vstack(self._rows)
         sig, c0 = self.sig, self.c0
         Hq = 2.0 * (P.T @ P) / sig**2 * c0
         H = Hq + B
-        self._P = psd_factor(H, floor=1e-9 * max(np.abs(np.diag(Hq)).max(), 1e-300)) \
-            * sig / np.sqrt(2 * c0)
+        self._P = psd_factor(H, floor=1e-9 * max(np.abs(np.diag(Hq)).max(), 1e-300),
+                             absolute=absolute) * sig / np.sqrt(2 * c0)
         self._q = np.zeros(self._P.shape[0])
         self.c = sig * grad / c0
 
@@ -147,10 +151,12 @@ class ConvexModel:
 
 
 # ---------------------------------------------------------------------------- helpers
-def psd_factor(B: np.ndarray, floor: float | None = None) -> np.ndarray:
+def psd_factor(B: np.ndarray, floor: float | None = None,
+               absolute: bool = False) -> np.ndarray:
     """``R`` with ``R^T R = B``, or, with ``floor``, of the PSD projection of ``B``
     with eigenvalues clipped at ``floor`` (Cholesky when ``B`` is PD and no floor
-    is given)."""
+    is given); ``absolute`` uses ``max(|lambda|, floor)`` instead (the negative
+    curvature flipped, not dropped)."""
     import scipy.linalg
 
     if floor is None:
@@ -161,6 +167,7 @@ def psd_factor(B: np.ndarray, floor: float | None = None) -> np.ndarray:
     # scipy's LAPACK driver: numpy.linalg.eigh was measured 100x slower (30 ms vs
     # 0.3 ms) on these graded 60 x 60 matrices on this machine
     lam, V = scipy.linalg.eigh(0.5 * (B + B.T), driver="evr", check_finite=False)
+    lam = np.abs(lam) if absolute else lam
     return (V * np.sqrt(np.clip(lam, floor, None))).T
 
 
@@ -308,6 +315,7 @@ class Hessian(FisherModel):
     """True gradient, SR1 estimate of the Fisher Hessian from every trial point."""
 
     name = "hessian"
+    absolute = False   # flip (True) or clip (False) the negative eigenvalues
 
     def start(self, ocp, u, ev):
         return gauss_newton_matrix(ocp, ev)
@@ -319,7 +327,7 @@ class Hessian(FisherModel):
 
     def build(self, ocp, ev, state):
         m = ConvexModel(ocp, ev)
-        m.use_total_hessian(state, ev.grad)
+        m.use_total_hessian(state, ev.grad, absolute=self.absolute)
         return m
 
 
@@ -334,6 +342,14 @@ class Exact(Hessian):
 
     def after_trial(self, state, ocp, old, new, accepted):
         return ocp.fisher_hessian(new[0]) if accepted else state
+
+
+@register_fisher_model
+class ExactAbs(Exact):
+    """The exact Fisher Hessian, the total Hessian's eigenvalues made ``|lambda|``."""
+
+    name = "exact-abs"
+    absolute = True
 
 
 @register_fisher_model

@@ -20,8 +20,8 @@ from sqp_tan.scp_options import SCPOptions
 
 
 def test_registry_names_and_errors():
-    assert fisher_model_names() == ["auto", "bfgs", "exact", "gauss-newton", "hessian",
-                                    "inv-pos", "linear"]
+    assert fisher_model_names() == ["auto", "bfgs", "exact", "exact-abs", "gauss-newton",
+                                    "hessian", "inv-pos", "linear"]
     with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: auto, "):
         SCPOptions(fisher_model="newton")
     with pytest.raises(UnknownNameError, match="unknown fisher_model 'newton'; valid: auto, bfgs"):
