@@ -79,6 +79,25 @@ class LinearEvaluator:
         self.C = _c(self.S[1:m + 1, :2, :3 * m])
         self.Sn = _c(self.S[-1])
         self.sel = np.flatnonzero(ocp.fisher_weights > 0).astype(np.int64)
+        self._last: tuple | None = None
+
+    def _terrain(self, u: np.ndarray, X: np.ndarray, derivatives: bool):
+        """Terrain gradients (and Hessians) at the particles of steps 1..m; those of the
+        last call are reused at the same ``u`` (a trial point then its fused Hessian)."""
+        ocp = self.ocp
+        mk, ns = (ocp.fisher_steps if ocp.beta > 0 else 0), X.shape[1]
+        key = u.tobytes()
+        last = self._last
+        if last is not None and last[0] == key and (last[2] is not None or not derivatives):
+            return last[1], (last[2] if derivatives else np.zeros((mk, ns, 2, 2)))
+        if mk == 0:
+            return np.zeros((0, ns, 2)), np.zeros((0, ns, 2, 2))
+        out = ocp.measurement.terrain.evaluate(X[1:mk + 1, :, :2],
+                                               order=2 if derivatives else 1)
+        g = _c(out[1])
+        hess = _c(out[2]) if derivatives else None
+        self._last = (key, g, hess)
+        return g, (hess if derivatives else np.zeros((mk, ns, 2, 2)))
 
     def __call__(self, u: np.ndarray, derivatives: bool, hessian: bool = False):
         """``(fields, H_fisher (3n, 3n) or None)`` at ``u (n, 3)``: the keyword
@@ -89,38 +108,20 @@ class LinearEvaluator:
                                    sensitivities=False)
         res = X[-1] - ocp.target
         fisher_on = ocp.beta > 0
-        mk = m if fisher_on else 0
-        ns = X.shape[1]
-        pos = X[1:mk + 1, :, :2]
-        ter = ocp.measurement.terrain
-        if fisher_on:
-            out = ter.evaluate(pos, order=2 if derivatives else 1)
-            g = _c(out[1])
-            hess = _c(out[2]) if derivatives else np.zeros((mk, ns, 2, 2))
-        else:
-            g, hess = np.zeros((0, ns, 2)), np.zeros((0, ns, 2, 2))
+        g, hess = self._terrain(u, X, derivatives or hessian)
         wR = _c(ocp.weights / ocp.measurement.R)
         args = (self.F, self.Q, _c(ocp.J0), _c(ocp.fisher_weights))
+        C = self.C if fisher_on else np.zeros((0, 2, 0))
+        out = None
         if self.backend == "numba":
-            from ._ocp_kernel import KINDS, linear_ocp_kernel
-
-            T3 = _c(ter.third_derivatives(pos)) if hessian and fisher_on \
-                else np.zeros((0, ns, 2, 2, 2))
-            C = self.C if fisher_on else np.zeros((0, 2, 0))
-            st, s, fisher, control, terminal, grad, ds, H, _, J = linear_ocp_kernel(
-                *args, self.sel, KINDS[ocp.fisher_cost.name], float(ocp.beta), wR, g, hess,
-                T3, C, _c(u.ravel()), float(ocp.alpha), float(ocp.gamma), _c(ocp.weights),
-                _c(res), self.Sn, derivatives, derivatives, hessian)
-            if st != 0:
-                raise np.linalg.LinAlgError(
-                    "the Fisher recursion met a matrix that is not positive definite")
-            H = H if hessian else None
-            ds, grad = (ds, grad) if derivatives else (None, None)
-        else:
-            C = self.C if fisher_on else np.zeros((0, 2, 0))
+            out = self._kernel(args, wR, g, hess, C, u, X, res, derivatives, hessian)
+        if out is None:  # the NumPy adjoint (also when the kernel met a non-PD matrix)
             s, fisher, control, terminal, grad, ds, J, dJ = self._numpy(
                 args, wR, g, hess, C, u, res, derivatives or hessian)
             H = None
+        else:
+            s, fisher, control, terminal, grad, ds, J, H = out
+            dJ = None
         if not fisher_on:
             s = np.zeros(m)
             if derivatives:
@@ -128,12 +129,10 @@ class LinearEvaluator:
         info = None
         if fisher_on:
             info = self._info(J, X[:m + 1], ds, g, hess if derivatives else None)
-            if hessian and self.backend == "numpy":
-                info = FisherInformation(J=info.J, trace=info.trace, dJ=dJ,
-                                         trace_jac=info.trace_jac, X=info.X, S=info.S,
-                                         terrain_hess=info.terrain_hess,
-                                         terrain_grad=info.terrain_grad)
-                H = self._numpy_hessian(info)
+            if hessian and dJ is not None:
+                H = self._numpy_hessian(FisherInformation(
+                    J=info.J, trace=info.trace, dJ=dJ, trace_jac=info.trace_jac, X=info.X,
+                    S=self.Sm, terrain_hess=hess, terrain_grad=g))
         if hessian and H is None:
             H = np.zeros((3 * ocp.n, 3 * ocp.n))
         fields = dict(u=u, cost=control + terminal + fisher, control=control,
@@ -142,6 +141,23 @@ class LinearEvaluator:
                       terminal_residual=res, terminal_jac=self.Sn if derivatives else None,
                       info=info)
         return fields, H
+
+    def _kernel(self, args, wR, g, hess, C, u, X, res, derivatives, hessian):
+        """The compiled call; ``None`` when it met a matrix that is not positive definite."""
+        from ._ocp_kernel import KINDS, linear_ocp_kernel
+
+        ocp = self.ocp
+        ns = X.shape[1]
+        T3 = (_c(ocp.measurement.terrain.third_derivatives(X[1:g.shape[0] + 1, :, :2]))
+              if hessian and g.shape[0] else np.zeros((0, ns, 2, 2, 2)))
+        st, s, fisher, control, terminal, grad, ds, H, _, J = linear_ocp_kernel(
+            *args, self.sel, KINDS[ocp.fisher_cost.name], float(ocp.beta), wR, g, hess,
+            T3, C, _c(u.ravel()), float(ocp.alpha), float(ocp.gamma), _c(ocp.weights),
+            _c(res), self.Sn, derivatives, derivatives, hessian)
+        if st != 0:
+            return None
+        return (s, fisher, control, terminal, grad if derivatives else None,
+                ds if derivatives else None, J, H if hessian else None)
 
     def _numpy(self, args, wR, g, hess, C, u, res, derivatives):
         from ._ocp_adjoint import linear_ocp_numpy

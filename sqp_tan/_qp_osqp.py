@@ -71,6 +71,9 @@ class RawOSQPSubproblem:
         self._Px = None
         self._Ax = None
         self._x = self._y = None
+        # (P, q, c, H, g, Px) of the last solve: the same P, q, c objects (the SCP's
+        # model after a rejected step, never modified in place) reuse H, g and Px
+        self._model: tuple | None = None
         self.last_duals: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> None:
@@ -78,6 +81,7 @@ class RawOSQPSubproblem:
         self._solver = None
         self._Px = self._Ax = None
         self._x = self._y = None
+        self._model = None
 
     def _matrix(self, H: np.ndarray) -> sp.csc_matrix:
         return sp.csc_matrix((H[self._rows, self._cols], (self._rows, self._cols)),
@@ -112,9 +116,14 @@ class RawOSQPSubproblem:
         if self.n_pos:
             r = np.asarray(values["rpos"], float)
             lo, hi = np.concatenate([lo, -r]), np.concatenate([hi, r])
-        H = 2.0 * (P.T @ P)
-        g = 2.0 * (P.T @ q) + c
-        Px = H[self._rows, self._cols]
+        mo = self._model
+        if mo is not None and mo[0] is P and mo[1] is q and mo[2] is c:
+            H, g, Px = mo[3:]       # the same model (a rejected step): only the box moved
+        else:
+            H = 2.0 * (P.T @ P)
+            g = 2.0 * (P.T @ q) + c
+            Px = H[self._rows, self._cols]
+            self._model = (P, q, c, H, g, Px)
         opts = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=50_000, verbose=False,
                     polishing=False)
         opts.update({k: v for k, v in options.items() if k != "polish"})

@@ -371,7 +371,8 @@ class Auto(FisherModel):
 
     def after_trial(self, state, ocp, old, new, accepted):
         model, inner = state
-        return model, model.after_trial(inner, ocp, old, new, accepted)
+        new_inner = model.after_trial(inner, ocp, old, new, accepted)
+        return state if new_inner is inner else (model, new_inner)
 
     def build(self, ocp, ev, state):
         model, inner = state

@@ -243,9 +243,12 @@ def _run(ocp, u0, opts: SCPOptions):
 
     Gpos = position_rows(u)
     reason = "converged: stationary" if pgrad(u, ev) <= gtol(ev) else None
+    built = None   # (ev, state, model): kept while neither changes (a rejected step)
     while reason is None:
         it += 1
-        m = model.build(ocp, ev, state)
+        if built is None or built[0] is not ev or built[1] is not state:
+            built = (ev, state, model.build(ocp, ev, state))
+        m = built[2]
         sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver,
                              0 if Gpos is None else Gpos.shape[0])
         ubar = u.ravel()
