@@ -368,53 +368,35 @@ def _fisher_hessian(G, Z, T, C, dJ, ds, b2, seeds, w6, sums):
 
 
 @njit(cache=True)
-def _fisher_part(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C,
-                 want_grad, want_ds, want_hess):
-    """The Fisher term: ``(status, s, value, grad (3m), ds (m, 3m), H (3m, 3m))``."""
-    m, d, pm = g.shape[0], F.shape[0], C.shape[2]
-    s = np.zeros(m)
-    grad = np.zeros(pm)
-    ds = np.zeros((m if want_ds else 0, pm))
-    H = np.zeros((pm if want_hess else 0, pm))
-    J = np.zeros((m + 1, d, d))
-    J[0] = J0
-    if m == 0:
-        return 0, s, 0.0, grad, ds, H, J
-    M3, T = _particle_sums(wR, g, hess)
-    ok, J, G, Z = _forward(F, Q, J0, M3)
-    if not ok:
-        return 1, s, 0.0, grad, ds, H, J
-    sg = np.zeros((m, d, d))
-    seeds = np.zeros((m, d, d))
-    b2 = np.zeros(m)
-    value = 0.0
-    for k in range(m):
-        ok, s[k], psi, dpsi, d2psi = _scalar(kind, J[k + 1], w6, sel, sg[k])
-        if not ok:
-            return 1, s, 0.0, grad, ds, H, J
-        value += beta * psi
-        b2[k] = beta * d2psi
+def _quadratic_terms(u, alpha, gamma, weights, res, Sn, want_grad, want_hess):
+    """Control and terminal terms: ``(control, terminal, grad (3n,), H_terminal)``."""
+    p, d = u.shape[0], Sn.shape[0]
+    control = 0.0
+    for q in range(p):
+        control += u[q] * u[q]
+    rbar = np.zeros(d)
+    terminal = 0.0
+    for i in range(weights.shape[0]):
         for a in range(d):
-            for b in range(d):
-                seeds[k, a, b] = beta * dpsi * sg[k, a, b]
+            rbar[a] += weights[i] * res[i, a]
+            terminal += weights[i] * res[i, a] * res[i, a]
+    grad = np.zeros(p)
     if want_grad:
-        grad = _adjoint_gradient(G, T, C, seeds)
-    if want_ds or want_hess:
-        dJ = _tangents(G, T, C)
-        dsl = np.zeros((m, pm))
-        for k in range(m):
-            for q in range(pm):
+        for q in range(p):
+            v = 2.0 * alpha * u[q]
+            for a in range(d):
+                v += 2.0 * gamma * Sn[a, q] * rbar[a]
+            grad[q] = v
+    Ht = np.zeros((p if want_hess else 0, p))
+    if want_hess:
+        for q in range(p):
+            for r in range(q, p):
                 v = 0.0
                 for a in range(d):
-                    for b in range(d):
-                        v += sg[k, a, b] * dJ[k + 1, q, a, b]
-                dsl[k, q] = v
-        if want_ds:
-            ds = dsl
-        if want_hess:
-            sums = _curvature_sums(wR, g, hess, T3)
-            H = _fisher_hessian(G, Z, T, C, dJ, dsl, b2, seeds, w6, sums)
-    return 0, s, value, grad, ds, H, J
+                    v += Sn[a, q] * Sn[a, r]
+                Ht[q, r] = 2.0 * gamma * v
+                Ht[r, q] = Ht[q, r]
+    return alpha * control, gamma * terminal, grad, Ht
 
 
 @njit(cache=True)
@@ -450,41 +432,52 @@ def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, u, alph
         ``(status, s (m,), fisher, control, terminal, grad (3n,), ds (m, 3n) or (0, 3n),
         H_fisher (3n, 3n) or (0, 3n), H_terminal (3n, 3n) or (0, 3n), J (m+1, d, d))``
     """
-    p, pm, d = u.shape[0], C.shape[2], F.shape[0]
-    control = 0.0
-    for q in range(p):
-        control += u[q] * u[q]
-    control *= alpha
-    rbar = np.zeros(d)
-    terminal = 0.0
-    for i in range(weights.shape[0]):
+    m, d, pm, p = g.shape[0], F.shape[0], C.shape[2], u.shape[0]
+    control, terminal, grad, Ht = _quadratic_terms(u, alpha, gamma, weights, res, Sn,
+                                                   want_grad, want_hess)
+    s = np.zeros(m)
+    ds = np.zeros((m if want_ds else 0, p))
+    H = np.zeros((p if want_hess else 0, p))
+    J = np.zeros((m + 1, d, d))
+    J[0] = J0
+    if m == 0:
+        return 0, s, 0.0, control, terminal, grad, ds, H, Ht, J
+    M3, T = _particle_sums(wR, g, hess)
+    ok, J, G, Z = _forward(F, Q, J0, M3)
+    if not ok:
+        return 1, s, 0.0, control, terminal, grad, ds, H, Ht, J
+    sg = np.zeros((m, d, d))
+    seeds = np.zeros((m, d, d))
+    b2 = np.zeros(m)
+    value = 0.0
+    for k in range(m):
+        ok, s[k], psi, dpsi, d2psi = _scalar(kind, J[k + 1], w6, sel, sg[k])
+        if not ok:
+            return 1, s, 0.0, control, terminal, grad, ds, H, Ht, J
+        value += beta * psi
+        b2[k] = beta * d2psi
         for a in range(d):
-            rbar[a] += weights[i] * res[i, a]
-            terminal += weights[i] * res[i, a] * res[i, a]
-    terminal *= gamma
-    status, s, fisher, gf, dsm, Hm, J = _fisher_part(
-        F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, want_grad, want_ds, want_hess)
-    grad = np.zeros(p)
+            for b in range(d):
+                seeds[k, a, b] = beta * dpsi * sg[k, a, b]
     if want_grad:
-        for q in range(p):
-            v = 2.0 * alpha * u[q]
-            for a in range(d):
-                v += 2.0 * gamma * Sn[a, q] * rbar[a]
-            grad[q] = v
+        gf = _adjoint_gradient(G, T, C, seeds)
         for q in range(pm):
             grad[q] += gf[q]
-    ds = np.zeros((dsm.shape[0], p))
-    ds[:, :pm] = dsm
-    H = np.zeros((p if want_hess else 0, p))
-    Ht = np.zeros((0, p))
-    if want_hess:
-        H[:pm, :pm] = Hm
-        Ht = np.zeros((p, p))
-        for q in range(p):
-            for r in range(q, p):
+    if want_ds or want_hess:
+        dJ = _tangents(G, T, C)
+        dsl = np.zeros((m, pm))
+        for k in range(m):
+            for q in range(pm):
                 v = 0.0
                 for a in range(d):
-                    v += Sn[a, q] * Sn[a, r]
-                Ht[q, r] = 2.0 * gamma * v
-                Ht[r, q] = Ht[q, r]
-    return status, s, fisher, control, terminal, grad, ds, H, Ht, J
+                    for b in range(d):
+                        v += sg[k, a, b] * dJ[k + 1, q, a, b]
+                dsl[k, q] = v
+        if want_ds:
+            ds[:, :pm] = dsl
+        if want_hess:
+            sums = _curvature_sums(wR, g, hess, T3)
+            H[:pm, :pm] = _fisher_hessian(G, Z, T, C, dJ, dsl, b2, seeds, w6, sums)
+    return 0, s, value, control, terminal, grad, ds, H, Ht, J
+
+

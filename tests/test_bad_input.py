@@ -278,8 +278,8 @@ CASES = [
     ("SCP solver", lambda d: SCPOptions(solver="gurobi"), UnknownNameError,
      r"solver 'gurobi' is not installed; installed CVXPY solvers:"),
     ("SCP fisher_model", lambda d: SCPOptions(fisher_model="newton"), UnknownNameError,
-     r"unknown fisher_model 'newton'; valid: auto, bfgs, exact, gauss-newton, hessian, inv-pos, "
-     r"linear"),
+     r"unknown fisher_model 'newton'; valid: auto, bfgs, exact, exact-abs, gauss-newton, "
+     r"hessian, inv-pos, linear"),
     ("SCP inv-pos with osqp", lambda d: SCPOptions(fisher_model="inv-pos", solver="osqp"),
      ParameterError, r"'inv-pos' is an SOCP.*clarabel"),
     ("SCP max_iter", lambda d: SCPOptions(max_iter=0), ParameterError,

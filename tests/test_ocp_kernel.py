@@ -163,3 +163,18 @@ def test_a_user_fisher_cost_takes_the_numpy_adjoint():
         _agree(ocps["auto"].evaluate(u), ocps["reference"].evaluate(u))
     finally:
         FISHER_COSTS.unregister(cost.name)
+
+
+def test_a_kernel_failure_falls_back_to_the_numpy_adjoint(monkeypatch):
+    from sqp_tan import _ocp_kernel
+
+    ocps, u = _instance(10)
+    calls = []
+
+    def failing(*args):
+        calls.append(1)
+        return (1,) + (None,) * 9
+
+    monkeypatch.setattr(_ocp_kernel, "linear_ocp_kernel", failing)
+    _agree(ocps["numba"].evaluate(u), ocps["reference"].evaluate(u))
+    assert calls == [1]
