@@ -34,9 +34,13 @@ __all__ = ["particle_sums", "forward", "adjoint_gradient", "tangents", "linear_o
 
 def particle_sums(wR, g, hess):
     """``M3 (m, 3, 3)``, the height block of ``M_k``, and ``T (m, 3, 2, 2)``."""
-    h3 = np.concatenate([-g, np.ones(g.shape[:-1] + (1,))], axis=-1)   # (m, Ns, 3)
-    M3 = np.einsum("s,ksa,ksb->kab", wR, h3, h3)
-    T = -np.einsum("s,ksa,ksbc->kabc", wR, h3, hess)
+    m, ns = g.shape[:2]
+    h3 = np.empty((m, ns, 3))
+    h3[..., :2] = -g
+    h3[..., 2] = 1.0
+    hw = np.swapaxes(h3 * wR[:, None], 1, 2)                            # (m, 3, Ns)
+    M3 = hw @ h3
+    T = -(hw @ hess.reshape(m, ns, 4)).reshape(m, 3, 2, 2)
     return M3, T
 
 
