@@ -13,7 +13,7 @@ Fisher term ``beta sum_k psi(s_k(u))`` is modelled by a :class:`FisherModel`:
   (:meth:`~sqp_tan.problem.ParticleOCP.fisher_hessian`) at every accepted point;
 - ``exact-abs``: as ``exact``, the negative eigenvalues of the total Hessian
   flipped (``|lambda|``, a modified Newton step) instead of clipped to zero;
-- ``auto``: ``exact`` where the problem has the exact Hessian
+- ``auto``: ``exact-abs`` where the problem has the exact Hessian
   (:attr:`~sqp_tan.problem.ParticleOCP.supports_exact_hessian`: linear dynamics,
   the ``trace`` cost, a terrain with third derivatives), else ``hessian``;
 - ``bfgs``: Gauss-Newton start, damped BFGS updates at accepted points;
@@ -30,7 +30,7 @@ point), ``after_trial`` (learn from a trial point) and ``build`` (the
 >>> sc = Scenario.default(Ns=4, T=3)
 >>> ocp = ParticleOCP(sc, np.tile(sc.m0, (4, 1)), np.full(4, 0.25), np.zeros((3, 4, 6)), sc.P0)
 >>> resolve_fisher_model("auto", ocp).name       # the default map has third derivatives
-'exact'
+'exact-abs'
 >>> get_fisher_model("inv-pos").socp
 True
 """
@@ -354,16 +354,16 @@ class ExactAbs(Exact):
 
 @register_fisher_model
 class Auto(FisherModel):
-    """``exact`` where :attr:`~sqp_tan.problem.ParticleOCP.supports_exact_hessian`
+    """``exact-abs`` where :attr:`~sqp_tan.problem.ParticleOCP.supports_exact_hessian`
     holds (linear dynamics, the ``trace`` cost, a terrain with third derivatives),
     else ``hessian``; :func:`resolve_fisher_model` makes the choice once per problem."""
 
     name = "auto"
 
     def resolve(self, ocp) -> FisherModel:
-        """The model used on ``ocp``: ``exact`` or ``hessian``."""
+        """The model used on ``ocp``: ``exact-abs`` or ``hessian``."""
         exact = bool(getattr(ocp, "supports_exact_hessian", False))
-        return get_fisher_model("exact" if exact else "hessian")
+        return get_fisher_model("exact-abs" if exact else "hessian")
 
     def start(self, ocp, u, ev):
         model = self.resolve(ocp)

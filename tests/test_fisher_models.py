@@ -51,7 +51,7 @@ def test_a_registered_model_is_usable_by_name_everywhere(make_ocp):
 
 
 @pytest.mark.parametrize("kw, expected", [
-    (dict(), "exact"),                                          # default map, trace cost
+    (dict(), "exact-abs"),                                      # default map, trace cost
     (dict(dynamics="drag", drag=3e-4), "hessian"),              # nonlinear dynamics
     (dict(fisher_cost="logdet"), "hessian"),                    # s not linear in J
 ])
@@ -81,8 +81,8 @@ def test_auto_falls_back_on_a_terrain_without_third_derivatives(make_ocp):
     assert resolve_fisher_model("auto", ocp).name == "hessian"
 
 
-@pytest.mark.parametrize("name", ["linear", "gauss-newton", "hessian", "exact", "bfgs",
-                                  "auto"])
+@pytest.mark.parametrize("name", ["linear", "gauss-newton", "hessian", "exact", "exact-abs",
+                                  "bfgs", "auto"])
 def test_each_model_builds_a_convex_model_whose_gradient_is_the_true_one(make_ocp, name):
     ocp = make_ocp(beta=2e-3, T=5, ns=8)
     u = ocp.straight_guidance()

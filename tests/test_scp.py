@@ -126,7 +126,7 @@ def test_subproblem_is_dpp_and_compiled_once(make_ocp):
 def test_models_reach_same_cost(make_ocp, solver):
     ocp = make_ocp(beta=1e-3, seed=4)
     costs = {}
-    for model in ["linear", "gauss-newton", "hessian", "exact", "bfgs"] + (["inv-pos"]
+    for model in ["linear", "gauss-newton", "hessian", "exact", "exact-abs", "bfgs"] + (["inv-pos"]
                                                           if solver == "clarabel" else []):
         res = solve_scp(ocp, None, solver=solver, fisher_model=model, max_iter=200,
                         **ONE_START)
@@ -137,7 +137,8 @@ def test_models_reach_same_cost(make_ocp, solver):
         assert (c - ref) / abs(ref) < 1e-3, costs
 
 
-@pytest.mark.parametrize("model", ["linear", "gauss-newton", "hessian", "exact", "bfgs"])
+@pytest.mark.parametrize("model", ["linear", "gauss-newton", "hessian", "exact", "exact-abs",
+                                   "bfgs"])
 def test_descent_and_stationarity(make_ocp, model):
     ocp = make_ocp(beta=2e-3, seed=5)
     res = solve_scp(ocp, None, fisher_model=model, max_iter=200, **ONE_START)
@@ -347,17 +348,18 @@ def _paper_first_step(beta, seed, N=2000):
     return ParticleOCP(sc, parts[idx], w[idx] / w[idx].sum(), noise, sc.P0)
 
 
-# measured: auto 11 and 14 iterations, hessian 17 and 29, the same cost (to 1e-12)
+# measured: exact (auto before issue 23) 11 and 14 iterations, hessian 17 and 29, the
+# same cost (to 1e-12)
 @pytest.mark.parametrize("beta, seed, max_nit", [(1e-3, 0, 14), (1e-2, 2, 18)])
 def test_auto_model_first_solve_iterations_cost_and_stationarity(beta, seed, max_nit):
-    """``auto`` (exact here) on a paper-size first solve: no more iterations than the
+    """``auto`` (exact-abs here) on a paper-size first solve: no more iterations than the
     bound, the cost of hessian run to convergence, and a stationary answer."""
     from sqp_tan.trust_region import projected_gradient
 
     ocp = _paper_first_step(beta, seed)
     res = solve_scp(ocp, solver="osqp-raw", fisher_model="auto")
     ref = solve_scp(ocp, solver="osqp-raw", fisher_model="hessian", max_iter=80)
-    assert res.fisher_model == "exact" and res.success
+    assert res.fisher_model == "exact-abs" and res.success
     assert res.nit <= max_nit
     assert res.cost <= ref.cost * (1 + 1e-6)
     ev = ocp.evaluate(res.u)
