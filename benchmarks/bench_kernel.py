@@ -79,22 +79,23 @@ def split_rows(ocp: ParticleOCP, repeats: int) -> None:
     _, g, hess = ter.evaluate(pos, order=2)
     T3 = np.ascontiguousarray(ter.third_derivatives(pos))
     fe = ocp._fast
-    args = (fe.F, fe.Q, ocp.J0, ocp.fisher_weights, fe.sel, 0, float(ocp.beta),
+    head = (fe.F, fe.Q, ocp.J0, ocp.fisher_weights, fe.sel, 0, float(ocp.beta),
             ocp.weights / ocp.measurement.R, np.ascontiguousarray(g),
-            np.ascontiguousarray(hess), T3, fe.C, u.ravel().copy(), float(ocp.alpha),
-            float(ocp.gamma), ocp.weights, X[-1] - ocp.target, fe.Sn)
+            np.ascontiguousarray(hess))
+    tail = (fe.C, u.ravel().copy(), float(ocp.alpha), float(ocp.gamma), ocp.weights,
+            X[-1] - ocp.target, fe.Sn)
     rows = [
         ("particle propagation", lambda: propagate_particles(
             ocp.dynamics, ocp.particles, ocp.noise, u, sensitivities=False)),
         ("terrain, order 1", lambda: ter.evaluate(pos, order=1)),
         ("terrain, order 2", lambda: ter.evaluate(pos, order=2)),
         ("terrain, third derivatives", lambda: ter.third_derivatives(pos)),
-        ("kernel: cost", lambda: K.linear_ocp_kernel(*args, False, False, False)),
-        ("kernel: cost + adjoint gradient", lambda: K.linear_ocp_kernel(*args, True, False,
+        ("kernel: cost", lambda: K.linear_ocp_kernel(*head, *tail, False, False)),
+        ("kernel: cost + adjoint gradient", lambda: K.linear_ocp_kernel(*head, *tail, True,
                                                                        False)),
-        ("kernel: + ds (forward tangents)", lambda: K.linear_ocp_kernel(*args, True, True,
-                                                                       False)),
-        ("kernel: + exact Hessian", lambda: K.linear_ocp_kernel(*args, True, True, True)),
+        ("kernel: + ds (forward tangents)", lambda: K.linear_ocp_kernel(*head, *tail, True,
+                                                                       True)),
+        ("kernel: + exact Hessian", lambda: K.linear_ocp_hessian(*head, T3, *tail)),
     ]
     print()
     print("| part of the compiled path | ms |")

@@ -1,10 +1,13 @@
 """Compiled (numba) evaluation of the particle OCP for linear dynamics.
 
-One call returns the Fisher scalars, the Fisher cost, the control and terminal
-terms, the gradient (one adjoint pass over ``J_k``), optionally the Jacobian
-``ds`` of the scalars (forward tangents) and the exact Hessian of the Fisher and
+One call (:func:`linear_ocp_kernel`) returns the Fisher scalars, the Fisher cost,
+the control and terminal terms, the gradient (one adjoint pass over ``J_k``) and
+optionally the Jacobian ``ds`` of the scalars (forward tangents);
+:func:`linear_ocp_hessian` returns all that and the exact Hessian of the Fisher and
 terminal terms (forward over reverse, the algorithm of
-:func:`sqp_tan.fisher.fisher_hessian`).
+:func:`sqp_tan.fisher.fisher_hessian`). They are two entry points so that a first
+run that never asks for the Hessian (the default ``hessian`` model) compiles only
+the first.
 
 Under linear dynamics every particle has the same sensitivity ``C_k = dx_k[:2]/du``,
 so the particle sums are formed first: a shift ``delta`` of every particle's
@@ -27,7 +30,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["KINDS", "linear_ocp_kernel"]
+__all__ = ["KINDS", "linear_ocp_kernel", "linear_ocp_hessian"]
 
 #: Fisher-cost names with a compiled scalar (``s``, ``psi`` and ``ds/dJ``)
 KINDS = {"trace": 0, "inv_trace": 1, "logdet": 2}
@@ -400,9 +403,61 @@ def _quadratic_terms(u, alpha, gamma, weights, res, Sn, want_grad, want_hess):
 
 
 @njit(cache=True)
-def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, u, alpha, gamma,
-                      weights, res, Sn, want_grad, want_ds, want_hess):
-    """The whole particle OCP under linear dynamics, in one call.
+def _first_order(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma, weights,
+                 res, Sn, want_grad, want_tangents):
+    """Everything but the Hessian: ``(status, s, fisher, control, terminal, grad, J, G, Z,
+    T, seeds, b2, dJ, dsl)`` (``dJ``, ``dsl = ds[:, :3m]`` with ``want_tangents``)."""
+    m, d, pm = g.shape[0], F.shape[0], C.shape[2]
+    control, terminal, grad, _ = _quadratic_terms(u, alpha, gamma, weights, res, Sn,
+                                                  want_grad, False)
+    s = np.zeros(m)
+    seeds = np.zeros((m, d, d))
+    b2 = np.zeros(m)
+    dJ = np.zeros((0, pm, d, d))
+    dsl = np.zeros((0, pm))
+    J = np.zeros((m + 1, d, d))
+    J[0] = J0
+    G = np.zeros((m, d, d))
+    Z = np.zeros((m, d, d))
+    T = np.zeros((m, 3, 2, 2))
+    if m == 0:
+        return 0, s, 0.0, control, terminal, grad, J, G, Z, T, seeds, b2, dJ, dsl
+    M3, T = _particle_sums(wR, g, hess)
+    ok, J, G, Z = _forward(F, Q, J0, M3)
+    if not ok:
+        return 1, s, 0.0, control, terminal, grad, J, G, Z, T, seeds, b2, dJ, dsl
+    sg = np.zeros((m, d, d))
+    value = 0.0
+    for k in range(m):
+        ok, s[k], psi, dpsi, d2psi = _scalar(kind, J[k + 1], w6, sel, sg[k])
+        if not ok:
+            return 1, s, 0.0, control, terminal, grad, J, G, Z, T, seeds, b2, dJ, dsl
+        value += beta * psi
+        b2[k] = beta * d2psi
+        for a in range(d):
+            for b in range(d):
+                seeds[k, a, b] = beta * dpsi * sg[k, a, b]
+    if want_grad:
+        gf = _adjoint_gradient(G, T, C, seeds)
+        for q in range(pm):
+            grad[q] += gf[q]
+    if want_tangents:
+        dJ = _tangents(G, T, C)
+        dsl = np.zeros((m, pm))
+        for k in range(m):
+            for q in range(pm):
+                v = 0.0
+                for a in range(d):
+                    for b in range(d):
+                        v += sg[k, a, b] * dJ[k + 1, q, a, b]
+                dsl[k, q] = v
+    return 0, s, value, control, terminal, grad, J, G, Z, T, seeds, b2, dJ, dsl
+
+
+@njit(cache=True)
+def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma,
+                      weights, res, Sn, want_grad, want_ds):
+    """The particle OCP under linear dynamics without the Hessian, in one call.
 
     Parameters
     ----------
@@ -414,9 +469,9 @@ def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, u, alph
         :data:`KINDS` code of the Fisher cost; ``beta`` its weight.
     wR : array (Ns,)
         Particle weights over ``R``.
-    g, hess, T3 : arrays (m, Ns, 2), (m, Ns, 2, 2), (m, Ns, 2, 2, 2)
-        Terrain gradients, Hessians (and third derivatives, with ``want_hess``) at
-        the particles of steps 1..m; ``m = 0`` skips the Fisher term.
+    g, hess : arrays (m, Ns, 2), (m, Ns, 2, 2)
+        Terrain gradients and Hessians at the particles of steps 1..m; ``m = 0`` skips
+        the Fisher term.
     C : array (m, 2, 3m)
         Position sensitivities ``dx_k[:2] / du`` of steps 1..m.
     u : array (3n,); alpha, gamma : floats
@@ -424,60 +479,45 @@ def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, u, alph
         Particle weights and terminal residuals ``x_n - target``.
     Sn : array (d, 3n)
         Terminal sensitivity.
-    want_grad, want_ds, want_hess : bool
+    want_grad, want_ds : bool
 
     Returns
     -------
     tuple
         ``(status, s (m,), fisher, control, terminal, grad (3n,), ds (m, 3n) or (0, 3n),
-        H_fisher (3n, 3n) or (0, 3n), H_terminal (3n, 3n) or (0, 3n), J (m+1, d, d))``
+        J (m+1, d, d))``
     """
-    m, d, pm, p = g.shape[0], F.shape[0], C.shape[2], u.shape[0]
-    control, terminal, grad, Ht = _quadratic_terms(u, alpha, gamma, weights, res, Sn,
-                                                   want_grad, want_hess)
-    s = np.zeros(m)
-    ds = np.zeros((m if want_ds else 0, p))
-    H = np.zeros((p if want_hess else 0, p))
-    J = np.zeros((m + 1, d, d))
-    J[0] = J0
-    if m == 0:
-        return 0, s, 0.0, control, terminal, grad, ds, H, Ht, J
-    M3, T = _particle_sums(wR, g, hess)
-    ok, J, G, Z = _forward(F, Q, J0, M3)
-    if not ok:
-        return 1, s, 0.0, control, terminal, grad, ds, H, Ht, J
-    sg = np.zeros((m, d, d))
-    seeds = np.zeros((m, d, d))
-    b2 = np.zeros(m)
-    value = 0.0
-    for k in range(m):
-        ok, s[k], psi, dpsi, d2psi = _scalar(kind, J[k + 1], w6, sel, sg[k])
-        if not ok:
-            return 1, s, 0.0, control, terminal, grad, ds, H, Ht, J
-        value += beta * psi
-        b2[k] = beta * d2psi
-        for a in range(d):
-            for b in range(d):
-                seeds[k, a, b] = beta * dpsi * sg[k, a, b]
-    if want_grad:
-        gf = _adjoint_gradient(G, T, C, seeds)
-        for q in range(pm):
-            grad[q] += gf[q]
-    if want_ds or want_hess:
-        dJ = _tangents(G, T, C)
-        dsl = np.zeros((m, pm))
-        for k in range(m):
-            for q in range(pm):
-                v = 0.0
-                for a in range(d):
-                    for b in range(d):
-                        v += sg[k, a, b] * dJ[k + 1, q, a, b]
-                dsl[k, q] = v
-        if want_ds:
-            ds[:, :pm] = dsl
-        if want_hess:
-            sums = _curvature_sums(wR, g, hess, T3)
-            H[:pm, :pm] = _fisher_hessian(G, Z, T, C, dJ, dsl, b2, seeds, w6, sums)
-    return 0, s, value, control, terminal, grad, ds, H, Ht, J
+    st, s, value, control, terminal, grad, J, _, _, _, _, _, _, dsl = _first_order(
+        F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma, weights, res, Sn,
+        want_grad, want_ds)
+    ds = np.zeros((dsl.shape[0], u.shape[0]))
+    ds[:, :dsl.shape[1]] = dsl
+    return st, s, value, control, terminal, grad, ds, J
 
 
+@njit(cache=True)
+def linear_ocp_hessian(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, u, alpha, gamma,
+                       weights, res, Sn):
+    """As :func:`linear_ocp_kernel` (gradient and ``ds`` always) plus the exact Hessian
+    of the Fisher term (``kind`` 0, the trace) and of the terminal term; ``T3
+    (m, Ns, 2, 2, 2)`` the terrain's third derivatives at the particles.
+
+    Returns
+    -------
+    tuple
+        ``(status, s, fisher, control, terminal, grad, ds (m, 3n), H_fisher (3n, 3n),
+        H_terminal (3n, 3n), J)``
+    """
+    p = u.shape[0]
+    st, s, value, control, terminal, grad, J, G, Z, T, seeds, b2, dJ, dsl = _first_order(
+        F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma, weights, res, Sn,
+        True, True)
+    _, _, _, Ht = _quadratic_terms(u, alpha, gamma, weights, res, Sn, False, True)
+    ds = np.zeros((dsl.shape[0], p))
+    ds[:, :dsl.shape[1]] = dsl
+    H = np.zeros((p, p))
+    if st == 0 and g.shape[0] > 0:
+        pm = C.shape[2]
+        sums = _curvature_sums(wR, g, hess, T3)
+        H[:pm, :pm] = _fisher_hessian(G, Z, T, C, dJ, dsl, b2, seeds, w6, sums)
+    return st, s, value, control, terminal, grad, ds, H, Ht, J

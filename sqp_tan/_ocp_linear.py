@@ -144,16 +144,22 @@ class LinearEvaluator:
 
     def _kernel(self, args, wR, g, hess, C, u, X, res, derivatives, hessian):
         """The compiled call; ``None`` when it met a matrix that is not positive definite."""
-        from ._ocp_kernel import KINDS, linear_ocp_kernel
+        from . import _ocp_kernel as kernel
 
         ocp = self.ocp
-        ns = X.shape[1]
-        T3 = (_c(ocp.measurement.terrain.third_derivatives(X[1:g.shape[0] + 1, :, :2]))
-              if hessian and g.shape[0] else np.zeros((0, ns, 2, 2, 2)))
-        st, s, fisher, control, terminal, grad, ds, H, _, J = linear_ocp_kernel(
-            *args, self.sel, KINDS[ocp.fisher_cost.name], float(ocp.beta), wR, g, hess,
-            T3, C, _c(u.ravel()), float(ocp.alpha), float(ocp.gamma), _c(ocp.weights),
-            _c(res), self.Sn, derivatives, derivatives, hessian)
+        head = (*args, self.sel, kernel.KINDS[ocp.fisher_cost.name], float(ocp.beta), wR, g,
+                hess)
+        tail = (_c(u.ravel()), float(ocp.alpha), float(ocp.gamma), _c(ocp.weights), _c(res),
+                self.Sn)
+        H = None
+        if hessian:
+            T3 = (_c(ocp.measurement.terrain.third_derivatives(X[1:g.shape[0] + 1, :, :2]))
+                  if g.shape[0] else np.zeros((0, X.shape[1], 2, 2, 2)))
+            st, s, fisher, control, terminal, grad, ds, H, _, J = kernel.linear_ocp_hessian(
+                *head, T3, C, *tail)
+        else:
+            st, s, fisher, control, terminal, grad, ds, J = kernel.linear_ocp_kernel(
+                *head, C, *tail, derivatives, derivatives)
         if st != 0:
             return None
         return (s, fisher, control, terminal, grad if derivatives else None,

@@ -173,7 +173,7 @@ def test_a_kernel_failure_falls_back_to_the_numpy_adjoint(monkeypatch):
 
     def failing(*args):
         calls.append(1)
-        return (1,) + (None,) * 9
+        return (1,) + (None,) * 7
 
     monkeypatch.setattr(_ocp_kernel, "linear_ocp_kernel", failing)
     _agree(ocps["numba"].evaluate(u), ocps["reference"].evaluate(u))
