@@ -162,7 +162,7 @@ class SCPResult:
         Count of every subproblem status over all starts (``"optimal"``,
         ``"optimal_inaccurate"``, ``"solver_error"``, ...).
     fisher_model : str
-        The Fisher model that ran (``"auto"`` resolved to ``"exact"`` or
+        The Fisher model that ran (``"auto"`` resolved to ``"exact-abs"`` or
         ``"hessian"``; ``"linear"`` when ``beta = 0``).
     polish : dict or None
         With ``polish="ipopt"``: ``kept`` (``"ipopt"`` or ``"scp"``, the answer with
