@@ -58,8 +58,18 @@ def test_a_campaign_of_the_flat_layout_resumes_with_nothing_recomputed(tmp_path,
     assert without_timing(new) == without_timing(old)
 
 
-def test_the_same_runs_computed_again_are_bit_identical(tmp_path):
-    """Computed afresh by today's code, the runs equal the flat layout's arrays."""
+def test_the_same_runs_computed_again_are_bit_identical(tmp_path, monkeypatch):
+    """Computed afresh by today's code on the flat layout's evaluation path, the runs
+    equal the flat layout's arrays.
+
+    The compiled evaluation (``ParticleOCP(backend="numba")``, the default for linear
+    dynamics since 0.2) agrees with the NumPy path to about 1e-15, and the closed
+    loop amplifies such differences in some fisher flights; forced onto the NumPy
+    reference path, every array is bit-identical to the file written before the move.
+    """
+    import sqp_tan.planning.problem as problem
+
+    monkeypatch.setattr(problem, "resolve_backend", lambda ocp, backend: "reference")
     out = tmp_path / "fresh"
     assert cli.main([*ARGS, "--quiet", "--out", str(out)]) == 0
     for name in ("fisher_0000.npz", "straight_0000.npz"):

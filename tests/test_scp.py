@@ -128,7 +128,7 @@ def test_subproblem_is_dpp_and_compiled_once(make_ocp):
 def test_models_reach_same_cost(make_ocp, solver):
     ocp = make_ocp(beta=1e-3, seed=4)
     costs = {}
-    for model in ["linear", "gauss-newton", "hessian", "exact", "bfgs"] + (["inv-pos"]
+    for model in ["linear", "gauss-newton", "hessian", "exact", "exact-abs", "bfgs"] + (["inv-pos"]
                                                           if solver == "clarabel" else []):
         res = solve_scp(ocp, None, solver=solver, fisher_model=model, max_iter=200,
                         **ONE_START)
@@ -139,7 +139,8 @@ def test_models_reach_same_cost(make_ocp, solver):
         assert (c - ref) / abs(ref) < 1e-3, costs
 
 
-@pytest.mark.parametrize("model", ["linear", "gauss-newton", "hessian", "exact", "bfgs"])
+@pytest.mark.parametrize("model", ["linear", "gauss-newton", "hessian", "exact", "exact-abs",
+                                   "bfgs"])
 def test_descent_and_stationarity(make_ocp, model):
     ocp = make_ocp(beta=2e-3, seed=5)
     res = solve_scp(ocp, None, fisher_model=model, max_iter=200, **ONE_START)
@@ -365,19 +366,56 @@ def _paper_first_step(beta, seed, N=2000):
     return ParticleOCP(sc, parts[idx], w[idx] / w[idx].sum(), noise, sc.P0)
 
 
-# measured: auto 11 and 14 iterations, hessian 17 and 29, the same cost (to 1e-12)
+# measured: exact (auto before issue 23) 11 and 14 iterations, hessian 17 and 29, the
+# same cost (to 1e-12)
 @pytest.mark.parametrize("beta, seed, max_nit", [(1e-3, 0, 14), (1e-2, 2, 18)])
 def test_auto_model_first_solve_iterations_cost_and_stationarity(beta, seed, max_nit):
-    """``auto`` (exact here) on a paper-size first solve: no more iterations than the
+    """``auto`` (exact-abs here) on a paper-size first solve: no more iterations than the
     bound, the cost of hessian run to convergence, and a stationary answer."""
     from sqp_tan.planning.trust_region import projected_gradient
 
     ocp = _paper_first_step(beta, seed)
     res = solve_scp(ocp, solver="osqp-raw", fisher_model="auto")
     ref = solve_scp(ocp, solver="osqp-raw", fisher_model="hessian", max_iter=80)
-    assert res.fisher_model == "exact" and res.success
+    assert res.fisher_model == "exact-abs" and res.success
     assert res.nit <= max_nit
     assert res.cost <= ref.cost * (1 + 1e-6)
     ev = ocp.evaluate(res.u)
     pg = np.abs(projected_gradient(res.u, ev.grad, ocp.u_max)).max()
     assert pg <= 1e-6 * ev.cost / ocp.u_max               # first-order stationary
+
+
+def test_callback_sees_every_iteration_and_can_stop(make_ocp):
+    from sqp_tan.planning.scp import SCPIntermediate
+
+    ocp = make_ocp(beta=1e-3, seed=4)
+    seen = []
+    res = solve_scp(ocp, None, seeded_starts=False, callback=seen.append)
+    assert len(seen) == res.nit and all(isinstance(s, SCPIntermediate) for s in seen)
+    assert [s.nit for s in seen] == list(range(1, res.nit + 1))
+    assert all(s.start == "given" for s in seen)
+    assert seen[-1].fun == pytest.approx(res.cost)
+    costs = [s.fun for s in seen]
+    assert all(b <= a for a, b in zip(costs, costs[1:], strict=False))   # monotone
+    again = solve_scp(ocp, None, seeded_starts=False)
+    np.testing.assert_array_equal(again.u, res.u)            # a callback changes nothing
+
+    def stop_after_one(inter):
+        if inter.nit == 1:
+            raise StopIteration
+
+    assert res.nit > 1
+    stopped = solve_scp(ocp, None, seeded_starts=False, callback=stop_after_one)
+    assert stopped.status is SCPStatus.STOPPED and stopped.message is StopReason.CALLBACK
+    assert stopped.nit == 1 and not stopped.success
+
+
+def test_options_are_typed_keywords():
+    import inspect
+
+    params = inspect.signature(solve_scp).parameters
+    import dataclasses
+
+    for f in dataclasses.fields(SCPOptions):
+        assert params[f.name].kind is inspect.Parameter.KEYWORD_ONLY, f.name
+    assert "options" in params and "callback" in params

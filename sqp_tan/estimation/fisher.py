@@ -48,6 +48,7 @@ __all__ = [
     "fisher_information",
     "fisher_hessian",
     "measurement_information",
+    "linear_sensitivities",
 ]
 
 
@@ -97,7 +98,7 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
         return X, None
     p = n * nu
     if linear:
-        S = _linear_sensitivities(F, B, n)
+        S = linear_sensitivities(F, B, n)
     else:
         S = np.zeros((n + 1, ns, 6, p))
         for k in range(n):
@@ -108,10 +109,23 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
     return X, S
 
 
-def _linear_sensitivities(F, B, n: int) -> np.ndarray:
+def linear_sensitivities(F, B, n: int) -> np.ndarray:
     """``S[k] = dx[k] / du`` of linear dynamics (the same for every particle and every
     ``u``); the last few are kept, read-only, since a solve asks for the same one
-    at every evaluation."""
+    at every evaluation.
+
+    Parameters
+    ----------
+    F : array (nx, nx)
+    B : array (nx, nu)
+    n : int
+        Steps.
+
+    Returns
+    -------
+    ndarray (n + 1, nx, n nu)
+        Read-only.
+    """
     F = np.asarray(F, dtype=np.float64)
     B = np.asarray(B, dtype=np.float64)
     key = (F.tobytes(), B.tobytes(), F.shape, B.shape, n)
@@ -320,7 +334,7 @@ def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fish
     along every control at once use the forward tangents ``dJ`` of
     :func:`fisher_information` and ``dG = G dJ (J^{-1} F^T Phi F J^{-1} - J^{-1})``.
     The measurement terms need the terrain's Hessians and third derivatives
-    (:meth:`~sqp_tan.terrain.Terrain.third_derivatives`).
+    (:meth:`~sqp_tan.world.terrain.Terrain.third_derivatives`).
 
     Parameters
     ----------

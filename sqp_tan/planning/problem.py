@@ -8,7 +8,7 @@ Given the ``N_s`` most likely particles ``x^(i)`` with renormalised weights
            + beta sum_{k=1..m} psi(J_k)
 
 with ``x_{k+1}^(i) = f(x_k^(i), u_k) + noise[k, i]``, ``J_0 = P_l^{-1}``, ``J_k``
-the Fisher recursion of :mod:`sqp_tan.fisher`, and ``psi`` a Fisher-cost
+the Fisher recursion of :mod:`sqp_tan.estimation.fisher`, and ``psi`` a Fisher-cost
 variant from the registry :data:`FISHER_COSTS`. ``m = n`` (the paper's
 closed-loop class) unless ``fisher_steps`` limits the Fisher terms to the first
 ``m`` steps (the paper's m-measurement-feedback class). The cost variants:
@@ -60,6 +60,7 @@ from ..estimation.fisher import (
 )
 from ..registry import Registry
 from ..world.measurement import Altimeter
+from ._ocp_linear import LinearEvaluator, resolve_backend
 
 __all__ = [
     "Costs",
@@ -237,7 +238,7 @@ COST_LIMITS: dict[str, tuple[float, float, str]] = {
 @dataclass(frozen=True, eq=False)
 class Costs:
     """The weights, target and bound of the cost of :class:`ParticleOCP` (frozen,
-    validated once); the ``costs`` part of a :class:`~sqp_tan.scenario.Scenario`.
+    validated once); the ``costs`` part of a :class:`~sqp_tan.campaign.scenario.Scenario`.
 
     Parameters
     ----------
@@ -296,7 +297,7 @@ class ParticleOCP:
     ----------
     costs : Costs or Scenario
         The cost weights, target, bound and Fisher cost. A
-        :class:`~sqp_tan.scenario.Scenario` is accepted as a convenience: its
+        :class:`~sqp_tan.campaign.scenario.Scenario` is accepted as a convenience: its
         ``costs``, and its dynamics and altimeter unless given (it is then kept as
         ``ocp.scenario``; ``None`` otherwise).
     particles : array (Ns, 6)
@@ -308,18 +309,24 @@ class ParticleOCP:
     P_l : array (6, 6)
         Covariance at step ``l`` (positive definite); ``J_0 = P_l^{-1}``.
     dynamics, measurement : optional
-        The dynamics and the altimeter (:class:`~sqp_tan.measurement.Altimeter`);
+        The dynamics and the altimeter (:class:`~sqp_tan.world.measurement.Altimeter`);
         required with a :class:`Costs`, the scenario's by default with a scenario.
     beta : float, optional
         Override the scenario's ``beta`` (the straight policy uses 0).
     fisher_steps : int, optional
         Count the Fisher terms of the first ``m = min(fisher_steps, n)`` steps only
         (the paper's m-MF class); default all ``n``.
+    backend : {"auto", "numba", "numpy", "reference"}, optional
+        How :meth:`evaluate` and :meth:`fisher_hessian` compute (the same results up
+        to rounding): ``"auto"`` takes the compiled kernel for linear dynamics
+        (``"numba"``), the NumPy adjoint (``"numpy"``) where the kernel does not apply,
+        and the forward-mode ``"reference"`` for nonlinear dynamics
+        (:mod:`sqp_tan.planning._ocp_linear`); resolved name in :attr:`backend`.
     """
 
     def __init__(self, costs, particles, weights, noise, P_l, *, dynamics=None,
                  measurement=None, beta: float | None = None,
-                 fisher_steps: int | None = None) -> None:
+                 fisher_steps: int | None = None, backend: str = "auto") -> None:
         self.scenario = None
         if not isinstance(costs, Costs) and isinstance(getattr(costs, "costs", None), Costs):
             sc = self.scenario = costs  # a Scenario: its costs and its models
@@ -372,6 +379,10 @@ class ParticleOCP:
         self.n_evaluations = 0
         self._cache: tuple[bytes, bool, OCPEvaluation] | None = None
         self._position_jac: np.ndarray | None = None
+        self._hess: tuple[bytes, np.ndarray] | None = None
+        self.backend = resolve_backend(self, backend)
+        self._fast = (LinearEvaluator(self, self.backend)
+                      if self.backend in ("numba", "numpy") else None)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -394,6 +405,10 @@ class ParticleOCP:
                                                                   not derivatives):
             return self._cache[2]
         self.n_evaluations += 1
+        if self._fast is not None:
+            ev = OCPEvaluation(**self._fast(u, derivatives)[0])
+            self._cache = (key, derivatives, ev)
+            return ev
         need_fisher = self.beta > 0
         m = self.fisher_steps
         info = fisher_information(self.dynamics, self.measurement, self.particles,
@@ -462,7 +477,7 @@ class ParticleOCP:
     def fisher_hessian(self, u) -> np.ndarray:
         """Exact Hessian of the Fisher term in ``u.ravel()``, shape ``(3n, 3n)``.
 
-        See :func:`sqp_tan.fisher.fisher_hessian`; raises
+        See :func:`sqp_tan.estimation.fisher.fisher_hessian`; raises
         :class:`~sqp_tan.errors.ParameterError` when :attr:`supports_exact_hessian`
         is false.
         """
@@ -471,6 +486,8 @@ class ParticleOCP:
                 "the exact Fisher Hessian needs linear dynamics, fisher_cost 'trace' and a "
                 "terrain with third derivatives (the built-in maps and GridTerrain have "
                 "them); use fisher_model 'hessian' instead")
+        if self._fast is not None:
+            return self._fused_hessian(self.check_u(u))
         ev = self.evaluate(u, derivatives=True)
         Hm, _ = fisher_hessian(self.dynamics, self.measurement, self.weights, ev.info,
                                self.fisher_weights, self.beta, self.fisher_cost.dpsi,
@@ -478,6 +495,22 @@ class ParticleOCP:
         p = 3 * self.fisher_steps
         H = np.zeros((3 * self.n, 3 * self.n))
         H[:p, :p] = Hm
+        return H
+
+    def _fused_hessian(self, u: np.ndarray) -> np.ndarray:
+        """The exact Fisher Hessian (read-only) from one fused call that also
+        evaluates the cost and gradient at ``u`` (both cached)."""
+        key = u.tobytes()
+        if self._hess is not None and self._hess[0] == key:
+            return self._hess[1]
+        cached = self._cache is not None and self._cache[0] == key and self._cache[1]
+        if not cached:
+            self.n_evaluations += 1
+        fields, H = self._fast(u, True, hessian=True)
+        if not cached:
+            self._cache = (key, True, OCPEvaluation(**fields))
+        H.flags.writeable = False
+        self._hess = (key, H)
         return H
 
     def position_jacobian(self, u) -> np.ndarray:
@@ -488,7 +521,7 @@ class ParticleOCP:
         the planning set under the fixed noise. For linear dynamics every particle
         has the same sensitivity and it does not depend on ``u`` (computed once);
         the position trust region of the SCP
-        (:attr:`~sqp_tan.trust_region.TrustRegionOptions.metric`) bounds it times
+        (:attr:`~sqp_tan.planning.trust_region.TrustRegionOptions.metric`) bounds it times
         the step.
         """
         u = self.check_u(u)

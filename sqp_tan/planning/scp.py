@@ -1,14 +1,14 @@
 """Trust-region sequential convex programming (SCP) for ``P_CF^l``.
 
 Around a nominal control sequence ``u_bar`` the true cost
-(:class:`~sqp_tan.problem.ParticleOCP`) is replaced by a convex model:
+(:class:`~sqp_tan.planning.problem.ParticleOCP`) is replaced by a convex model:
 
 * the control cost ``alpha |u|^2`` exactly;
 * the particle-weighted terminal cost as a sum of squares of the linearised
   terminal states (exact for linear dynamics);
 * the Fisher term ``beta sum_k psi(s_k)`` with ``s_k ~ s_bar_k + g_k^T du``
   (``s = tr(diag(w) J)`` for the paper's cost), modelled by name
-  (:data:`~sqp_tan.fisher_models.FISHER_MODELS`, :mod:`sqp_tan.fisher_models`):
+  (:data:`~sqp_tan.planning.fisher_models.FISHER_MODELS`, :mod:`sqp_tan.planning.fisher_models`):
 
   - ``linear``: ``psi + psi' g^T du`` (a QP);
   - ``gauss-newton``: ``+ psi''/2 (g^T du)^2``, a convex rank-one term per step
@@ -24,9 +24,9 @@ Around a nominal control sequence ``u_bar`` the true cost
     and terminal costs leave room for it, which is what stops the trust region
     from crawling with ratios ``rho > 1``;
   - ``exact``: the same with ``B`` the exact Hessian of the Fisher term
-    (:func:`~sqp_tan.fisher.fisher_hessian`, forward-over-reverse; linear dynamics,
+    (:func:`~sqp_tan.estimation.fisher.fisher_hessian`, forward-over-reverse; linear dynamics,
     the ``trace`` cost and a terrain with third derivatives: the built-in maps and
-    :class:`~sqp_tan.dem.GridTerrain`), recomputed at every
+    :class:`~sqp_tan.world.dem.GridTerrain`), recomputed at every
     accepted point;
   - ``auto``: ``exact`` where the problem has the exact Fisher Hessian, else
     ``hessian`` (:attr:`SCPResult.fisher_model` says which ran);
@@ -40,7 +40,7 @@ re-solved with new values; it adds the control bounds and the trust region
 ``|du|_inf <= Delta``. Variables are scaled by ``u_max`` and costs by the current
 true cost so the solver sees numbers near one. Steps are accepted by the ratio
 test ``rho = actual / predicted decrease`` and the radius is updated by
-:func:`~sqp_tan.trust_region.update_radius` (SCvx-style thresholds
+:func:`~sqp_tan.planning.trust_region.update_radius` (SCvx-style thresholds
 ``rho0 < rho1 < rho2``; Mao, Szmuk &
 Açıkmeşe 2016, Algorithm 1).
 
@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -72,6 +73,7 @@ from .solvers import solver_defaults
 from .status import SOLVER_INACCURATE, SCPStatus, StopReason, solution_usable
 from .subproblem import get_subproblem, reset_solver_state
 from .trust_region import (
+    TrustRegionOptions,
     projected_gradient,
     stopping_reason,
     update_radius,
@@ -79,6 +81,7 @@ from .trust_region import (
 
 __all__ = [
     "IterationRecord",
+    "SCPIntermediate",
     "SCPResult",
     "solve_scp",
 ]
@@ -146,7 +149,7 @@ class SCPResult:
         Count of every subproblem status over all starts (``"optimal"``,
         ``"optimal_inaccurate"``, ``"solver_error"``, ...).
     fisher_model : str
-        The Fisher model that ran (``"auto"`` resolved to ``"exact"`` or
+        The Fisher model that ran (``"auto"`` resolved to ``"exact-abs"`` or
         ``"hessian"``; ``"linear"`` when ``beta = 0``).
     polish : dict or None
         With ``polish="ipopt"``: ``kept`` (``"ipopt"`` or ``"scp"``, the answer with
@@ -202,18 +205,107 @@ def _failed_step(history, failures, radius, it, cost, status, step, hit, cvxpy_s
     return failures, radius, reason
 
 
-def _run(ocp, u0, opts: SCPOptions):
-    """One SCP from one start. Returns (u, cost, reason, history, times)."""
+def _solve_model(m, u, radius, Gpos, sig, p, opts, solver_opts):
+    """The convex subproblem of model ``m`` at the nominal ``u`` within ``radius``;
+    returns ``(d, status, cvxpy_s, solver_s, lo, hi)`` (``d`` in scaled units)."""
+    position = Gpos is not None
+    sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver,
+                         Gpos.shape[0] if position else 0)
+    ubar = u.ravel()
+    box = np.inf if position else radius
+    lo = np.minimum(np.maximum(-sig - ubar, -box) / sig, 0.0)
+    hi = np.maximum(np.minimum(sig - ubar, box) / sig, 0.0)
+    vals = dict(P=m.P, q=m.q, c=m.c, lo=lo, hi=hi)
+    if m.a is not None:
+        vals.update(a=m.a, G=m.G)
+    if position:
+        vals.update(Gpos=Gpos, rpos=np.full(Gpos.shape[0], radius))
+    d, status, cv_s, so_s = sub.solve(vals, opts.solver, solver_opts)
+    return d, status, cv_s, so_s, lo, hi
+
+
+@dataclass(frozen=True)
+class SCPIntermediate:
+    """What :func:`solve_scp` hands its ``callback`` after every iteration.
+
+    Attributes
+    ----------
+    start : str
+        The start being iterated (``"given"``, ``"detour+"``, ...).
+    nit : int
+        Iterations of this start so far.
+    u : ndarray (n, 3)
+        The current nominal (a copy).
+    fun : float
+        Its true cost.
+    radius : float
+        The trust-region radius after the iteration.
+    record : IterationRecord
+        The iteration's record.
+    """
+
+    start: str
+    nit: int
+    u: np.ndarray
+    fun: float
+    radius: float
+    record: IterationRecord
+
+    def __repr__(self) -> str:
+        return (f"SCPIntermediate(start={self.start!r}, nit={self.nit}, fun={self.fun:.6g}, "
+                f"radius={self.radius:.3g})")
+
+
+class _Notifier:
+    """Hands each new iteration record of one start to the user's ``callback``."""
+
+    def __init__(self, callback, start: str, history: list) -> None:
+        self.callback, self.start, self.history, self.seen = callback, start, history, 0
+
+    def __call__(self, it: int, u, ev, radius: float) -> bool:
+        """Report the last iteration, if new; True when the callback asks to stop."""
+        if self.callback is None or len(self.history) == self.seen:
+            return False
+        self.seen = len(self.history)
+        try:
+            self.callback(SCPIntermediate(self.start, it, u.copy(), float(ev.cost),
+                                          float(radius), self.history[-1]))
+        except StopIteration:
+            return True
+        return False
+
+
+def _setup(ocp, opts: SCPOptions):
+    """The trust region, its units and radii, the solver's options and the Fisher model."""
     tr = opts.trust_region
     sig = ocp.u_max
-    position = tr.metric == "position"
     sigma_h = float(np.sqrt(0.5 * (ocp.P_l[0, 0] + ocp.P_l[1, 1])))
     unit = tr.unit(sig, sigma_h)
-    radius_max = tr.radius_max * unit
-    radius = tr.initial_radius(sig, sigma_h)
     solver_opts = solver_defaults(opts.solver)
     solver_opts.update(opts.solver_options)
     model = resolve_fisher_model(opts.fisher_model if ocp.beta > 0 else "linear", ocp)
+    return (tr, sig, tr.metric == "position", unit, tr.radius_max * unit,
+            tr.initial_radius(sig, sigma_h), solver_opts, model)
+
+
+def _trial(ocp, model, state, u, ev, du, pred: float, rho0: float):
+    """Evaluate the trial point ``u + du`` and its ratio test; returns
+    ``(u_new, ev_new, rho, accepted, state, linearize_s)``."""
+    u_new = ocp.clip(u + du.reshape(u.shape))
+    t1 = time.perf_counter()
+    # most trial steps are accepted: evaluate the derivatives with the cost at once
+    ev_new = ocp.evaluate(u_new, derivatives=True)
+    f_new = ev_new.cost
+    rho = (ev.cost - f_new) / pred if np.isfinite(f_new) else -np.inf
+    accepted = bool(np.isfinite(f_new) and rho > rho0)
+    if np.isfinite(f_new):
+        state = model.after_trial(state, ocp, (u, ev), (u_new, ev_new), accepted)
+    return u_new, ev_new, rho, accepted, state, time.perf_counter() - t1
+
+
+def _run(ocp, u0, opts: SCPOptions, callback=None, start: str = "given"):
+    """One SCP from one start. Returns (u, cost, reason, history, times)."""
+    tr, sig, position, unit, radius_max, radius, solver_opts, model = _setup(ocp, opts)
     u = ocp.clip(u0)
     t0 = time.perf_counter()
     ev = ocp.evaluate(u, derivatives=True)
@@ -236,21 +328,18 @@ def _run(ocp, u0, opts: SCPOptions):
 
     Gpos = position_rows(u)
     reason = StopReason.STATIONARY if pgrad(u, ev) <= gtol(ev) else None
+    built = None   # (ev, state, model): kept while neither changes (a rejected step)
+    notify = _Notifier(callback, start, history)
     while reason is None:
+        if notify(it, u, ev, radius):
+            reason = StopReason.CALLBACK
+            break
         it += 1
-        m = model.build(ocp, ev, state)
-        sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver,
-                             0 if Gpos is None else Gpos.shape[0])
-        ubar = u.ravel()
-        box = np.inf if position else radius
-        lo = np.minimum(np.maximum(-sig - ubar, -box) / sig, 0.0)
-        hi = np.maximum(np.minimum(sig - ubar, box) / sig, 0.0)
-        vals = dict(P=m.P, q=m.q, c=m.c, lo=lo, hi=hi)
-        if m.a is not None:
-            vals.update(a=m.a, G=m.G)
-        if position:
-            vals.update(Gpos=Gpos, rpos=np.full(Gpos.shape[0], radius))
-        d, status, cv_s, so_s = sub.solve(vals, opts.solver, solver_opts)
+        if built is None or built[0] is not ev or built[1] is not state:
+            built = (ev, state, model.build(ocp, ev, state))
+        m = built[2]
+        d, status, cv_s, so_s, lo, hi = _solve_model(m, u, radius, Gpos, sig, p, opts,
+                                                     solver_opts)
         times["cvxpy_s"] += cv_s
         times["solver_s"] += so_s
         ok = (d is not None and bool(np.all(np.isfinite(d)))
@@ -283,19 +372,10 @@ def _run(ocp, u0, opts: SCPOptions):
                                            radius, step, False, hit, status, 0.0, cv_s, so_s))
             reason = StopReason.PREDICTED_DECREASE
             break
-        u_new = ocp.clip(u + du.reshape(u.shape))
-        t1 = time.perf_counter()
-        # most trial steps are accepted: evaluate the derivatives with the cost at once
-        ev_new = ocp.evaluate(u_new, derivatives=True)
-        f_new = ev_new.cost
-        lin_s = time.perf_counter() - t1
-        actual = ev.cost - f_new
-        rho = actual / pred if np.isfinite(f_new) else -np.inf
-        accepted = bool(np.isfinite(f_new) and rho > tr.rho0)
+        u_new, ev_new, rho, accepted, state, lin_s = _trial(ocp, model, state, u, ev, du, pred,
+                                                            tr.rho0)
+        f_new, actual = ev_new.cost, ev.cost - ev_new.cost
         new_radius = update_radius(rho, radius, hit, tr, radius_max, tr_step)
-        if np.isfinite(f_new):
-            state = model.after_trial(state, ocp, (u, ev), (u_new, ev_new), accepted)
-            lin_s = time.perf_counter() - t1
         cost_before = ev.cost
         if accepted:
             u, ev = u_new, ev_new
@@ -310,25 +390,44 @@ def _run(ocp, u0, opts: SCPOptions):
             tol_pred=opts.tol_pred, tol_step=opts.tol_step * sig, max_iter=opts.max_iter,
             radius_min=tr.radius_min * unit, pgrad=pgrad(u, ev) if accepted else np.inf,
             tol_grad=gtol(ev))
+    notify(it, u, ev, radius)  # the last iteration (a finished start cannot be stopped)
     return u, ev.cost, reason, tuple(history), times
 
 
 
 
-def _options(options: dict) -> SCPOptions:
-    """``options=SCPOptions(...)`` or the keyword fields, never both."""
-    given = options.pop("options", None)
-    if given is None:
-        return SCPOptions(**options)
-    if options:
+#: the defaults the keyword options of :func:`solve_scp` show (those of SCPOptions)
+_D = SCPOptions()
+
+
+def _options(options: SCPOptions | None, fields: dict) -> SCPOptions:
+    """``options=SCPOptions(...)`` or the keyword fields, never both.
+
+    A keyword left at its default (the very default object) counts as not given."""
+    given = {k: v for k, v in fields.items() if v is not getattr(_D, k)}
+    if given.get("solver_options", 0) is None:
+        del given["solver_options"]             # None: the solver's own defaults
+    if options is None:
+        return SCPOptions(**given)
+    if given:
         raise TypeError("pass either options= or keyword options, not both; got options= "
-                        f"and {', '.join(sorted(options))}")
-    if not isinstance(given, SCPOptions):
-        raise TypeError(f"options must be an SCPOptions; got {type(given).__name__}")
-    return given
+                        f"and {', '.join(sorted(given))}")
+    if not isinstance(options, SCPOptions):
+        raise TypeError(f"options must be an SCPOptions; got {type(options).__name__}")
+    return options
 
 
-def solve_scp(ocp, u0=None, **options) -> SCPResult:
+def solve_scp(ocp, u0=None, *, options: SCPOptions | None = None,
+              callback: Callable[[SCPIntermediate], None] | None = None,
+              solver: str = _D.solver, fisher_model: str = _D.fisher_model,
+              max_iter: int = _D.max_iter, tol_grad: float = _D.tol_grad,
+              tol_pred: float = _D.tol_pred, tol_step: float = _D.tol_step,
+              seeded_starts: bool = _D.seeded_starts, starts: Sequence = _D.starts,
+              trust_region: TrustRegionOptions = _D.trust_region,
+              solver_options: dict | None = None,
+              max_solver_retries: int = _D.max_solver_retries,
+              raise_on_failure: bool = _D.raise_on_failure,
+              polish: str | None = _D.polish) -> SCPResult:
     """Solve ``P_CF^l`` by trust-region SCP.
 
     Parameters
@@ -337,11 +436,16 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
         The problem at one receding step.
     u0 : array (n, 3), optional
         Nominal start; default :meth:`ParticleOCP.straight_guidance`.
-    **options
-        Fields of :class:`SCPOptions` (``solver``, ``fisher_model``, ``max_iter``,
-        ``tol_grad``, ``tol_pred``, ``tol_step``, ``seeded_starts``, ``starts``, ``trust_region``,
-        ``solver_options``, ``max_solver_retries``, ``raise_on_failure``, ``polish``). Unknown
-        names raise ``TypeError``.
+    options : SCPOptions, optional
+        All options at once (then give none of the keywords below).
+    callback : callable, optional
+        ``callback(intermediate)`` after every iteration of every start, with an
+        :class:`SCPIntermediate` (as :func:`scipy.optimize.minimize`'s callback);
+        raising ``StopIteration`` stops that start (status ``"stopped"``).
+    solver, fisher_model, max_iter, tol_grad, tol_pred, tol_step, seeded_starts, starts, \
+trust_region, solver_options, max_solver_retries, raise_on_failure, polish
+        Fields of :class:`SCPOptions`, with its defaults (``solver_options`` None: the
+        solver's own); keywords left at their defaults are ignored with ``options=``.
 
     Returns
     -------
@@ -350,7 +454,12 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
         solver did not fail (a start that hit the iteration cap but reached a lower
         cost beats a converged one; every accepted step lowered the true cost).
     """
-    opts = _options(options)
+    opts = _options(options, dict(
+        solver=solver, fisher_model=fisher_model, max_iter=max_iter, tol_grad=tol_grad,
+        tol_pred=tol_pred, tol_step=tol_step, seeded_starts=seeded_starts, starts=starts,
+        trust_region=trust_region, solver_options=solver_options,
+        max_solver_retries=max_solver_retries, raise_on_failure=raise_on_failure,
+        polish=polish))
     t0 = time.perf_counter()
     reset_solver_state()
     if u0 is None:
@@ -366,7 +475,7 @@ def solve_scp(ocp, u0=None, **options) -> SCPResult:
     results = {}
     tot = dict(linearize_s=0.0, cvxpy_s=0.0, solver_s=0.0)
     for name, s in starts.items():
-        u, f, reason, hist, times = _run(ocp, s, opts)
+        u, f, reason, hist, times = _run(ocp, s, opts, callback, name)
         for k in tot:
             tot[k] += times[k]
         results[name] = (u, f, reason, hist)

@@ -49,6 +49,8 @@ class SCPStatus(TextEnum):
     """The trust region shrank below ``radius_min``."""
     SOLVER_FAILED = "solver_failed"
     """The subproblem solver failed repeatedly, or an iterate was not finite."""
+    STOPPED = "stopped"
+    """The caller's ``callback`` raised ``StopIteration``."""
 
 
 class StopReason(TextEnum):
@@ -61,6 +63,7 @@ class StopReason(TextEnum):
     RADIUS_COLLAPSED = "trust region collapsed"
     SOLVER_FAILURE = "solver failure"
     NON_FINITE = "non-finite iterate"
+    CALLBACK = "stopped by the callback"
 
     @property
     def status(self) -> SCPStatus:
@@ -76,6 +79,7 @@ _STATUS_OF = {
     StopReason.RADIUS_COLLAPSED: SCPStatus.RADIUS_COLLAPSED,
     StopReason.SOLVER_FAILURE: SCPStatus.SOLVER_FAILED,
     StopReason.NON_FINITE: SCPStatus.SOLVER_FAILED,
+    StopReason.CALLBACK: SCPStatus.STOPPED,
 }
 
 #: subproblem statuses with a solution the SCP takes as it is
