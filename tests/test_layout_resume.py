@@ -43,7 +43,14 @@ def test_published_names_are_those_of_the_flat_layout():
     assert published_name(np.ndarray) == "numpy.ndarray"
 
 
-def test_a_campaign_of_the_flat_layout_resumes_with_nothing_recomputed(tmp_path, capsys):
+def test_a_campaign_of_the_flat_layout_resumes_with_nothing_recomputed(tmp_path, capsys,
+                                                                       monkeypatch):
+    """Under the version that wrote it, the move alone recomputes nothing. (Release 0.2
+    moves numbers, the compiled evaluation among them, so under its own version number
+    the same files are recomputed: see the next test.)"""
+    import sqp_tan
+
+    monkeypatch.setattr(sqp_tan, "__version__", "0.1.0")
     out = tmp_path / "camp"
     shutil.copytree(DATA, out)
     before = {f.name: f.read_bytes() for f in (out / "runs").glob("*.npz")}
@@ -56,6 +63,17 @@ def test_a_campaign_of_the_flat_layout_resumes_with_nothing_recomputed(tmp_path,
     assert after == before                            # not rewritten
     old, new = (json.loads((d / "summary.json").read_text()) for d in (DATA, out))
     assert without_timing(new) == without_timing(old)
+
+
+def test_under_a_new_version_they_are_recomputed(tmp_path, capsys):
+    from sqp_tan.campaign.runner import RunFileVerdict
+
+    out = tmp_path / "camp"
+    shutil.copytree(DATA, out)
+    assert cli.main([*ARGS, "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "2 run(s) computed, 0 reused" in captured.out
+    assert f"2 run(s) recomputed: {RunFileVerdict.VERSION_CHANGED}" in captured.err
 
 
 def test_the_same_runs_computed_again_are_bit_identical(tmp_path, monkeypatch):
@@ -78,5 +96,8 @@ def test_the_same_runs_computed_again_are_bit_identical(tmp_path, monkeypatch):
             if f.unit == "s":                       # timings differ from run to run
                 continue
             np.testing.assert_array_equal(getattr(b, f.name), getattr(a, f.name), f.name)
-        assert (b.events, b.scenario, b.provenance) == (a.events, a.scenario, a.provenance)
-        assert a.scenario_hash == b.scenario_hash
+        assert (b.events, b.scenario) == (a.events, a.scenario)
+        # the digests of the scenario, the terrain and the options are the flat layout's;
+        # only the package version differs (and with it the hash of all four)
+        assert {k: v for k, v in b.provenance.items() if k != "version"} == \
+            {k: v for k, v in a.provenance.items() if k != "version"}
