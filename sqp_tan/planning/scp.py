@@ -129,8 +129,9 @@ class SCPResult:
     success : bool
         True when a convergence test was met.
     status : SCPStatus
-        ``"converged"``, ``"iteration_limit"``, ``"radius_collapsed"`` or
-        ``"solver_failed"`` (a ``str`` enum: compares equal to these strings).
+        ``"converged"``, ``"iteration_limit"``, ``"radius_collapsed"``,
+        ``"solver_failed"`` or ``"stopped"`` (by the ``callback``); a ``str`` enum that
+        compares equal to these strings.
     message : StopReason
         The stopping reason; its text is the message (``"converged: step"``, ...).
     nit : int
