@@ -43,8 +43,11 @@ TIMING = {"time_s"}
 # the first run file is written), between (a run file written, the next not started),
 # summary (all runs written, summary.json not yet), figures (summary written).
 GATED_CLI = """
-import os, sys, time
+import os, signal, sys, time
 from pathlib import Path
+# Ctrl-C raises KeyboardInterrupt here whatever this process inherited: a parent started
+# as a background job of a non-interactive shell ignores SIGINT, and so would we
+signal.signal(signal.SIGINT, signal.default_int_handler)
 gate, phase = Path(os.environ["GATE_DIR"]), os.environ["GATE_PHASE"]
 
 def wait_here():
