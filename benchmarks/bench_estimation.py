@@ -49,7 +49,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
 
 from sqp_tan.campaign.scenario import Scenario  # noqa: E402
-from sqp_tan.estimation.fisher import PCRBTracker  # noqa: E402
+from sqp_tan.estimation.pcrb import PCRBTracker  # noqa: E402
 from sqp_tan.loop.fixed_flight import estimate  # noqa: E402
 from sqp_tan.loop.streams import draw_truth, run_streams  # noqa: E402
 from sqp_tan.world.measurement import Altimeter  # noqa: E402

@@ -273,7 +273,7 @@ def filter_options(sc) -> FilterOptions:
 
 
 def make_estimator(sc, dynamics, measurement, rng, *, name: str | None = None,
-                   n_particles: int | None = None):
+                   n_particles: int | None = None, options: FilterOptions | None = None):
     """The scenario's estimator (``sc.estimator``, ``sc.N`` particles, its filter options).
 
     Parameters
@@ -287,6 +287,8 @@ def make_estimator(sc, dynamics, measurement, rng, *, name: str | None = None,
         Overrides ``sc.estimator``.
     n_particles : int, optional
         Overrides ``sc.N``.
+    options : FilterOptions, optional
+        Overrides the scenario's filter options (:func:`filter_options`).
 
     Returns
     -------
@@ -294,7 +296,8 @@ def make_estimator(sc, dynamics, measurement, rng, *, name: str | None = None,
     """
     name = getattr(sc, "estimator", "pf") if name is None else name
     n = sc.N if n_particles is None else positive_int("n_particles", n_particles)
-    return get_estimator(name)(dynamics, measurement, n, rng, filter_options(sc))
+    opts = filter_options(sc) if options is None else options
+    return get_estimator(name)(dynamics, measurement, n, rng, opts)
 
 
 def estimator_factory(sc) -> Callable[..., Any]:

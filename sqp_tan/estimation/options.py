@@ -6,6 +6,7 @@ Shared by :class:`~sqp_tan.estimation.filter.ParticleFilter` and
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
 
@@ -176,6 +177,40 @@ class FilterOptions:
         """
         return cls(resampling=resampling, ess_threshold=1.0, regularize=False,
                    shrinkage=False, jitter_floor=0.0, tempering=False)
+
+    @classmethod
+    def reference(cls, resampling: str = "systematic") -> FilterOptions:
+        """The exact reference's options: no regularisation (no jitter, no shrinkage,
+        no floor) and so no tempering; resampling at ``ess_threshold = 0.5``.
+
+        With the marginalised filter (``estimator="mpf"``) at a large ``N`` this is
+        the yardstick of the estimators (:func:`sqp_tan.loop.fixed_flight.reference_estimate`):
+        every particle keeps the exact Bayes recursion of its ancestor (the sampled
+        position gets the process noise of the marginal model, the altitude and
+        velocity are Kalman filtered), so nothing smooths the posterior's modes
+        together and the only error is Monte Carlo error, which falls as
+        ``1/sqrt(N)``. The regularised default is tuned for moderate ``N``; its
+        jitter uses a *global* covariance and biases a multimodal posterior, which
+        more particles do not cure (issue 24). Unsuited to the plain ``"pf"``: with
+        no jitter the resampled copies of a parent differ only along the three
+        directions of the process noise (rank 3 of 6), and its cloud impoverishes.
+
+        Parameters
+        ----------
+        resampling : str
+            As for :meth:`plain_sir`, which differs only by resampling at every step.
+
+        Returns
+        -------
+        FilterOptions
+
+        Examples
+        --------
+        >>> o = FilterOptions.reference()
+        >>> o.regularize, o.tempering, o.shrinkage, o.jitter_floor, o.ess_threshold
+        (False, False, False, 0.0, 0.5)
+        """
+        return dataclasses.replace(cls.plain_sir(resampling), ess_threshold=0.5)
 
     def to_dict(self) -> dict:
         """The options as a plain dict (for run records).

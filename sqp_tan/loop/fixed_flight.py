@@ -5,8 +5,13 @@ given flight, its controls and altimeter readings, with the measurement gating
 and recovery rules of the closed loop (the same
 :class:`~sqp_tan.loop_parts.MeasurementGate` and
 :class:`~sqp_tan.loop_parts.Recorder`), so a researcher can test an estimator on
-recorded data. :func:`converged_errors` re-runs an estimator with many particles
-on a recorded run (the converged-filter yardstick, ``Scenario.converged_n``).
+recorded data; ``filter_options`` overrides the scenario's filter options for
+that run. :func:`reference_estimate` is the exact reference: the unregularised
+marginalised particle filter at ``N = 10^5`` (:meth:`FilterOptions.reference
+<sqp_tan.estimation.options.FilterOptions.reference>`), the yardstick the
+estimators are measured against (docs/results.md). :func:`converged_errors`
+re-runs an estimator with many particles on a recorded run (the converged-filter
+yardstick of a campaign, ``Scenario.converged_n``).
 
 This module sits above both :mod:`sqp_tan.closed_loop` and
 :mod:`sqp_tan.estimators` (it uses the loop's options and seed streams), so
@@ -22,20 +27,24 @@ neither of those needs to import the other's caller.
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._validation import as_array, as_generator, compact_repr
-from ..errors import ShapeError
+from ..errors import ParameterError, ShapeError
 from ..estimation.estimators import make_estimator
+from ..estimation.options import FilterOptions
 from ..world.measurement import Altimeter
 from .closed_loop import ClosedLoopOptions, run_streams
 from .parts import MeasurementGate, Recorder
 
-__all__ = ["EstimateResult", "estimate", "ESTIMATE_EVENTS", "converged_stream",
-           "converged_errors", "CONVERGED_STREAM"]
+__all__ = ["EstimateResult", "estimate", "reference_estimate", "resolve_filter_options",
+           "ESTIMATE_EVENTS", "converged_stream", "converged_errors", "CONVERGED_STREAM",
+           "REFERENCE_N"]
 
 
 # ----------------------------------------------------------------------------- gating
@@ -73,6 +82,8 @@ class EstimateResult:
     n_particles : int
     diagnostics : dict
         The estimator's own counters at the end.
+    filter_options : dict
+        The :class:`~sqp_tan.estimation.options.FilterOptions` it ran with.
     """
 
     mean: np.ndarray
@@ -83,6 +94,7 @@ class EstimateResult:
     estimator: str
     n_particles: int
     diagnostics: dict
+    filter_options: dict = dataclasses.field(default_factory=dict)
 
     def __repr__(self) -> str:
         return compact_repr(self)
@@ -90,7 +102,7 @@ class EstimateResult:
 
 def estimate(scenario, controls, measurements, *, estimator: str | None = None,
              n_particles: int | None = None, rng, z0: float | None = None,
-             options=None) -> EstimateResult:
+             options=None, filter_options=None) -> EstimateResult:
     """Run an estimator on a fixed flight: given controls and altimeter readings.
 
     The same per-step code as the closed loop: the estimator from the registry
@@ -123,6 +135,14 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
         A reading before the first control (the closed loop's ``Z_0``).
     options : ClosedLoopOptions, optional
         The gate's settings (outlier threshold, re-initialisation).
+    filter_options : FilterOptions or mapping, optional
+        The estimator's options for this run instead of ``scenario.filter``: a
+        :class:`~sqp_tan.estimation.options.FilterOptions`, or a mapping of some of
+        its fields that replace the scenario's (e.g. ``{"regularize": False}``),
+        validated by :class:`~sqp_tan.estimation.options.FilterOptions`
+        (:func:`resolve_filter_options`). A scenario itself only records
+        ``resampling``, ``ess_threshold`` and ``regularize``; this reaches every
+        field.
 
     Returns
     -------
@@ -136,8 +156,10 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
     UnknownNameError
         Unknown estimator name.
     ParameterError
-        An estimator that refuses the scenario's model (e.g. ``"mpf"`` with drag).
+        An estimator that refuses the scenario's model (e.g. ``"mpf"`` with drag);
+        an unknown field or a bad value in ``filter_options``.
     """
+    fopts = resolve_filter_options(scenario, filter_options)
     u = as_array("controls", controls, (None, 3))
     T = u.shape[0]
     if T < 1:
@@ -157,7 +179,8 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
     options = options or ClosedLoopOptions()
     dyn = scenario.dynamics_model()
     meas = Altimeter(scenario.terrain_model(), scenario.R)
-    est = make_estimator(scenario, dyn, meas, rng, name=name, n_particles=n_particles)
+    est = make_estimator(scenario, dyn, meas, rng, name=name, n_particles=n_particles,
+                         options=fopts)
     rec = Recorder(T, est.n_particles, options)
     gate = MeasurementGate(est, meas, options, scenario.P0, rec.events)
     times = np.empty(T + 1)
@@ -179,7 +202,93 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
     return EstimateResult(mean=rec.x_est, cov=rec.P, ess=rec.ess, step_time=times,
                           events=events,
                           estimator=name, n_particles=int(est.n_particles),
-                          diagnostics=dict(est.diagnostics))
+                          diagnostics=dict(est.diagnostics),
+                          filter_options=fopts.to_dict())
+
+
+def resolve_filter_options(scenario, filter_options=None) -> FilterOptions:
+    """The filter options of :func:`estimate`: ``scenario.filter``, replaced by
+    ``filter_options`` (a :class:`~sqp_tan.estimation.options.FilterOptions`, or a
+    mapping of some of its fields).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    filter_options : FilterOptions or mapping, optional
+
+    Returns
+    -------
+    FilterOptions
+
+    Raises
+    ------
+    ParameterError
+        A field that ``FilterOptions`` does not have (the valid ones are listed),
+        a value it refuses, or neither a ``FilterOptions`` nor a mapping.
+
+    Examples
+    --------
+    >>> from sqp_tan import Scenario
+    >>> resolve_filter_options(Scenario.default(), {"regularize": False}).regularize
+    False
+    >>> resolve_filter_options(Scenario.default(), {"bandwith_scale": 0.2})
+    Traceback (most recent call last):
+    ...
+    sqp_tan.errors.ParameterError: filter_options: unknown field(s) bandwith_scale; valid: ...
+    """
+    base = getattr(scenario, "filter", None) or FilterOptions()
+    if filter_options is None:
+        return base
+    if isinstance(filter_options, FilterOptions):
+        return filter_options
+    if not isinstance(filter_options, Mapping):
+        raise ParameterError(
+            f"filter_options must be a FilterOptions or a mapping of its fields; got "
+            f"{type(filter_options).__name__}")
+    valid = [f.name for f in dataclasses.fields(FilterOptions)]
+    unknown = [str(k) for k in filter_options if k not in valid]
+    if unknown:
+        raise ParameterError(f"filter_options: unknown field(s) {', '.join(unknown)}; "
+                             f"valid: {', '.join(valid)}")
+    return dataclasses.replace(base, **dict(filter_options))
+
+
+#: particles of the exact reference (:func:`reference_estimate`)
+REFERENCE_N = 100_000
+
+
+def reference_estimate(scenario, controls, measurements, *, rng,
+                       n_particles: int = REFERENCE_N, z0: float | None = None,
+                       options=None) -> EstimateResult:
+    """The exact reference on a fixed flight: the unregularised marginalised filter.
+
+    ``estimate(scenario, controls, measurements, estimator="mpf",
+    n_particles=10**5, filter_options=FilterOptions.reference(), ...)``: no
+    jitter, shrinkage or tempering, so no smoothing of a multimodal posterior,
+    only Monte Carlo error (:meth:`FilterOptions.reference
+    <sqp_tan.estimation.options.FilterOptions.reference>`). It is the yardstick
+    of docs/results.md ("Against the exact reference"). Needs linear dynamics
+    (the marginalised filter's model).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controls : array_like (T, 3)
+    measurements : array_like (T,)
+    rng : numpy.random.Generator, int or numpy.random.SeedSequence
+        As for :func:`estimate`.
+    n_particles : int
+        Default :data:`REFERENCE_N` (10^5).
+    z0 : float, optional
+    options : ClosedLoopOptions, optional
+
+    Returns
+    -------
+    EstimateResult
+    """
+    return estimate(scenario, controls, measurements, estimator="mpf",
+                    n_particles=n_particles, rng=rng, z0=z0, options=options,
+                    filter_options=FilterOptions.reference(scenario.filter.resampling))
 
 
 # ----------------------------------------------------------------------------- yardstick
