@@ -342,3 +342,32 @@ def test_nees_consistent_on_default_map():
                 nees[s, k] = e @ np.linalg.solve(f.cov()[:2, :2], e) / 2
     pooled = nees.mean(axis=0)
     assert np.all((pooled >= 0.5) & (pooled <= 2.0)), pooled.round(2)
+
+
+@pytest.mark.parametrize("ess_threshold", [0.5, 1.0])
+def test_mh_move_matches_kalman_filter(ess_threshold):
+    # the MH move leaves the posterior invariant: on the plane, the Kalman filter's
+    opts = FilterOptions(move="mh", mh_steps=2, ess_threshold=ess_threshold)
+    zm, zc = _kalman_comparison(5, options=opts)
+    assert zm.max() < MEAN_TOL, zm.max(axis=0)
+    assert zc.max() < COV_TOL, zc.max(axis=0)
+
+
+def test_mh_move_moves_and_counts():
+    dyn, u, zs, _ = planar_flight(2, 4)
+    f = MarginalizedParticleFilter(dyn, Altimeter(PlanarTerrain(SLOPE, H0), R), 2000,
+                                   np.random.default_rng(7),
+                                   FilterOptions(move="mh", ess_threshold=1.0))
+    f.initialize(M0, P0)
+    f.update(zs[0])                       # no past yet: resampled, not moved
+    assert "mh_proposed" not in f.diagnostics
+    for k in range(1, 5):
+        f.predict(u[k - 1])
+        f.update(zs[k])
+    d = f.diagnostics
+    assert d["mh_proposed"] == 4 * 2000
+    assert 0.1 * d["mh_proposed"] < d["mh_accepted"] < d["mh_proposed"]
+    # the copies of a parent are told apart by the move
+    assert np.unique(f.particles[:, 0]).size > 0.5 * 2000
+    with pytest.raises(ParameterError, match="move must be"):
+        FilterOptions(move="gibbs")

@@ -56,6 +56,7 @@ from ..errors import (
     FilterCollapseError,
     ShapeError,
 )
+from ._local_kernel import batched_sqrt_psd, local_cov, local_moments
 from ._weights import TemperingStages, WeightedCloud, floor_cov, normalized_log_weights
 from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
@@ -403,8 +404,10 @@ class ParticleFilter(WeightedCloud):
         if not opt.regularize:
             return xr, False
         m, C = self._wcov(x, w) if post is None else post
-        C, floored = self._floor_cov(C, scale)
         h = opt.bandwidth_scale * silverman_bandwidth(n, self.nx)
+        if opt.bandwidth == "local":
+            return self._local_move(x, w, C, idx, xr, h, scale), opt.jitter_floor > 0
+        C, floored = self._floor_cov(C, scale)
         if opt.shrinkage and h < 1.0:
             a = math.sqrt(1.0 - h * h)
             xr = a * xr + (1.0 - a) * m
@@ -412,6 +415,21 @@ class ParticleFilter(WeightedCloud):
         if L.shape[1]:
             xr += self.rng.standard_normal((n, L.shape[1])) @ (h * L).T
         return xr, floored
+
+    def _local_move(self, x, w, C, idx, xr, h, scale) -> np.ndarray:
+        """Shrink and jitter each copy with its parent's neighbourhood moments
+        (``bandwidth="local"``, :mod:`sqp_tan.estimation._local_kernel`)."""
+        opt = self.options
+        inv, nbr, wn, mu = local_moments(x, w, C, idx, opt.local_k)
+        xs = x[nbr]
+        Cl = local_cov(xs, xs, wn, mu, mu)
+        Cl[:, np.arange(self.nx), np.arange(self.nx)] += (opt.jitter_floor * scale) ** 2
+        if opt.shrinkage and h < 1.0:
+            a = math.sqrt(1.0 - h * h)
+            xr = a * xr + (1.0 - a) * mu[inv]
+        L = batched_sqrt_psd(Cl)
+        eps = self.rng.standard_normal(xr.shape)
+        return xr + h * np.einsum("nij,nj->ni", L[inv], eps)
 
     def _floor_cov(self, C: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, bool]:
         """Raise the eigenvalues of ``C``, scaled by ``scale``, to ``jitter_floor^2``."""

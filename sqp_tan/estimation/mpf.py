@@ -97,6 +97,7 @@ from ..errors import (
     ShapeError,
 )
 from ..world.measurement import Altimeter
+from ._local_kernel import batched_sqrt_psd, local_cov, local_moments
 from ._mpf_parts import MPFStages, check_linear, pinv_psd
 from ._weights import WeightedCloud, floor_cov, normalized_log_weights
 from ._weights import ess_of as _ess_of
@@ -263,8 +264,9 @@ class MarginalizedParticleFilter(WeightedCloud):
         self.n_particles = m
         self._set(x[:, _N].copy(), x[:, _L].copy(), P, lw)
 
-    def _set(self, xn, ml, P, lw, w=None) -> None:
+    def _set(self, xn, ml, P, lw, w=None, past=None) -> None:
         self._xn, self._ml, self._P = xn, ml, P
+        self._past = past  # the MH move's record of the particles' past (predict)
         self._set_weights(lw, w)
         self._cov = None  # mixture covariance, computed on demand
 
@@ -446,6 +448,15 @@ class MarginalizedParticleFilter(WeightedCloud):
             ml_new += xn @ self._Fln.T
         self._xn, self._ml, self._P = xn_new, ml_new, 0.5 * (P_new + P_new.T)
         self._cov = None
+        if self.options.move == "mh":
+            # each particle's past, for the MH move after the next update: the mean
+            # ``mu`` of xn' given it, and ml' = b + (xn' - c) G2^T as a function of xn'
+            c = (xn if self._Fnn_eye else xn @ self._Fnn.T) + self._Bn @ u
+            b = ml @ G1.T + self._Bl @ u
+            if np.any(self._Fln):
+                b = b + xn @ self._Fln.T
+            self._past = {"c": c, "mu": c + ml @ An.T, "b": b, "G2": G2,
+                          "Ninv": pinv_psd(Nn), "Ln": Ln, "P_pred": self._P}
 
     # ----------------------------------------------------------------- update
     def _residual(self, z: float, xn: np.ndarray, ml: np.ndarray) -> np.ndarray:
@@ -514,7 +525,8 @@ class MarginalizedParticleFilter(WeightedCloud):
 
         prior_scale = self._scale(xn, ml, P, self._w)
         stages, log_ev, floor_used, remaining = 0, 0.0, False, 1.0
-        if opt.tempering and opt.regularize and ess_full < opt.tempering_ess * n:
+        if (opt.tempering and opt.regularize and opt.move == "jitter"
+                and ess_full < opt.tempering_ess * n):
             stage = MPFStages(self, zf, xn, ml, P, r, prior_scale)
             lw, remaining, stages, log_ev, floor_used = stage.run(lw, n, opt)
             xn, ml, P, r = stage.xn, stage.ml, stage.P, stage.r
@@ -537,7 +549,11 @@ class MarginalizedParticleFilter(WeightedCloud):
         resample_now = self._should_resample(ess_after)
         if resample_now:
             collapse = self._collapsed(ess_after, post_cov, prior_scale)
-            xn, ml, flo = self._resample_move(xn, ml, P, lw_post, prior_scale, w_post)
+            if opt.move == "mh":
+                xn, ml = self._resample_mh(zf, xn, ml, P, w_post)
+                flo = False
+            else:
+                xn, ml, flo = self._resample_move(xn, ml, P, lw_post, prior_scale, w_post)
             floor_used |= flo
             lw_post = np.full(n, -math.log(n))
             w_post = None
@@ -569,10 +585,13 @@ class MarginalizedParticleFilter(WeightedCloud):
         mu_n, mu_l = w @ xn, w @ ml
         dn, dl = xn - mu_n, ml - mu_l
         Cn = (dn.T * w) @ dn
+        h = opt.bandwidth_scale * silverman_bandwidth(n, 2)
+        if opt.bandwidth == "local":
+            return (*self._local_move(xn, ml, w, Cn, idx, xr, mr, h, scale),
+                    opt.jitter_floor > 0)
         Cln = (dl.T * w) @ dn
         Cn_j, floored = floor_cov(0.5 * (Cn + Cn.T), scale[_N], opt.jitter_floor)
         G = Cln @ pinv_psd(Cn)
-        h = opt.bandwidth_scale * silverman_bandwidth(n, 2)
         new = xr
         if opt.shrinkage and h < 1.0:
             a = math.sqrt(1.0 - h * h)
@@ -582,6 +601,66 @@ class MarginalizedParticleFilter(WeightedCloud):
             new = new + self.rng.standard_normal((n, L.shape[1])) @ (h * L).T
         mr = mr + (new - xr) @ G.T
         return new, mr, floored
+
+    def _resample_mh(self, z, xn, ml, P, w):
+        """Resample, then ``mh_steps`` Metropolis-Hastings moves of each ``xn``.
+
+        The target of particle ``i`` is its position's full conditional given its
+        own past, ``N(xn; mu_i, Nn) N(z; h(xn) + C ml_pred(xn), P_pred00 + R)``,
+        ``ml_pred`` linear in ``xn`` (the prediction's ``zeta`` term): a move that
+        leaves the marginal posterior of the paths invariant. An accepted ``xn``
+        gets its Kalman mean recomputed. Without a past (after ``initialize`` or
+        ``set_particles``) only the resampling is done.
+        """
+        n = xn.shape[0]
+        idx = self._resample(w / w.sum(), self.rng, n)
+        xr, mr = np.take(xn, idx, axis=0), np.take(ml, idx, axis=0)
+        past = self._past
+        if past is None:
+            return xr, mr
+        c, mu, b = past["c"][idx], past["mu"][idx], past["b"][idx]
+        G2, Ninv, Ln, Pp = past["G2"], past["Ninv"], past["Ln"], past["P_pred"]
+        S = Pp[0, 0] + self._R
+        K = Pp[:, 0] / S
+
+        def log_target(x):
+            ml_pred = b + (x - c) @ G2.T
+            r = self._residual(z, x, ml_pred)
+            d = x - mu
+            lt = -0.5 * np.einsum("ni,ij,nj->n", d, Ninv, d) - 0.5 * r * r / S
+            return np.where(np.isfinite(lt), lt, -np.inf), ml_pred, r
+
+        lt, _, _ = log_target(xr)
+        for _ in range(self.options.mh_steps):
+            prop = xr + self.rng.standard_normal((n, Ln.shape[1])) @ Ln.T
+            lt_p, ml_pred, r = log_target(prop)
+            acc = np.log(self.rng.random(n)) < lt_p - lt
+            xr = np.where(acc[:, None], prop, xr)
+            mr = np.where(acc[:, None], ml_pred + np.where(np.isfinite(r), r, 0.0)[:, None] * K,
+                          mr)
+            lt = np.where(acc, lt_p, lt)
+            self._diag["mh_accepted"] = self._diag.get("mh_accepted", 0) + int(acc.sum())
+            self._diag["mh_proposed"] = self._diag.get("mh_proposed", 0) + n
+        return xr, mr
+
+    def _local_move(self, xn, ml, w, Cn, idx, xr, mr, h, scale):
+        """``bandwidth="local"``: shrink and jitter each copy's ``xn`` with its
+        parent's neighbourhood moments, its ``m`` moved by the local regression
+        ``G = C_mn C_n^+`` of that neighbourhood
+        (:mod:`sqp_tan.estimation._local_kernel`)."""
+        opt = self.options
+        inv, nbr, wn, mu = local_moments(xn, w, Cn, idx, opt.local_k)
+        xs, ms = xn[nbr], ml[nbr]
+        Cl = local_cov(xs, xs, wn, mu, mu)
+        Cl[:, [0, 1], [0, 1]] += (opt.jitter_floor * scale[_N]) ** 2
+        G = local_cov(ms, xs, wn, np.einsum("uk,ukd->ud", wn, ms), mu) @ np.linalg.pinv(Cl)
+        new = xr
+        if opt.shrinkage and h < 1.0:
+            a = math.sqrt(1.0 - h * h)
+            new = a * xr + (1.0 - a) * mu[inv]
+        L = batched_sqrt_psd(Cl)
+        new = new + h * np.einsum("nij,nj->ni", L[inv], self.rng.standard_normal(xr.shape))
+        return new, mr + np.einsum("nij,nj->ni", G[inv], new - xr)
 
     def __repr__(self) -> str:
         return (f"MarginalizedParticleFilter(n_particles={self.n_particles}, "

@@ -95,6 +95,30 @@ class FilterOptions:
     modes of a multimodal posterior are pulled together by ``1 - a`` (10 % at
     ``N = 2000``) per resampling, which the next updates correct."""
 
+    bandwidth: str = "global"
+    """Kernel of the jitter: ``"global"`` (default), ``N(0, h^2 C)`` with ``C`` the
+    cloud's weighted covariance; ``"local"``, each resampled copy of a parent is
+    shrunk towards and jittered with the weighted mean and covariance of the
+    parent's ``local_k`` nearest neighbours in horizontal position (in units of
+    the position block of ``C``), so
+    that a multimodal posterior's jitter stays inside each mode (issue 24; the
+    floor is then added as ``jitter_floor^2`` times the prior variances)."""
+
+    local_k: int = 64
+    """Neighbours of the ``"local"`` kernel (the parent included), integer >= 2."""
+
+    move: str = "jitter"
+    """What follows a resampling: ``"jitter"`` (default), the regularisation above
+    (when ``regularize``); ``"mh"`` (marginalised filter only), ``mh_steps``
+    Metropolis-Hastings moves of each particle's position that leave the posterior
+    invariant (Gilks & Berzuini 2001): a random walk with the covariance of the
+    position's transition, accepted on prior-transition x likelihood given the
+    particle's own past, the Kalman part recomputed. It replaces the jitter and
+    the tempering (``regularize`` and ``tempering`` are then ignored)."""
+
+    mh_steps: int = 1
+    """Metropolis-Hastings moves per resampling with ``move="mh"``, integer >= 1."""
+
     jitter_floor: float = 0.01
     """Floor on the jitter covariance relative to the spread of the cloud before
     the update (the "prior scale"): in coordinates scaled by the prior standard
@@ -159,6 +183,14 @@ class FilterOptions:
         if not isinstance(s, (int, float, np.floating, np.integer)) or not (0 < s < 1):
             raise ParameterError(f"stage_ess must be in (0, 1); got {s!r}")
         positive_int("max_stages", self.max_stages)
+        if self.bandwidth not in ("global", "local"):
+            raise ParameterError(
+                f"bandwidth must be 'global' or 'local'; got {short(self.bandwidth)}")
+        if self.move not in ("jitter", "mh"):
+            raise ParameterError(f"move must be 'jitter' or 'mh'; got {short(self.move)}")
+        positive_int("mh_steps", self.mh_steps)
+        if positive_int("local_k", self.local_k) < 2:
+            raise ParameterError(f"local_k must be an integer >= 2; got {self.local_k!r}")
         _fraction("collapse_ess", self.collapse_ess, allow_zero=True)
         _fraction("collapse_spread", self.collapse_spread, allow_zero=True)
 
