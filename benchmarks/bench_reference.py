@@ -94,7 +94,10 @@ def detour_controls(T: int, dt: float) -> np.ndarray:
 
 
 def flights(map_name: str, runs: int, seed: int = 0):
-    sc = Scenario.default(T=20, dt=10.0, R=49.0, terrain=map_name)
+    """Scenario, controls and ``runs`` (truth, readings) of a map's flights
+    (``"default-straight"``: the default map flown straight east, over flat land)."""
+    terrain = "default" if map_name == "default-straight" else map_name
+    sc = Scenario.default(T=20, dt=10.0, R=49.0, terrain=terrain)
     u = (detour_controls(sc.T, sc.dt) if map_name == "default"
          else np.zeros((sc.T, 3)))
     dyn, meas = sc.dynamics_model(), Altimeter(sc.terrain_model(), sc.R)

@@ -171,7 +171,7 @@ CASES = [
     ("receding window 0", lambda d: Scenario(receding_window=0), ParameterError,
      r"receding_window .*>= 1; got 0"),
     ("planning set word", lambda d: Scenario(planning_set="best"), UnknownNameError,
-     r"unknown planning_set 'best'; valid: most_likely, systematic"),
+     r"unknown planning_set 'best'; valid: most_likely, most_likely_resampled, systematic"),
     ("horizon 0", lambda d: Scenario(horizon=0), ParameterError, r"horizon .*>= 1; got 0"),
     ("ess_threshold=0", lambda d: Scenario(ess_threshold=0.0), ParameterError,
      r"ess_threshold must be in \(0, 1\]; got 0\.0"),

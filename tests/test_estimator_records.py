@@ -48,7 +48,8 @@ def test_auto_is_the_default_and_hashes_as_the_rule_it_means():
 
 
 def test_planning_set_validation_names_auto():
-    with pytest.raises(UnknownNameError, match=r"valid: most_likely, systematic \(or 'auto'"):
+    with pytest.raises(UnknownNameError,
+                       match=r"valid: most_likely, most_likely_resampled, systematic \(or 'auto'"):
         Scenario(planning_set="best")
     with pytest.raises(UnknownNameError, match="unknown planning_set 'best'"):
         register_estimator("bad-rule", planning_set="best")

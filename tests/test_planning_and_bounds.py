@@ -110,7 +110,8 @@ def test_filter_planning_set_on_a_real_resampling_update():
 def test_planning_set_rejects_bad_input():
     from sqp_tan.errors import ParameterError, UnknownNameError
 
-    with pytest.raises(UnknownNameError, match="valid: most_likely, systematic"):
+    with pytest.raises(UnknownNameError,
+                       match="valid: most_likely, most_likely_resampled, systematic"):
         planning_set(np.zeros((3, 6)), np.zeros(3), 2, rule="best")
     with pytest.raises(ParameterError, match="ns must be <= the number of particles 3"):
         planning_set(np.zeros((3, 6)), np.zeros(3), 4)

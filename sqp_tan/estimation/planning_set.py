@@ -18,6 +18,12 @@ likely particles", section III). Two rules are registered:
     ``N_s`` indices drawn by systematic resampling from the weights, each with
     weight ``1 / N_s``: an unbiased ``N_s``-point picture of the whole posterior
     (duplicates possible where weights are large).
+``"most_likely_resampled"``
+    ``"most_likely"`` when every weight is equal (right after a resampling: its
+    ties are then spread evenly over the cloud, an unbiased set), ``"systematic"``
+    otherwise. The paper's rule is biased when the filter did not resample: its
+    heaviest particles sit on the side where the recent likelihoods were largest
+    (docs/theory.md, docs/results.md).
 
 >>> import numpy as np
 >>> lw = np.log(np.full(8, 1 / 8))
@@ -25,7 +31,7 @@ likely particles", section III). Two rules are registered:
 >>> sorted(idx.tolist())          # spread over the array, not the first four
 [0, 2, 5, 7]
 >>> planning_set_names()
-['most_likely', 'systematic']
+['most_likely', 'most_likely_resampled', 'systematic']
 """
 
 from __future__ import annotations
@@ -134,6 +140,14 @@ def _systematic(log_weights, ns, rng):
     w = np.exp(lw - lw.max())
     idx = systematic(w / w.sum(), rng, positive_int("ns", ns))
     return idx, np.full(idx.size, 1.0 / idx.size)
+
+
+@register_planning_set("most_likely_resampled")
+def _most_likely_resampled(log_weights, ns, rng):
+    lw = np.asarray(log_weights, dtype=np.float64)
+    if lw.max() - lw.min() <= 1e-12:
+        return _most_likely(lw, ns, rng)
+    return _systematic(lw, ns, rng)
 
 
 def planning_set(particles, log_weights, ns: int, rng: np.random.Generator | None = None,
