@@ -155,13 +155,15 @@ def _option_defaults() -> dict[str, str]:
     from ..planning.options import SCPOptions
 
     return {"scp_defaults": _repr_without(SCPOptions(**_SCENARIO_SET_SCP), _ADDED_NOOP),
-            "filter_defaults": repr(FilterOptions())}
+            "filter_defaults": _repr_without(FilterOptions(), _ADDED_FILTER_NOOP)}
 
 
 #: option fields added after the hash was defined, with the value at which they change
 #: nothing: left out of the hashed text at that value, so that old runs still resume
 #: (``metric`` is a field of the nested ``TrustRegionOptions``)
 _ADDED_NOOP = {"polish": None, "metric": "control"}
+#: the same for the filter options (the regularisation alternatives of issue 24)
+_ADDED_FILTER_NOOP = {"bandwidth": "global", "local_k": 64, "move": "jitter", "mh_steps": 1}
 
 
 def _repr_without(options, noop: dict) -> str:
