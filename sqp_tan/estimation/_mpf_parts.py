@@ -3,14 +3,20 @@ PSD pseudo-inverse and the tempering stages."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .._validation import as_array
 from ..errors import ParameterError, ShapeError
+from ._local_kernel import batched_sqrt_psd, local_cov, local_moments
 from ._weights import TemperingStages
 from ._weights import ess_of as _ess_of
 
-__all__ = ["check_linear", "pinv_psd", "MPFStages"]
+#: the indices of the sampled (nonlinear) part, the horizontal position
+_N = [0, 1]
+
+__all__ = ["check_linear", "pinv_psd", "MPFStages", "mh_resample_move", "local_move"]
 
 
 def pinv_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
@@ -77,3 +83,65 @@ class MPFStages(TemperingStages):
         self.xn, self.ml, flo = mpf._resample_move(self.xn, ml, self.P, lw, self.prior_scale)
         self.r = mpf._residual(self.z, self.xn, self.ml)
         return flo
+
+
+def mh_resample_move(self, z, xn, ml, P, w):
+    """For the filter ``self``: resample, then ``mh_steps`` Metropolis-Hastings moves of
+    each ``xn``.
+
+    The target of particle ``i`` is its position's full conditional given its
+    own past, ``N(xn; mu_i, Nn) N(z; h(xn) + C ml_pred(xn), P_pred00 + R)``,
+    ``ml_pred`` linear in ``xn`` (the prediction's ``zeta`` term): a move that
+    leaves the marginal posterior of the paths invariant. An accepted ``xn``
+    gets its Kalman mean recomputed. Without a past (after ``initialize`` or
+    ``set_particles``) only the resampling is done.
+    """
+    n = xn.shape[0]
+    idx = self._resample(w / w.sum(), self.rng, n)
+    xr, mr = np.take(xn, idx, axis=0), np.take(ml, idx, axis=0)
+    past = self._past
+    if past is None:
+        return xr, mr
+    c, mu, b = past["c"][idx], past["mu"][idx], past["b"][idx]
+    G2, Ninv, Ln, Pp = past["G2"], past["Ninv"], past["Ln"], past["P_pred"]
+    S = Pp[0, 0] + self._R
+    K = Pp[:, 0] / S
+
+    def log_target(x):
+        ml_pred = b + (x - c) @ G2.T
+        r = self._residual(z, x, ml_pred)
+        d = x - mu
+        lt = -0.5 * np.einsum("ni,ij,nj->n", d, Ninv, d) - 0.5 * r * r / S
+        return np.where(np.isfinite(lt), lt, -np.inf), ml_pred, r
+
+    lt, _, _ = log_target(xr)
+    for _ in range(self.options.mh_steps):
+        prop = xr + self.rng.standard_normal((n, Ln.shape[1])) @ Ln.T
+        lt_p, ml_pred, r = log_target(prop)
+        acc = np.log(self.rng.random(n)) < lt_p - lt
+        xr = np.where(acc[:, None], prop, xr)
+        mr = np.where(acc[:, None], ml_pred + np.where(np.isfinite(r), r, 0.0)[:, None] * K,
+                      mr)
+        lt = np.where(acc, lt_p, lt)
+        self._diag["mh_accepted"] = self._diag.get("mh_accepted", 0) + int(acc.sum())
+        self._diag["mh_proposed"] = self._diag.get("mh_proposed", 0) + n
+    return xr, mr
+
+def local_move(self, xn, ml, w, Cn, idx, xr, mr, h, scale):
+    """For the filter ``self``, ``bandwidth="local"``: shrink and jitter each copy's ``xn`` with its
+    parent's neighbourhood moments, its ``m`` moved by the local regression
+    ``G = C_mn C_n^+`` of that neighbourhood
+    (:mod:`sqp_tan.estimation._local_kernel`)."""
+    opt = self.options
+    inv, nbr, wn, mu = local_moments(xn, w, Cn, idx, opt.local_k)
+    xs, ms = xn[nbr], ml[nbr]
+    Cl = local_cov(xs, xs, wn, mu, mu)
+    Cl[:, [0, 1], [0, 1]] += (opt.jitter_floor * scale[_N]) ** 2
+    G = local_cov(ms, xs, wn, np.einsum("uk,ukd->ud", wn, ms), mu) @ np.linalg.pinv(Cl)
+    new = xr
+    if opt.shrinkage and h < 1.0:
+        a = math.sqrt(1.0 - h * h)
+        new = a * xr + (1.0 - a) * mu[inv]
+    L = batched_sqrt_psd(Cl)
+    new = new + h * np.einsum("nij,nj->ni", L[inv], self.rng.standard_normal(xr.shape))
+    return new, mr + np.einsum("nij,nj->ni", G[inv], new - xr)
