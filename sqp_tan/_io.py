@@ -29,7 +29,12 @@ from .errors import OutputDirError, OutputLockedError
 
 LOCK_NAME = ".sqp_tan.lock"
 _HOST = hashlib.sha1(socket.gethostname().encode()).hexdigest()[:8]
-_TMP_RE = re.compile(r"^\.tmp_(?:(\d+)_([0-9a-f]{8})_)?")
+#: the exact name of a temporary file of this package: ``tempfile.mkstemp`` with
+#: :func:`temp_prefix` adds 8 characters of ``[a-z0-9_]``, then one of :data:`TEMP_SUFFIXES`
+_TMP_RE = re.compile(r"^\.tmp_(\d+)_([0-9a-f]{8})_[a-z0-9_]{8}(\.[a-z0-9]+)$")
+#: the suffixes of the package's temporary files (the files it writes atomically)
+TEMP_SUFFIXES = frozenset({".json", ".npz", ".probe", ".png", ".nc", ".csv", ".asc", ".tif",
+                           ".txt", ".toml", ".geojson", ".pdf", ".svg"})
 
 
 def temp_prefix() -> str:
@@ -54,6 +59,35 @@ def atomic_write(path, write: Callable, *, binary: bool, suffix: str) -> Path:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(d)
+    return path
+
+
+def atomic_save(path, save: Callable, *, suffix: str | None = None) -> Path:
+    """Like :func:`atomic_write` for a writer that needs a file name: ``save(tmp)``
+    writes the temporary file ``tmp`` (same folder, same suffix as ``path`` unless
+    ``suffix`` is given), which is then renamed onto ``path``. On any error the
+    temporary file is removed and an existing ``path`` is left as it was."""
+    path = Path(path)
+    d = path.parent.resolve()
+    d.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(), suffix=suffix or path.suffix or ".tmp",
+                               dir=d)
+    os.close(fd)
+    try:
+        if hasattr(os, "chmod"):
+            os.chmod(tmp, 0o666 & ~_umask())
+        save(tmp)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -105,32 +139,39 @@ def pid_alive(pid: int) -> bool:
 def clean_stale_temps(d) -> list[Path]:
     """Remove the temporary files of dead writers in folder ``d``; return them.
 
-    A ``.tmp_<pid>_<host>_*`` file is removed when it is this process's own
-    (a write of ours that was interrupted) or when ``pid`` is dead on this host;
-    a live writer's file, or one from another host, is left alone. A ``.tmp_*``
-    file without a pid (older versions) is removed: call this only while holding
-    the folder's :class:`OutputLock`.
+    Only a file named exactly as the package names its temporaries
+    (``.tmp_<pid>_<host>_<8 of [a-z0-9_]><suffix>``, ``suffix`` one of
+    :data:`TEMP_SUFFIXES`) is considered. It is removed when it is this process's own
+    (a write of ours that was interrupted) or when ``pid`` is dead on this host; a
+    live writer's file, one from another host, and any other name (a user's
+    ``.tmp_notes.txt``, the pid-less names of versions before 0.2) are left alone.
+    Call this only while holding the folder's :class:`OutputLock`.
     """
     removed = []
     d = Path(d)
     if not d.is_dir():
         return removed
     for p in d.glob(".tmp_*"):
-        m = _TMP_RE.match(p.name)
-        if m is None or not p.is_file():
+        if not is_own_temp(p.name) or p.is_symlink() or not p.is_file():
             continue
-        pid, host = m.group(1), m.group(2)
-        if pid is not None:
-            if host != _HOST:
-                continue
-            if int(pid) != os.getpid() and pid_alive(int(pid)):
-                continue
+        m = _TMP_RE.match(p.name)
+        pid, host = int(m.group(1)), m.group(2)
+        if host != _HOST:
+            continue
+        if pid != os.getpid() and pid_alive(pid):
+            continue
         try:
             p.unlink()
             removed.append(p)
         except FileNotFoundError:  # pragma: no cover - a race with another cleaner
             pass
     return removed
+
+
+def is_own_temp(name: str) -> bool:
+    """Whether ``name`` is exactly the name of a temporary file of this package."""
+    m = _TMP_RE.match(name)
+    return m is not None and m.group(3) in TEMP_SUFFIXES
 
 
 def _describe_os_error(exc: OSError) -> str:

@@ -348,15 +348,61 @@ def test_temp_files_of_dead_writers_are_cleaned_live_ones_kept(where, suffix, tm
     out = tmp_path / "o"
     d = out if where == "out" else out / "runs"
     d.mkdir(parents=True)
-    dead = d / f".tmp_{dead_pid()}_{_HOST}_abc{suffix}"          # a kill -9 mid-write
-    live = d / f".tmp_{os.getppid()}_{_HOST}_abc{suffix}"        # a live writer's
-    other_host = d / f".tmp_{dead_pid()}_00000000_abc{suffix}"   # cannot tell: kept
-    old_style = d / f".tmp_xyz{suffix}"                          # older versions: no pid
+    dead = d / f".tmp_{dead_pid()}_{_HOST}_abc_1234{suffix}"        # a kill -9 mid-write
+    live = d / f".tmp_{os.getppid()}_{_HOST}_abc_1234{suffix}"      # a live writer's
+    other_host = d / f".tmp_{dead_pid()}_00000000_abc_1234{suffix}"  # cannot tell: kept
+    old_style = d / f".tmp_xyz{suffix}"                  # no pid: not provably ours, kept
     for p in (dead, live, other_host, old_style):
         p.write_bytes(b"half")
     run_campaign(tiny(), policies="straight", out=out, progress=False)
-    assert not dead.exists() and not old_style.exists()
-    assert live.exists() and other_host.exists()
+    assert not dead.exists()
+    assert live.exists() and other_host.exists() and old_style.exists()
+
+
+@pytest.mark.parametrize("name", [
+    ".tmp_notes.txt",                                  # the reproducer: a user's file
+    ".tmp_{dead}_{host}_notes.txt",                    # the pattern's start, a user's tail
+    ".tmp_{dead}_{host}_abcd1234.docx",                # exact shape, a suffix we never write
+    ".tmp_{dead}_{host}_ABCD1234.json",                # upper case: mkstemp never makes it
+    ".tmp_{dead}_{host}_abcd12345.json",               # 9 random characters, not 8
+    ".tmp_{dead}_{host}_abcd1234",                     # no suffix
+])
+def test_temp_cleaning_keeps_every_file_not_provably_the_packages(name, tmp_path):
+    """Only the exact name of a temporary of the package, by a dead writer, is removed."""
+    from sqp_tan._io import _HOST, clean_stale_temps, is_own_temp
+
+    name = name.format(dead=dead_pid(), host=_HOST)
+    user = tmp_path / name
+    user.write_text("mine")
+    ours = tmp_path / f".tmp_{dead_pid()}_{_HOST}_q_w3rt7y.json"
+    ours.write_text("half")
+    assert not is_own_temp(name)
+    assert clean_stale_temps(tmp_path) == [ours]
+    assert user.read_text() == "mine"
+    # a folder named like a temporary is never touched either
+    (tmp_path / f".tmp_{dead_pid()}_{_HOST}_abcd1234.npz").mkdir()
+    assert clean_stale_temps(tmp_path) == []
+
+
+def test_the_package_names_its_temporaries_with_the_pattern_it_cleans(tmp_path):
+    """atomic_write's real temporary names match is_own_temp (the two cannot drift)."""
+    from sqp_tan import _io
+
+    seen = []
+    real = _io.tempfile.mkstemp
+
+    def spy(*a, **kw):
+        fd, name = real(*a, **kw)
+        seen.append(os.path.basename(name))
+        return fd, name
+
+    for suffix in (".json", ".npz", ".png", ".nc", ".csv"):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(_io.tempfile, "mkstemp", spy)
+            _io.atomic_write(tmp_path / f"f{suffix}", lambda fh: fh.write(b"x"), binary=True,
+                             suffix=suffix)
+            _io.atomic_save(tmp_path / f"g{suffix}", lambda t: open(t, "wb").close())
+    assert len(seen) == 10 and all(_io.is_own_temp(n) for n in seen), seen
 
 
 def test_fresh_replaces_only_the_runs_it_recomputes(tmp_path, capsys):
