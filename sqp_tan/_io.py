@@ -34,7 +34,7 @@ _HOST = hashlib.sha1(socket.gethostname().encode()).hexdigest()[:8]
 _TMP_RE = re.compile(r"^\.tmp_(\d+)_([0-9a-f]{8})_[a-z0-9_]{8}(\.[a-z0-9]+)$")
 #: the suffixes of the package's temporary files (the files it writes atomically)
 TEMP_SUFFIXES = frozenset({".json", ".npz", ".probe", ".png", ".nc", ".csv", ".asc", ".tif",
-                           ".txt", ".toml", ".geojson", ".pdf", ".svg"})
+                           ".txt", ".toml", ".geojson", ".pdf", ".svg", ".tmp"})
 
 
 def temp_prefix() -> str:
@@ -48,24 +48,11 @@ def atomic_write(path, write: Callable, *, binary: bool, suffix: str) -> Path:
     the directory so the rename itself is durable. On any error (including
     ``KeyboardInterrupt``) the temporary file is removed and nothing appears under
     ``path``."""
-    path = Path(path)
-    d = path.parent.resolve()
-    d.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(), suffix=suffix, dir=d)
-    try:
-        if hasattr(os, "fchmod"):  # mkstemp makes 0600; give the file the usual mode
-            os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb" if binary else "w") as fh:
+    def save(tmp):
+        with open(tmp, "wb" if binary else "w") as fh:
             write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(d)
-    return path
+
+    return atomic_save(path, save, suffix=suffix)
 
 
 def atomic_save(path, save: Callable, *, suffix: str | None = None) -> Path:

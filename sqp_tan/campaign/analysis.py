@@ -36,13 +36,18 @@ xarray is the optional extra ``sqp_tan[analysis]``; the command
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["open_campaign", "write_netcdf", "STATE_NAMES", "CONTROL_NAMES"]
+__all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "STATE_NAMES",
+           "CONTROL_NAMES"]
+
+#: the first bytes of a netCDF-3 and of a netCDF-4 (HDF5) file
+_NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
 
 #: labels of the ``state`` dimension (positions in m, velocities in m/s)
 STATE_NAMES = ("x1", "x2", "x3", "v1", "v2", "v3")
@@ -209,6 +214,68 @@ def open_campaign(out_dir):
     return xr.Dataset(data_vars, coords=coords, attrs=attrs)
 
 
+def _is_netcdf(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return False
+    return any(head.startswith(m) for m in _NETCDF_MAGIC)
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    try:
+        path.relative_to(folder)
+    except ValueError:
+        return False
+    return True
+
+
+def check_netcdf_target(path, campaign=None) -> Path:
+    """Refuse a netCDF target that cannot be written or would replace a file that is
+    not an earlier netCDF export; create its folder; return the path.
+
+    Parameters
+    ----------
+    path : path-like
+        The target ``.nc`` file.
+    campaign : path-like, optional
+        The campaign folder being exported: nothing in its ``runs/`` folder, its
+        ``summary.json`` or its lock file may be the target.
+
+    Raises
+    ------
+    ParameterError
+        An empty path, an existing folder, a device, a campaign file, or an existing
+        file that is not netCDF (it is left as it is).
+    OutputDirError
+        The folder of ``path`` cannot be created or written.
+    """
+    from .._io import LOCK_NAME, check_output_dir
+
+    if not isinstance(path, (str, Path)) or not str(path).strip():
+        raise ParameterError(f"the netCDF target must be a file path; got {path!r}")
+    p = Path(path)
+    shown = str(p)
+    if p.is_dir():
+        raise ParameterError(f"the netCDF target {shown!r} is a folder; give a file name "
+                             "such as campaign.nc")
+    if os.path.lexists(p) and not p.is_file():
+        raise ParameterError(f"the netCDF target {shown!r} exists and is not a regular file")
+    if campaign is not None:
+        camp = Path(campaign).resolve()
+        real = p.resolve()
+        if _inside(real, camp / "runs") or real in (camp / "summary.json", camp / LOCK_NAME):
+            raise ParameterError(f"the netCDF target {shown!r} is a file of the campaign "
+                                 f"{str(campaign)!r}; choose another name, e.g. "
+                                 f"{str(Path(campaign) / 'campaign.nc')!r}")
+    if p.is_file() and not _is_netcdf(p):
+        raise ParameterError(f"the netCDF target {shown!r} exists and is not a netCDF file; "
+                             "it is not replaced: remove it or choose another name")
+    check_output_dir(p.parent if str(p.parent) else Path("."), subdirs=())
+    return p
+
+
 def write_netcdf(ds, path, engine: str | None = None) -> Path:
     """Write a Dataset of :func:`open_campaign` to a netCDF file.
 
@@ -225,9 +292,17 @@ def write_netcdf(ds, path, engine: str | None = None) -> Path:
     Returns
     -------
     pathlib.Path
-        ``path``.
+        ``path``, written atomically (a temporary file in its folder, then a rename).
+
+    Raises
+    ------
+    ParameterError, OutputDirError
+        A target refused by :func:`check_netcdf_target` (the campaign is the
+        Dataset's ``source`` attribute).
     """
     import importlib.util
+
+    check_netcdf_target(path, ds.attrs.get("source"))
 
     if engine is None:
         engine = "h5netcdf" if importlib.util.find_spec("h5netcdf") else "scipy"
@@ -241,8 +316,7 @@ def write_netcdf(ds, path, engine: str | None = None) -> Path:
             elif v.dtype.kind in "iu" and v.dtype.itemsize > 4:
                 ds[name] = v.astype(np.int32)
                 ds[name].attrs.update(v.attrs)
-    path = Path(path)
-    if path.parent != Path(""):
-        path.parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(path, engine=engine)
-    return path
+    from .._io import atomic_save
+
+    # a temporary file, then a rename: a failed write leaves an existing file as it was
+    return atomic_save(Path(path), lambda tmp: ds.to_netcdf(tmp, engine=engine), suffix=".nc")

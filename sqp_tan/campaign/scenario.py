@@ -329,7 +329,9 @@ class Scenario:
             lines.append(f"{key} = {_toml_value(v)}")
         text = "\n".join(lines) + "\n"
         if path is not None:
-            Path(path).write_text(text)
+            from .._io import atomic_write
+
+            atomic_write(path, lambda fh: fh.write(text), binary=False, suffix=".toml")
         return text
 
     def check_on_map(self, terrain=None) -> Scenario:

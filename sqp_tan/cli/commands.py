@@ -238,15 +238,21 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from ..campaign.analysis import open_campaign, write_netcdf
+    from .._io import _describe_os_error
+    from ..campaign.analysis import check_netcdf_target, open_campaign, write_netcdf
 
     try:
+        check_netcdf_target(args.netcdf, args.out)  # before reading: a bad target fails at once
         ds = open_campaign(args.out)
-    except ImportError as exc:
+    except (ImportError, SqpTanError) as exc:
         raise _InputError(str(exc)) from exc
+    try:
+        path = write_netcdf(ds, args.netcdf)
     except SqpTanError as exc:
         raise _InputError(str(exc)) from exc
-    path = write_netcdf(ds, args.netcdf)
+    except OSError as exc:  # e.g. a full disk: the temporary file is gone, the target intact
+        raise _InputError(f"cannot write {str(args.netcdf)!r}: {_describe_os_error(exc)}; "
+                          "an existing file there is left as it was") from exc
     logging.getLogger("sqp_tan").info("wrote %s (%s)", path, ", ".join(
         f"{d} {n}" for d, n in ds.sizes.items()))
     return 0

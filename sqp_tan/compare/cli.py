@@ -7,6 +7,7 @@ import os
 import sys
 import time
 
+from .._io import atomic_write
 from ..errors import ParameterError, UnknownNameError
 
 
@@ -97,10 +98,11 @@ def compare_command(args) -> int:
     except (ParameterError, UnknownNameError) as exc:
         print(f"sqp-tan: error: {exc}", file=sys.stderr)
         return 2
-    with open(os.path.join(args.out, "machine.txt"), "w") as fh:
-        fh.write(machine_info() + "\n")
-        fh.write("command: " + " ".join(getattr(args, "argv", None) or sys.argv) + "\n")
-        fh.write(f"instances: {t_inst:.1f} s\n")
+    text = (machine_info() + "\n" + "command: "
+            + " ".join(getattr(args, "argv", None) or sys.argv) + "\n"
+            + f"instances: {t_inst:.1f} s\n")
+    atomic_write(os.path.join(args.out, "machine.txt"), lambda fh: fh.write(text),
+                 binary=False, suffix=".txt")
     print(markdown_table(rows))
     return 0
 

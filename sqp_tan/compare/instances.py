@@ -141,7 +141,9 @@ def save_instances(path, instances) -> str:
         arrays[f"{i}_scenario"] = np.array(ocp.scenario.to_toml())
     path = os.fspath(path)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    np.savez_compressed(path, **arrays)
+    from .._io import atomic_write
+
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), binary=True, suffix=".npz")
     return path
 
 

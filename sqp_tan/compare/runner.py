@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .._io import atomic_save, atomic_write
 from .._progress import advance, progress_bar
 from ..errors import ParameterError
 from .casadi_model import CasadiUnavailable, _casadi
@@ -308,8 +309,10 @@ def plot_cost_vs_time(rows: list[dict], path) -> str:
     fig.legend(uniq.values(), uniq.keys(), loc="lower center", ncol=4, fontsize=7,
                frameon=False, bbox_to_anchor=(0.5, 0.0))
     fig.tight_layout(rect=(0, 0.04 + 0.018 * int(np.ceil(len(uniq) / 4)), 1, 1))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        atomic_save(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    finally:
+        plt.close(fig)
     return os.fspath(path)
 
 
@@ -317,24 +320,21 @@ def write_outputs(rows: list[dict], out_dir, stem: str = "compare") -> dict:
     """Write ``<stem>.csv``, ``<stem>.md``, ``<stem>_goals.json`` and ``<stem>.png``."""
     os.makedirs(out_dir, exist_ok=True)
     paths = {}
-    p = os.path.join(out_dir, f"{stem}.csv")
-    with open(p, "w", newline="") as fh:
-        wr = csv.DictWriter(fh, fieldnames=_COLUMNS, extrasaction="ignore")
-        wr.writeheader()
-        for r in rows:
-            wr.writerow({k: (f"{v:.17g}" if isinstance(v, float) else v)
-                         for k, v in r.items()})
-    paths["csv"] = p
-    p = os.path.join(out_dir, f"{stem}.md")
-    with open(p, "w") as fh:
-        fh.write("## Summary: relative gap to the best cost / median wall time (ms)\n\n")
-        fh.write(pivot_markdown(rows) + "\n")
-        fh.write(markdown_table(rows))
-    paths["md"] = p
-    p = os.path.join(out_dir, f"{stem}_goals.json")
-    with open(p, "w") as fh:
-        json.dump(summarize_goals(rows), fh, indent=1, default=float)
-    paths["goals"] = p
+    buf = io.StringIO(newline="")
+    wr = csv.DictWriter(buf, fieldnames=_COLUMNS, extrasaction="ignore")
+    wr.writeheader()
+    for r in rows:
+        wr.writerow({k: (f"{v:.17g}" if isinstance(v, float) else v) for k, v in r.items()})
+    md = ("## Summary: relative gap to the best cost / median wall time (ms)\n\n"
+          + pivot_markdown(rows) + "\n" + markdown_table(rows))
+    goals = json.dumps(summarize_goals(rows), indent=1, default=float)
+    for key, name, text in (("csv", f"{stem}.csv", buf.getvalue()), ("md", f"{stem}.md", md),
+                            ("goals", f"{stem}_goals.json", goals)):
+        p = os.path.join(out_dir, name)
+        # each file whole or not at all (a temporary file, then a rename)
+        atomic_write(p, lambda fh, t=text: fh.write(t.encode()), binary=True,
+                     suffix=os.path.splitext(name)[1])
+        paths[key] = p
     paths["png"] = plot_cost_vs_time(rows, os.path.join(out_dir, f"{stem}.png"))
     return paths
 

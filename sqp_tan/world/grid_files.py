@@ -10,6 +10,7 @@ re-exports them; the formats are described there.
 from __future__ import annotations
 
 import math
+import os
 import zipfile
 from pathlib import Path
 
@@ -421,8 +422,13 @@ def save_terrain_npz(path, x, y, z) -> None:
     -------
     None
     """
+    from .._io import atomic_write
+
     x, y, z = _check_grid(x, y, z)
-    np.savez(path, x=x, y=y, z=z)
+    path = os.fspath(path)
+    if not path.endswith(".npz"):  # as numpy.savez names it
+        path += ".npz"
+    atomic_write(path, lambda fh: np.savez(fh, x=x, y=y, z=z), binary=True, suffix=".npz")
 
 
 def save_terrain_asc(path, x, y, z, nodata: float = -9999) -> None:
@@ -457,12 +463,17 @@ def save_terrain_asc(path, x, y, z, nodata: float = -9999) -> None:
         raise TerrainError(
             "an ESRI ASCII grid needs increasing axes with one common step (square cells); "
             "use save_terrain_npz for other grids")
+    from .._io import atomic_write
+
     zz = np.where(np.isfinite(z), z, nodata)[::-1]
-    with open(path, "w", encoding="ascii") as fh:
+
+    def write(fh):
         fh.write(f"ncols {x.size}\nnrows {y.size}\n")
         fh.write(f"xllcorner {float(x[0] - 0.5 * cs)!r}\nyllcorner {float(y[0] - 0.5 * cs)!r}\n")
         fh.write(f"cellsize {cs!r}\nNODATA_value {nodata:g}\n")
         np.savetxt(fh, zz, fmt="%.17g")
+
+    atomic_write(path, write, binary=False, suffix=".asc")
 
 
 # ---------------------------------------------------------------------------- Jacksboro

@@ -539,10 +539,16 @@ def save_terrain_geotiff(path, x, y, z, crs, *, nodata: float = -9999.0) -> None
         raise ParameterError("x and y must be increasing with at least 2 values each")
     dx, dy = (x[-1] - x[0]) / (x.size - 1), (y[-1] - y[0]) / (y.size - 1)
     t = Affine(dx, 0.0, x[0] - 0.5 * dx, 0.0, -dy, y[-1] + 0.5 * dy)
+    from .._io import atomic_save
+
     data = np.where(np.isfinite(z), z, nodata)[::-1]
-    with rasterio.open(path, "w", driver="GTiff", height=y.size, width=x.size, count=1,
-                       dtype="float64", crs=crs, transform=t, nodata=nodata) as dst:
-        dst.write(data, 1)
+
+    def save(tmp):
+        with rasterio.open(tmp, "w", driver="GTiff", height=y.size, width=x.size, count=1,
+                           dtype="float64", crs=crs, transform=t, nodata=nodata) as dst:
+            dst.write(data, 1)
+
+    atomic_save(path, save, suffix=".tif")
 
 
 def lonlat_to_terrain(terrain: str, lonlat, *, name: str = "lonlat") -> tuple[float, float]:

@@ -25,7 +25,8 @@ def finish_figure(fig, path):
     fig : matplotlib.figure.Figure or SubFigure
         A sub-figure is saved as the figure it is part of.
     path : path-like or None
-        Where to write; missing parent folders are made.
+        Where to write; missing parent folders are made. The figure is written to a
+        temporary file in the same folder, then renamed onto ``path``.
 
     Returns
     -------
@@ -37,7 +38,11 @@ def finish_figure(fig, path):
 
         while not isinstance(fig, Figure):  # a SubFigure: save the figure it is in
             fig = fig.figure
+        from .._io import atomic_save
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=DPI, bbox_inches="tight")
+        fmt = path.suffix[1:].lower() or "png"
+        # a temporary file, then a rename: a failed save never leaves a torn figure
+        atomic_save(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=DPI,
+                                                  bbox_inches="tight"))
     return fig
