@@ -46,7 +46,7 @@ import numpy as np
 
 from .._io import OutputLock, check_output_dir, clean_stale_temps
 from .._progress import advance, progress_bar
-from .._validation import compact_repr, positive_int
+from .._validation import compact_repr, flag, positive_int
 from ..errors import ParameterError, SqpTanWarning
 from ..loop.closed_loop import ClosedLoopOptions, run_closed_loop, run_provenance, scenario_hash
 from ..loop.provenance import version_changes
@@ -351,6 +351,18 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
             f"than the {_gb(free)} free in {str(runs_dir)!r}; lower runs or T")
 
 
+def check_fisher_beta(policies, sc) -> None:
+    """Refuse the ``fisher`` policy with ``beta = 0``: it would fly the straight policy
+    under the name ``fisher`` (and a paired comparison would compare it with itself)."""
+    if isinstance(policies, str):
+        policies = (policies,)
+    if "fisher" in policies and float(sc.beta) == 0.0:
+        raise ParameterError(
+            "policy 'fisher' with beta=0 has no Fisher term and would fly the straight "
+            "policy under the name 'fisher'; give beta > 0 (e.g. --beta 0.01) or fly "
+            "only the policy 'straight' (--policy straight)")
+
+
 def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_out", *,
                  jobs: int = 1, dask_address=None, resume: bool = True, progress=None,
                  options: ClosedLoopOptions | None = None,
@@ -398,7 +410,7 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
     -------
     CampaignResult
     """
-    from .scenario import Scenario
+    from .scenario import Scenario, forget_file_digests
 
     if not isinstance(sc, Scenario):
         raise ParameterError(f"sc must be a Scenario; got {type(sc).__name__}")
@@ -417,6 +429,7 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
             raise ParameterError(f"policies must be names (str); got {p!r}")
         if p not in policy_names():
             make_planner(p, sc)  # raises UnknownNameError listing the valid names
+    check_fisher_beta(policies, sc)
     if not isinstance(jobs, (int, np.integer)) or isinstance(jobs, bool) or jobs == 0 \
             or jobs < -1:
         raise ParameterError(f"jobs must be a positive integer or -1; got {jobs!r}")
@@ -424,7 +437,11 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
         raise ParameterError(
             f"options must be a ClosedLoopOptions; got {type(options).__name__}")
     options = options or ClosedLoopOptions()
+    resume, accept_versions = flag("resume", resume), flag("accept_versions", accept_versions)
+    if progress is not None:
+        progress = flag("progress", progress)
     K = positive_int("runs", sc.runs)
+    forget_file_digests()  # a map edited in place since the last campaign is read again
     sc.check_on_map()
     out = check_output_dir(out)
     runs_dir = out / "runs"

@@ -244,9 +244,16 @@ def run_sweep(sc, grid: Mapping[str, Sequence], policies=("fisher", "straight"),
         A bad grid (:func:`check_grid`), before any work.
     """
     from .._io import check_output_dir
-    from .runner import run_campaign
+    from .._validation import flag
+    from .runner import check_fisher_beta, run_campaign
 
+    flag("resume", resume), flag("accept_versions", accept_versions)  # before any folder
     points = check_grid(sc, grid)
+    for point in points:
+        try:
+            check_fisher_beta(policies, sc.replace(**point))
+        except ParameterError as exc:
+            raise ParameterError(f"sweep point {point_folder(point)}: {exc}") from None
     out = check_output_dir(out)
     bar = progress_bar(len(points), progress, desc="sweep points", unit="point")
     records = []

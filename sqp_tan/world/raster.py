@@ -232,7 +232,8 @@ def raster_frame(path, *, crs=None) -> LocalFrame | None:
         st = p.stat()
     except OSError:
         st = None
-    key = (str(p.resolve()), None if st is None else (st.st_mtime_ns, st.st_size),
+    key = (str(p.resolve()), None if st is None else (st.st_mtime_ns, st.st_size, st.st_ino,
+                                                      st.st_ctime_ns),
            None if crs is None else str(crs))
     if st is None or key not in _FRAMES:
         with _open(path) as src:
