@@ -52,6 +52,10 @@ class OffMapError(TerrainError):
     """A point lies outside a gridded terrain whose off-map policy is ``"raise"``."""
 
 
+class RunFileError(SqpTanError, ValueError):
+    """A run file cannot be read as a complete run record (truncated, damaged, foreign)."""
+
+
 class UnknownNameError(SqpTanError, ValueError):
     """A name looked up in a registry (resampler, Fisher model, solver, ...) is unknown."""
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 
 import numpy as np
 import pytest
@@ -130,3 +131,175 @@ def test_cli_fisher_beta_zero_exits_2(tmp_path, capsys):
     assert cli.main(["run", "--policy", "straight", "--beta", "0", "--T", "2", "--particles",
                      "30", "--ns", "5", "--runs", "1", "--out", str(tmp_path / "s"), "-q",
                      "--no-plots"]) == 0
+
+
+# ----------------------------------------------------------------------------- item 15
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    out = tmp_path_factory.mktemp("camp3")
+    return run_campaign(Scenario.default(T=3, N=100, Ns=5, runs=2, seed=3), "straight", out,
+                        progress=False)
+
+
+def damaged_copy(campaign, tmp_path, damage):
+    import shutil
+
+    out = tmp_path / "c"
+    shutil.copytree(campaign.out, out)
+    victim = out / "runs" / "straight_0001.npz"
+    data = victim.read_bytes()
+    if damage == "truncated":
+        victim.write_bytes(data[: len(data) // 2])
+    elif damage == "empty":
+        victim.write_bytes(b"")
+    elif damage == "garbage":
+        victim.write_bytes(b"not a zip at all" * 10)
+    elif damage == "foreign":
+        np.savez(victim, x=np.arange(3))
+    elif damage == "flipped":     # a CRC error inside an array
+        mid = len(data) // 2
+        victim.write_bytes(data[:mid] + bytes([data[mid] ^ 0xFF]) + data[mid + 1:])
+    return out, victim
+
+
+DAMAGES = ["truncated", "empty", "garbage", "foreign", "flipped"]
+
+
+@pytest.mark.parametrize("damage", DAMAGES)
+def test_run_result_load_has_one_verdict_naming_the_file(campaign, tmp_path, damage):
+    from sqp_tan.errors import RunFileError
+    from sqp_tan.loop.record import RunResult
+
+    _, victim = damaged_copy(campaign, tmp_path, damage)
+    with pytest.raises(RunFileError, match=r"straight_0001\.npz"):
+        RunResult.load(victim)
+    with pytest.raises(FileNotFoundError):
+        RunResult.load(tmp_path / "missing.npz")
+
+
+@pytest.mark.parametrize("damage", DAMAGES)
+def test_every_reader_skips_an_unreadable_run_file_with_a_warning(campaign, tmp_path, damage,
+                                                                  capsys):
+    from sqp_tan.campaign.summary import load_runs
+
+    out, _ = damaged_copy(campaign, tmp_path, damage)
+    files = sorted((out / "runs").glob("*.npz"))
+    with pytest.warns(SqpTanWarning, match=r"1 unreadable run file\(s\) skipped.*straight_0001"):
+        groups = load_runs(files)
+    assert [r.run_index for r in groups["straight"]] == [0]
+    png = tmp_path / "im.png"
+    code = cli.main(["infomap", "--campaign", str(out), "--resolution", "20", "--out",
+                     str(png)])
+    err = capsys.readouterr().err
+    assert code == 0 and png.is_file(), err
+    assert "warning: 1 unreadable run file(s) skipped" in err and "Traceback" not in err
+    xr = pytest.importorskip("xarray")
+    from sqp_tan.campaign.analysis import open_campaign
+
+    with pytest.warns(SqpTanWarning, match="straight_0001"):
+        ds = open_campaign(out)
+    assert isinstance(ds, xr.Dataset) and list(ds.run.values) == [0]
+    code = cli.main(["export", str(out), "--netcdf", str(tmp_path / "c.nc")])
+    err = capsys.readouterr().err
+    assert code == 0 and "straight_0001" in err and "Traceback" not in err, err
+
+
+def test_runs_that_differ_only_in_the_version_are_named_so(campaign, tmp_path, monkeypatch):
+    xr = pytest.importorskip("xarray")  # noqa: F841
+    import shutil
+
+    import sqp_tan
+    from sqp_tan.campaign.analysis import open_campaign
+
+    out = tmp_path / "v"
+    shutil.copytree(campaign.out, out)
+    monkeypatch.setattr(sqp_tan, "__version__", sqp_tan.__version__ + ".post9")
+    sc = Scenario.default(T=3, N=100, Ns=5, runs=3, seed=3)
+    with pytest.warns(SqpTanWarning, match="package version changed"):
+        run_campaign(sc, "straight", out, progress=False)   # runs 0-2 under another version
+    (out / "runs" / "straight_0000.npz").unlink()
+    shutil.copy(campaign.out / "runs" / "straight_0000.npz", out / "runs")
+    with pytest.raises(ParameterError, match=r"2 different campaigns \(they differ in the "
+                                             r"sqp_tan version\)"):
+        open_campaign(out)
+
+
+# ----------------------------------------------------------------------------- items 9, 26
+@pytest.mark.parametrize("given, written", [
+    ("{tmp}/name", "{tmp}/name.png"),           # the reproducer: matplotlib adds .png
+    ("{tmp}/a.b/name", "{tmp}/a.b/name.png"),   # a dotted folder, a bare name
+    ("{tmp}/map.png", "{tmp}/map.png"),
+])
+def test_infomap_reports_the_path_it_wrote(given, written, tmp_path, capsys):
+    given, written = given.format(tmp=tmp_path), written.format(tmp=tmp_path)
+    assert cli.main(["infomap", "--resolution", "20", "--out", given]) == 0
+    out = capsys.readouterr().out
+    assert f"written to {written} " in out and os.path.isfile(written), out
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda d: str(d), r"is not a file name"),                                 # a folder
+    (lambda d: "", r"is not a file name"),
+    (lambda d: str(d / "afile" / "x.png"), r"afile' exists and is not a folder"),
+    (lambda d: (d / "c1").mkdir() or (d / "c1" / "summary.json").write_text("{bad") and "",
+     r"summary\.json' is not valid JSON"),
+    (lambda d: (d / "c2").mkdir() or (d / "c2" / "summary.json").write_text("{}") and "",
+     r"has no 'scenario' table; it is not the summary\.json of a sqp-tan campaign"),
+    (lambda d: (d / "c3").mkdir() or (d / "c3" / "summary.json").write_text("[1]") and "",
+     r"has no 'scenario' table"),
+])
+def test_infomap_bad_input_names_the_input(make, match, tmp_path, capsys):
+    (tmp_path / "afile").write_text("a file")
+    out = make(tmp_path)
+    argv = ["infomap", "--resolution", "20"]
+    camp = [c for c in ("c1", "c2", "c3") if (tmp_path / c).exists()]
+    if camp:
+        argv += ["--campaign", str(tmp_path / camp[0]), "--out", str(tmp_path / "m.png")]
+    else:
+        argv += ["--out", out]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err) and len(err.strip().splitlines()) == 1, err
+
+
+# ----------------------------------------------------------------------------- items 17, 20
+@pytest.mark.parametrize("address, match", [
+    ("localhost", r"'localhost' is not a scheduler address: give 'tcp://HOST:PORT' \(e\.g\. "
+                  r"'tcp://localhost:8786'\)"),                               # the reproducer
+    ("127.0.0.1", r"is not a scheduler address"),
+    ("host:99999", r"is not a scheduler address"),
+    ("tcp:8786x", r"is not a scheduler address"),
+    ("", r"is not a scheduler address"),
+    ("local:99999", r"asks for 99999 local worker processes; this machine has \d+ core"),
+    ("LOCAL:100000", r"asks for 100000 local worker processes"),
+    ("local:1.5", r"expected 'local' or 'local:N'"),
+])
+def test_a_bad_dask_address_is_refused_before_any_work(address, match, tmp_path, capsys):
+    out = tmp_path / "o"
+    with pytest.raises(ParameterError, match=match):
+        run_campaign(Scenario.default(T=2, N=30, Ns=5, runs=1), "straight", out,
+                     dask_address=address, progress=False)
+    assert not out.exists()
+    code = cli.main(["run", "--T", "2", "--particles", "30", "--ns", "5", "--runs", "1",
+                     "-q", "--no-plots", "--policy", "straight", "--dask", address,
+                     "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and re.search(match, err) and "Traceback" not in err, err
+    assert not (out / "summary.json").exists()
+
+
+def test_local_workers_are_bounded_by_cores_and_memory(monkeypatch):
+    import sqp_tan.campaign.runner as runner
+    from sqp_tan.campaign.dask_address import WORKERS_PER_CORE, local_workers
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    assert local_workers("LOCAL") == 2 and local_workers(" Local:3 ") == 3
+    assert local_workers("tcp://h:1") is None
+    assert local_workers(f"local:{2 * WORKERS_PER_CORE}") == 2 * WORKERS_PER_CORE
+    with pytest.raises(ParameterError, match="at most 8"):
+        local_workers(f"local:{2 * WORKERS_PER_CORE + 1}")
+    monkeypatch.setattr(runner, "_available_memory", lambda: 500 * 10 ** 6)
+    sc = Scenario.default(T=2, N=30, Ns=5)
+    with pytest.raises(ParameterError, match=r"4 local workers need about .* use local:2"):
+        local_workers("local:4", sc)
+    assert local_workers("local:2", sc) == 2

@@ -133,23 +133,28 @@ def open_campaign(out_dir):
     """
     xr = _xarray()
     from .. import __version__
-    from ..loop.record import RunResult
+    from ..loop.record import load_run_files
 
     out = Path(out_dir)
     runs_dir = out / "runs"
-    records = []
-    for f in sorted(runs_dir.glob("*.npz")) if runs_dir.is_dir() else []:
-        try:
-            records.append(RunResult.load(f))
-        except (OSError, ValueError, KeyError):
-            continue  # an incomplete or foreign file is not part of the campaign
+    # an incomplete, damaged or foreign file is not part of the campaign: skipped with
+    # a warning naming it (the verdict every reader of run files shares)
+    records = load_run_files(sorted(runs_dir.glob("*.npz")) if runs_dir.is_dir() else [])
     if not records:
         raise ParameterError(f"no complete run file in {runs_dir}; run a campaign there "
                              "first (sqp-tan run --out ...)")
     hashes = sorted({r.scenario_hash for r in records})
     if len(hashes) > 1:
-        raise ParameterError(f"{runs_dir} holds runs of {len(hashes)} different scenarios "
-                             f"(hashes {', '.join(hashes)}); open one campaign at a time")
+        parts = {"scenario": "the scenario", "terrain": "the terrain's heights",
+                 "options": "the closed-loop options", "version": "the sqp_tan version"}
+        differ = [text for key, text in parts.items()
+                  if len({json.dumps(r.provenance.get(key), sort_keys=True)
+                          for r in records}) > 1]
+        what = (f"they differ in {' and '.join(differ)}" if differ
+                else f"hashes {', '.join(hashes)}")
+        raise ParameterError(f"{runs_dir} holds runs of {len(hashes)} different campaigns "
+                             f"({what}); open one campaign at a time, or run the campaign "
+                             "again there to recompute the others")
     policies = sorted({r.policy for r in records})
     runs = sorted({r.run_index for r in records})
     T = records[0].T

@@ -186,16 +186,11 @@ def _stale_reasons(path: Path, h: str, prov: dict, policy: str, r: int,
 
 def _local_cluster(distributed, address):
     """A process ``LocalCluster`` for ``address = "local"`` or ``"local:N"``, else ``None``."""
-    if not isinstance(address, str) or address.split(":")[0] != "local":
+    from .dask_address import local_workers
+
+    n = local_workers(address)  # bounded by the cores (and, up front, the memory)
+    if n is None:
         return None
-    n_text = address[len("local:"):] if address.startswith("local:") else ""
-    try:
-        n = int(n_text) if n_text else (os.cpu_count() or 1)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise ParameterError(f"dask_address {address!r}: expected 'local' or 'local:N' with "
-                             "N >= 1 worker processes")
     logger.info("starting a Dask LocalCluster of %d worker process(es)", n)
     return distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                     dashboard_address=None)
@@ -207,7 +202,7 @@ def _connect(distributed, cluster, address):
     error: the connection failure is an ``OSError`` too)."""
     try:
         return distributed.Client(cluster if cluster is not None else address)
-    except OSError as exc:
+    except (OSError, ValueError, TypeError) as exc:
         raise ParameterError(f"cannot reach the Dask scheduler at {address!r}: {exc}; check "
                              "the address and that the scheduler runs") from exc
 
@@ -410,6 +405,7 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
     -------
     CampaignResult
     """
+    from .dask_address import check_dask_address
     from .scenario import Scenario, forget_file_digests
 
     if not isinstance(sc, Scenario):
@@ -430,6 +426,7 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
         if p not in policy_names():
             make_planner(p, sc)  # raises UnknownNameError listing the valid names
     check_fisher_beta(policies, sc)
+    check_dask_address(dask_address, sc)
     if not isinstance(jobs, (int, np.integer)) or isinstance(jobs, bool) or jobs == 0 \
             or jobs < -1:
         raise ParameterError(f"jobs must be a positive integer or -1; got {jobs!r}")

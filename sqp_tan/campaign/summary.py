@@ -36,10 +36,12 @@ __all__ = ["summarize", "load_runs", "write_json_atomic", "rmse_over_runs", "HEA
 log = logging.getLogger(__name__)
 
 def load_runs(run_files: Iterable) -> dict[str, list[RunResult]]:
-    """Load run files, grouped by policy and sorted by run index."""
+    """Load run files, grouped by policy and sorted by run index (an unreadable
+    one is skipped with a warning naming it, :func:`~sqp_tan.loop.record.load_run_files`)."""
+    from ..loop.record import load_run_files
+
     groups: dict[str, list[RunResult]] = {}
-    for f in run_files:
-        r = RunResult.load(f)
+    for r in load_run_files(run_files):  # an unreadable file: skipped with a warning
         groups.setdefault(r.policy, []).append(r)
     for p in groups:
         groups[p].sort(key=lambda r: r.run_index)

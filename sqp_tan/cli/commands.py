@@ -23,18 +23,34 @@ def _cmd_infomap(args) -> int:
 
     import numpy as np
 
+    from .._io import check_output_dir
     from ..campaign.plots import frame_caption
     from ..campaign.scenario import Scenario, load_scenario
     from ..world.infomap import information_map, plot_information_map
+    from ..world.style import figure_path
 
     paths = None
     try:
+        if not str(args.out).strip() or Path(args.out).is_dir() \
+                or figure_path(args.out).is_dir():
+            raise _InputError(f"--out {str(args.out)!r} is not a file name; give an image "
+                              "file such as infomap.png")
+        out_png = figure_path(args.out)  # the file written, reported as it is
+        check_output_dir(out_png.parent, subdirs=())
         if args.campaign is not None:
             camp = Path(args.campaign)
             summ = camp / "summary.json"
             if not summ.is_file():
                 raise _InputError(f"campaign folder {str(camp)!r} has no summary.json")
-            scen = dict(json.loads(summ.read_text())["scenario"])
+            try:
+                scen = json.loads(summ.read_text(encoding="utf-8"))["scenario"]
+                scen = dict(scen)
+            except (ValueError, UnicodeDecodeError) as exc:
+                raise _InputError(f"{str(summ)!r} is not valid JSON ({exc}); is it the "
+                                  "summary.json of a campaign?") from None
+            except (KeyError, TypeError):
+                raise _InputError(f"{str(summ)!r} has no 'scenario' table; it is not the "
+                                  "summary.json of a sqp-tan campaign") from None
             keep = {k: scen[k] for k in ("terrain", "R", "P0", "m0", "target", "start",
                                          "target_xy", "T", "dt", "u_max") if k in scen}
             if args.terrain is not None:
@@ -59,13 +75,13 @@ def _cmd_infomap(args) -> int:
             pad = 0.3 * max(float(np.max(hi - lo)), 1000.0)
             extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
         imap = information_map(ter, R, scale, extent=extent, resolution=args.resolution)
-        plot_information_map(imap, args.out, quantity=args.quantity, start=sc.m0[:2],
+        plot_information_map(imap, out_png, quantity=args.quantity, start=sc.m0[:2],
                              target=sc.target[:2], paths=paths, caption=frame_caption(ter),
                              title=f"information map of {Path(str(sc.terrain)).name}: "
                                    f"R = {R:g} m$^2$, smoothed at {scale:g} m")
     except (SqpTanError, ValueError, OSError, KeyError) as exc:
         raise _InputError(str(exc)) from exc
-    print(f"information map written to {args.out} (max {args.quantity}: "
+    print(f"information map written to {out_png} (max {args.quantity}: "
           f"{float(np.max(imap.trace if args.quantity == 'trace' else imap.min_eig)):.3g} "
           "1/m^2)")
     return 0

@@ -11,7 +11,8 @@ import numpy as np
 from .._io import atomic_write
 from .._validation import compact_repr
 
-__all__ = ["RunResult", "RecordField", "RUN_ARRAYS", "RUN_FIELDS", "run_arrays_table"]
+__all__ = ["RunResult", "RecordField", "RUN_ARRAYS", "RUN_FIELDS", "run_arrays_table",
+           "load_run_files"]
 
 
 @dataclass(frozen=True)
@@ -312,14 +313,40 @@ class RunResult:
 
     @classmethod
     def load(cls, path) -> RunResult:
-        """Read a run written by :meth:`save` (raises ``ValueError``/``OSError`` when
-        the file is not a complete run record)."""
+        """Read a run written by :meth:`save`.
+
+        Raises
+        ------
+        FileNotFoundError
+            No file at ``path``.
+        RunFileError
+            Anything else that keeps the file from being a complete run record (a
+            truncated or damaged archive, a foreign ``.npz``, a missing array), with
+            the file named: the one verdict every reader of run files shares.
+        """
+        from ..errors import RunFileError
+
+        try:
+            return cls._load(path)
+        except FileNotFoundError:
+            raise
+        except RunFileError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - zip, zlib, numpy, json, key errors alike
+            raise RunFileError(f"{os.fspath(path)}: not a readable run record "
+                               f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})"
+                               ) from exc
+
+    @classmethod
+    def _load(cls, path) -> RunResult:
+        from ..errors import RunFileError
+
         with np.load(os.fspath(path), allow_pickle=False) as f:
             if "complete" not in f.files or not bool(f["complete"]):
-                raise ValueError(f"{path}: not a complete run record")
+                raise RunFileError(f"{path}: not a complete run record")
             missing = [k for k in _ARRAY_FIELDS if k not in f.files]
             if missing:
-                raise ValueError(f"{path}: not a run record of this version "
+                raise RunFileError(f"{path}: not a run record of this version "
                                  f"(missing {', '.join(missing)})")
             kw = {k: f[k] for k in _ARRAY_FIELDS}
             kw["policy"] = str(f["policy"])
@@ -339,3 +366,28 @@ class RunResult:
     def __repr__(self) -> str:
         return compact_repr(
             self, ["policy", "run_index", "scenario_hash", "wall_time", "u", "x_est"])
+
+
+def load_run_files(paths) -> list[RunResult]:
+    """The run records of ``paths`` that can be read; each one that cannot is skipped
+    with one :class:`~sqp_tan.errors.SqpTanWarning` naming the file and why.
+
+    The verdict every reader of a campaign's run files shares (``open_campaign``,
+    ``sqp-tan export``, ``sqp-tan infomap --campaign``, the figures); a campaign run
+    itself recomputes such a file instead (``unreadable or incomplete``).
+    """
+    import warnings
+
+    from ..errors import RunFileError, SqpTanWarning
+
+    out, skipped = [], []
+    for p in paths:
+        try:
+            out.append(RunResult.load(p))
+        except (RunFileError, OSError) as exc:
+            skipped.append(" ".join(str(exc).split())[:300])
+    if skipped:
+        warnings.warn(f"{len(skipped)} unreadable run file(s) skipped (run the campaign "
+                      f"again to recompute them): {'; '.join(skipped[:3])}"
+                      + (" ..." if len(skipped) > 3 else ""), SqpTanWarning, stacklevel=2)
+    return out

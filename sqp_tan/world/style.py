@@ -17,6 +17,13 @@ POLICY_COLORS = {"fisher": "tab:red", "straight": "tab:blue"}
 DPI = 150
 
 
+def figure_path(path) -> Path:
+    """The file :func:`finish_figure` writes for ``path``: ``path`` itself, with
+    ``.png`` added when it has no suffix (as matplotlib names it)."""
+    path = Path(path)
+    return path if path.suffix else path.with_name(path.name + ".png")
+
+
 def finish_figure(fig, path):
     """Save ``fig`` to ``path`` (PNG at :data:`DPI`, tight box) unless ``path`` is None.
 
@@ -25,8 +32,9 @@ def finish_figure(fig, path):
     fig : matplotlib.figure.Figure or SubFigure
         A sub-figure is saved as the figure it is part of.
     path : path-like or None
-        Where to write; missing parent folders are made. The figure is written to a
-        temporary file in the same folder, then renamed onto ``path``.
+        Where to write (``.png`` is added to a name without a suffix,
+        :func:`figure_path`); missing parent folders are made. The figure is written
+        to a temporary file in the same folder, then renamed onto that path.
 
     Returns
     -------
@@ -40,8 +48,8 @@ def finish_figure(fig, path):
             fig = fig.figure
         from .._io import atomic_save
 
-        path = Path(path)
-        fmt = path.suffix[1:].lower() or "png"
+        path = figure_path(path)
+        fmt = path.suffix[1:].lower()
         # a temporary file, then a rename: a failed save never leaves a torn figure
         atomic_save(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=DPI,
                                                   bbox_inches="tight"))

@@ -1,0 +1,90 @@
+"""What ``dask_address`` (``sqp-tan run --dask``) may be, checked before any work.
+
+- ``"local"`` or ``"local:N"`` (any case): a ``LocalCluster`` of ``N`` single-threaded
+  worker processes on this machine (default one per core), bounded like ``--jobs``:
+  at most :data:`WORKERS_PER_CORE` workers a core, and no more than the available
+  memory holds (a run's estimate plus :data:`WORKER_BASE_BYTES` each).
+- A scheduler address ``<scheme>://host:port`` or ``host:port``.
+- A ``distributed.Client``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+from ..errors import ParameterError
+
+__all__ = ["check_dask_address", "local_workers", "WORKERS_PER_CORE", "WORKER_BASE_BYTES"]
+
+#: the most local Dask workers per core: more only queue for the same cores
+WORKERS_PER_CORE = 4
+#: the memory of an idle Dask worker process (Python, NumPy, distributed), bytes
+WORKER_BASE_BYTES = 150 * 10 ** 6
+
+_HOST_PORT = re.compile(r"^(?:\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+):(\d{1,5})$")
+_WITH_SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://\S+$")
+
+
+def _is_local(address: str) -> bool:
+    return address.strip().lower().split(":")[0] == "local"
+
+
+def local_workers(address, sc=None) -> int | None:
+    """The worker count of a ``"local"`` / ``"local:N"`` address, else ``None``.
+
+    Raises
+    ------
+    ParameterError
+        ``N`` not an integer >= 1, more than :data:`WORKERS_PER_CORE` per core, or
+        more workers than the available memory holds (with ``sc``, a run's estimate).
+    """
+    if not isinstance(address, str) or not _is_local(address):
+        return None
+    text = address.strip()
+    n_text = text[len("local:"):] if ":" in text else ""
+    cores = os.cpu_count() or 1
+    try:
+        n = int(n_text) if n_text else cores
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ParameterError(f"dask_address {address!r}: expected 'local' or 'local:N' with "
+                             "N >= 1 worker processes")
+    most = WORKERS_PER_CORE * cores
+    if n > most:
+        raise ParameterError(
+            f"dask_address {address!r} asks for {n} local worker processes; this machine "
+            f"has {cores} core(s), so at most {most} (local:{cores} is one per core)")
+    if sc is not None:
+        from .runner import _available_memory, _gb, estimate_run_memory
+
+        avail = _available_memory()
+        need = n * (WORKER_BASE_BYTES + estimate_run_memory(sc))
+        if avail is not None and need > avail:
+            fit = max(1, int(avail // (WORKER_BASE_BYTES + estimate_run_memory(sc))))
+            raise ParameterError(
+                f"dask_address {address!r}: {n} local workers need about {_gb(need)} of "
+                f"memory, more than the {_gb(avail)} available; use local:{fit} or fewer")
+    return n
+
+
+def check_dask_address(address, sc=None) -> None:
+    """Refuse a ``dask_address`` that is neither local, a scheduler address nor a
+    ``distributed.Client`` (``"localhost"``, a host without its port), before any work."""
+    if address is None or local_workers(address, sc) is not None:
+        return
+    if not isinstance(address, str):
+        if type(address).__name__ == "Client":
+            return
+        raise ParameterError(f"dask_address must be an address (str) or a distributed.Client; "
+                             f"got {type(address).__name__}")
+    text = address.strip()
+    if _WITH_SCHEME.match(text):
+        return
+    m = _HOST_PORT.match(text)
+    if m is None or not 1 <= int(m.group(1)) <= 65535:
+        raise ParameterError(
+            f"dask_address {address!r} is not a scheduler address: give "
+            f"'tcp://HOST:PORT' (e.g. 'tcp://{text.split(':')[0] or 'localhost'}:8786'), or "
+            "'local' / 'local:N' to start a local cluster")
