@@ -176,6 +176,39 @@ def frozen_array(a) -> np.ndarray:
     return a
 
 
+def available_memory() -> int | None:
+    """The memory this process can still use (bytes): ``MemAvailable`` on Linux, else
+    the physical memory; ``None`` when it cannot be told."""
+    import os
+
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+
+
+def check_memory(need: float, what: str, fix: str, available=None) -> None:
+    """Refuse, before the work, ``what`` when its ``need`` (bytes) exceeds the memory
+    available: the one up-front check of every size (particles, grids, kernels).
+
+    Raises
+    ------
+    ParameterError
+        ``"<what> needs about X GB of memory, more than the Y GB available; <fix>"``.
+    """
+    avail = available_memory() if available is None else available
+    if avail is not None and need > avail:
+        raise ParameterError(f"{what} needs about {need / 1e9:.3g} GB of memory, more than "
+                             f"the {avail / 1e9:.3g} GB available; {fix}")
+
+
 def limited(name: str, value, limits: dict[str, tuple[float, float, str]]) -> float:
     """``value`` checked against ``limits[name] = (low, high, unit)`` (positive, and
     zero allowed when ``low`` is 0)."""

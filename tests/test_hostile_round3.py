@@ -61,7 +61,7 @@ def test_a_map_edited_in_place_is_not_served_stale_by_the_next_campaign(tmp_path
 def test_the_terrain_cache_is_keyed_on_the_bytes_not_the_stat(tmp_path, monkeypatch):
     """Variation: even with every stat field frozen (a file system with coarse
     timestamps), the next campaign's first look hashes the bytes again."""
-    import sqp_tan.campaign.scenario as scen
+    import sqp_tan.campaign.terrain_cache as scen
 
     terrain = tmp_path / "m.npz"
     terrain.write_bytes(small_map_bytes())
@@ -298,8 +298,152 @@ def test_local_workers_are_bounded_by_cores_and_memory(monkeypatch):
     assert local_workers(f"local:{2 * WORKERS_PER_CORE}") == 2 * WORKERS_PER_CORE
     with pytest.raises(ParameterError, match="at most 8"):
         local_workers(f"local:{2 * WORKERS_PER_CORE + 1}")
-    monkeypatch.setattr(runner, "_available_memory", lambda: 500 * 10 ** 6)
-    sc = Scenario.default(T=2, N=30, Ns=5)
-    with pytest.raises(ParameterError, match=r"4 local workers need about .* use local:2"):
-        local_workers("local:4", sc)
-    assert local_workers("local:2", sc) == 2
+    run = runner.estimate_run_memory(Scenario.default(T=2, N=30, Ns=5))
+    with pytest.raises(ParameterError, match=r"4 local workers needs about .* use local:2"):
+        local_workers("local:4", run, available=500 * 10 ** 6)
+    assert local_workers("local:2", run, available=500 * 10 ** 6) == 2
+
+
+# ----------------------------------------------------------------------------- item 18
+def _instance_files(d):
+    from sqp_tan.compare import save_instances, small_instance
+
+    good = save_instances(d / "good.npz", [small_instance(beta=1e-2, seed=3)])
+    data = open(good, "rb").read()
+    (d / "trunc.npz").write_bytes(data[: len(data) // 2])
+    (d / "text.npz").write_text("not an archive")
+    np.savez(d / "terrain.npz", x=np.arange(3.0), y=np.arange(3.0), z=np.zeros((3, 3)))
+    with np.load(good) as f:
+        arrays = {k: f[k] for k in f.files}
+    np.savez(d / "short.npz", **{**arrays, "count": np.array(5)})
+    np.savez(d / "zero.npz", **{**arrays, "count": np.array(0)})
+    (d / "afile").write_text("a file")
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--methods", ""], r"argument --methods: expected comma-separated method names .*; got ''"),
+    (["--methods", ","], r"argument --methods: expected comma-separated method names"),
+    (["--beta", ""], r"argument --beta: expected comma-separated finite numbers >= 0"),
+    (["--beta", "nan"], r"argument --beta: expected comma-separated finite numbers >= 0"),
+    (["--steps", ",,"], r"argument --steps: expected comma-separated integers >= 0"),
+    (["--instances", "{tmp}/missing.npz"], r"instances file '.*missing\.npz' not found"),
+    (["--instances", "{tmp}/text.npz"], r"text\.npz' is not an instances file"),
+    (["--instances", "{tmp}/terrain.npz"], r"terrain\.npz' is not an instances file.*count"),
+    (["--instances", "{tmp}/trunc.npz"], r"trunc\.npz' is not an instances file"),
+    (["--instances", "{tmp}/short.npz"], r"short\.npz' is not an instances file.*instance 1"),
+    (["--instances", "{tmp}/zero.npz"], r"zero\.npz' .*count must be an integer >= 1"),
+    (["--instances", "{tmp}", ], r"not found \(or not a file\)"),
+    (["--out", "/proc/nope"], r"output folder '/proc/nope' is not writable"),
+    (["--out", "{tmp}/afile"], r"output folder '.*afile' exists and is not a folder"),
+    (["--save-instances", "/proc/nope/i.npz"], r"output folder '/proc/nope' is not writable"),
+    (["--save-instances", "{tmp}"], r"--save-instances '.*' is not a file name"),
+])
+def test_compare_bad_input_exits_2_before_any_output(argv, match, tmp_path, capsys):
+    _instance_files(tmp_path)
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    out = tmp_path / "cmp"
+    if "--out" not in argv:
+        argv += ["--out", str(out)]
+    code = cli.main(["compare", "--small-only", "--quiet", "--methods", "slsqp", "--repeats",
+                     "1", *argv])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert re.search(match, err), err
+    assert "Traceback" not in err, err
+    assert err.startswith("usage:") or len(err.strip().splitlines()) == 1, err
+    assert not (out / "compare.csv").exists() and not (out / "machine.txt").exists()
+
+
+def test_run_comparison_refuses_nothing_to_compare():
+    from sqp_tan.compare import run_comparison, small_instance
+
+    ocp = small_instance(beta=1e-2, seed=3)
+    with pytest.raises(ParameterError, match="methods must be a non-empty list"):
+        run_comparison([ocp], methods=[])
+    with pytest.raises(ParameterError, match="instances is empty"):
+        run_comparison([], methods=["slsqp"])
+
+
+# ----------------------------------------------------------------------------- items 12, 19
+def _tif(path, rows, cols, crs="EPSG:4326", x0=-84.0, y0=36.0, step=1e-3):
+    rasterio = pytest.importorskip("rasterio")
+    from affine import Affine
+
+    z = 100.0 + np.arange(rows * cols, dtype="float64").reshape(rows, cols)
+    with rasterio.open(path, "w", driver="GTiff", height=rows, width=cols, count=1,
+                       dtype="float64", crs=crs, transform=Affine(step, 0, x0, 0, -step, y0)
+                       ) as dst:
+        dst.write(z, 1)
+    return path
+
+
+@pytest.mark.parametrize("rows, cols", [(1, 1), (3, 3), (1, 50), (50, 2)])
+def test_a_raster_smaller_than_4_by_4_is_refused_naming_its_size(rows, cols, tmp_path,
+                                                                   capsys):
+    from sqp_tan.errors import TerrainFileError
+    from sqp_tan.world.terrain_io import load_terrain
+
+    tif = _tif(tmp_path / "tiny.tif", rows, cols)
+    with pytest.raises(TerrainFileError, match=rf"tiny\.tif: the raster has {cols} x {rows} "
+                                               r"pixels; a terrain needs at least 4 x 4"):
+        load_terrain(tif)
+    for argv in (["run", "--terrain", str(tif), "--out", str(tmp_path / "o"), "-q",
+                  "--no-plots"], ["infomap", "--terrain", str(tif), "--out",
+                                  str(tmp_path / "m.png")]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert "at least 4 x 4" in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("window", [
+    (1e7, 1e7 + 10, 0.0, 10.0),          # the reproducer: outside the projection
+    (-3e7, -2e7, 2e7, 3e7),              # another quadrant, far outside
+    (-1e12, -1e12 + 5, 0.0, 5.0),
+])
+def test_a_window_far_off_the_raster_is_refused_not_an_overflow(window, tmp_path):
+    from sqp_tan.errors import TerrainFileError
+    from sqp_tan.world.terrain_io import load_terrain
+
+    tif = _tif(tmp_path / "utm.tif", 40, 40, crs="EPSG:32617", x0=500000.0, y0=4000000.0,
+               step=30.0)
+    with pytest.raises(TerrainFileError, match=r"utm\.tif: the window .*(cannot be placed|"
+                                               r"off the raster)"):
+        load_terrain(tif, window=window)
+
+
+# ----------------------------------------------------------------------------- items 14, 26
+@pytest.mark.parametrize("argv, match", [
+    (["run", "--converged-n", "100000000"],                                  # the reproducer
+     r"the converged re-run with converged_n=100000000 particles needs about .* GB of "
+     r"memory.*lower converged_n"),
+    (["run", "--converged-n", "30000000000", "--jobs", "2"], r"\(2 at once\) needs about"),
+    (["infomap", "--resolution", "100000"],
+     r"an information map of 100000 x \d+ points needs about .* lower resolution"),
+    (["infomap", "--resolution", "1000000"], r"needs about .* of memory"),
+    (["infomap", "--scale", "1e12"], r"scale 1e\+12 m is more than the map is wide"),
+    (["infomap", "--scale", "1e7"], r"scale 1e\+07 m is more than the map is wide"),
+    (["infomap", "--R", "1e308"], r"R must be between .*; got 1e\+308"),
+    (["infomap", "--R", "1e-300"], r"R must be between"),
+])
+def test_every_size_is_checked_before_the_work(argv, match, tmp_path, capsys, monkeypatch):
+    import sqp_tan.campaign.runner as runner
+
+    monkeypatch.setattr(runner, "_run_one", lambda *a: pytest.fail("a run was started"))
+    if argv[0] == "run":
+        argv = [*argv, "--T", "2", "--particles", "30", "--ns", "5", "--runs", "1", "-q",
+                "--no-plots", "--policy", "straight", "--out", str(tmp_path / "o")]
+    else:
+        argv = [*argv, "--out", str(tmp_path / "m.png")]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err) and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "m.png").exists() and not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_check_memory_is_one_rule():
+    from sqp_tan._validation import check_memory
+
+    check_memory(10, "a thing", "lower it", available=11)
+    with pytest.raises(ParameterError, match=r"^a thing needs about 2e-08 GB of memory, more "
+                                             r"than the 1e-08 GB available; lower it$"):
+        check_memory(20, "a thing", "lower it", available=10)

@@ -107,6 +107,24 @@ def _grid(values: dict, policies, runs, shape_dtype):
     return out
 
 
+def _one_campaign(records, runs_dir) -> list[str]:
+    """The scenario hash of the records, refused when there are several (naming what
+    differs: the scenario, the terrain, the options or the package version)."""
+    hashes = sorted({r.scenario_hash for r in records})
+    if len(hashes) > 1:
+        parts = {"scenario": "the scenario", "terrain": "the terrain's heights",
+                 "options": "the closed-loop options", "version": "the sqp_tan version"}
+        differ = [text for key, text in parts.items()
+                  if len({json.dumps(r.provenance.get(key), sort_keys=True)
+                          for r in records}) > 1]
+        what = (f"they differ in {' and '.join(differ)}" if differ
+                else f"hashes {', '.join(hashes)}")
+        raise ParameterError(f"{runs_dir} holds runs of {len(hashes)} different campaigns "
+                             f"({what}); open one campaign at a time, or run the campaign "
+                             "again there to recompute the others")
+    return hashes
+
+
 def open_campaign(out_dir):
     """The run files of a campaign as one ``xarray.Dataset``.
 
@@ -143,18 +161,7 @@ def open_campaign(out_dir):
     if not records:
         raise ParameterError(f"no complete run file in {runs_dir}; run a campaign there "
                              "first (sqp-tan run --out ...)")
-    hashes = sorted({r.scenario_hash for r in records})
-    if len(hashes) > 1:
-        parts = {"scenario": "the scenario", "terrain": "the terrain's heights",
-                 "options": "the closed-loop options", "version": "the sqp_tan version"}
-        differ = [text for key, text in parts.items()
-                  if len({json.dumps(r.provenance.get(key), sort_keys=True)
-                          for r in records}) > 1]
-        what = (f"they differ in {' and '.join(differ)}" if differ
-                else f"hashes {', '.join(hashes)}")
-        raise ParameterError(f"{runs_dir} holds runs of {len(hashes)} different campaigns "
-                             f"({what}); open one campaign at a time, or run the campaign "
-                             "again there to recompute the others")
+    hashes = _one_campaign(records, runs_dir)
     policies = sorted({r.policy for r in records})
     runs = sorted({r.run_index for r in records})
     T = records[0].T

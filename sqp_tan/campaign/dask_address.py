@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import re
 
+from .._validation import available_memory, check_memory
 from ..errors import ParameterError
 
 __all__ = ["check_dask_address", "local_workers", "WORKERS_PER_CORE", "WORKER_BASE_BYTES"]
@@ -30,14 +31,16 @@ def _is_local(address: str) -> bool:
     return address.strip().lower().split(":")[0] == "local"
 
 
-def local_workers(address, sc=None) -> int | None:
+def local_workers(address, run_memory: float | None = None, *,
+                  available: float | None = None) -> int | None:
     """The worker count of a ``"local"`` / ``"local:N"`` address, else ``None``.
 
     Raises
     ------
     ParameterError
         ``N`` not an integer >= 1, more than :data:`WORKERS_PER_CORE` per core, or
-        more workers than the available memory holds (with ``sc``, a run's estimate).
+        more workers than the ``available`` memory (default: this machine's) holds,
+        each with :data:`WORKER_BASE_BYTES` plus ``run_memory`` (a run's estimate).
     """
     if not isinstance(address, str) or not _is_local(address):
         return None
@@ -56,23 +59,19 @@ def local_workers(address, sc=None) -> int | None:
         raise ParameterError(
             f"dask_address {address!r} asks for {n} local worker processes; this machine "
             f"has {cores} core(s), so at most {most} (local:{cores} is one per core)")
-    if sc is not None:
-        from .runner import _available_memory, _gb, estimate_run_memory
-
-        avail = _available_memory()
-        need = n * (WORKER_BASE_BYTES + estimate_run_memory(sc))
-        if avail is not None and need > avail:
-            fit = max(1, int(avail // (WORKER_BASE_BYTES + estimate_run_memory(sc))))
-            raise ParameterError(
-                f"dask_address {address!r}: {n} local workers need about {_gb(need)} of "
-                f"memory, more than the {_gb(avail)} available; use local:{fit} or fewer")
+    if run_memory is not None:
+        each = WORKER_BASE_BYTES + float(run_memory)
+        avail = available_memory() if available is None else available
+        fit = max(1, int(avail // each)) if avail is not None else n
+        check_memory(n * each, f"dask_address {address!r}: {n} local workers",
+                     f"use local:{fit} or fewer", avail)
     return n
 
 
-def check_dask_address(address, sc=None) -> None:
+def check_dask_address(address, run_memory: float | None = None) -> None:
     """Refuse a ``dask_address`` that is neither local, a scheduler address nor a
     ``distributed.Client`` (``"localhost"``, a host without its port), before any work."""
-    if address is None or local_workers(address, sc) is not None:
+    if address is None or local_workers(address, run_memory) is not None:
         return
     if not isinstance(address, str):
         if type(address).__name__ == "Client":

@@ -46,7 +46,7 @@ import numpy as np
 
 from .._io import OutputLock, check_output_dir, clean_stale_temps
 from .._progress import advance, progress_bar
-from .._validation import compact_repr, flag, positive_int
+from .._validation import available_memory, check_memory, compact_repr, flag, positive_int
 from ..errors import ParameterError, SqpTanWarning
 from ..loop.closed_loop import ClosedLoopOptions, run_closed_loop, run_provenance, scenario_hash
 from ..loop.provenance import version_changes
@@ -294,17 +294,7 @@ def _gb(n: float) -> str:
 
 
 def _available_memory() -> int | None:
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
-        return None
+    return available_memory()
 
 
 def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -> None:
@@ -335,6 +325,12 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
             f"a run with N={sc.N} particles, T={sc.T} steps and Ns={sc.Ns} needs about "
             f"{_gb(mem)} of memory{at_once}, more than the {_gb(avail)} available; "
             "lower N, T or Ns" + (" or jobs" if held > 1 else ""))
+    n_conv = getattr(sc, "converged_n", None)
+    if n_conv:  # the converged re-runs come after every run: judged before the first
+        check_memory(held * estimate_run_memory(sc.replace(N=int(n_conv))),
+                     f"the converged re-run with converged_n={n_conv} particles"
+                     + (f" ({held} at once)" if held > 1 else ""),
+                     "lower converged_n" + (" or jobs" if held > 1 else ""), avail)
     disk = estimate_run_file_size(sc, options) * int(n_runs)
     try:
         free = shutil.disk_usage(runs_dir).free
@@ -406,7 +402,8 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
     CampaignResult
     """
     from .dask_address import check_dask_address
-    from .scenario import Scenario, forget_file_digests
+    from .scenario import Scenario
+    from .terrain_cache import forget_file_digests
 
     if not isinstance(sc, Scenario):
         raise ParameterError(f"sc must be a Scenario; got {type(sc).__name__}")
@@ -426,7 +423,7 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
         if p not in policy_names():
             make_planner(p, sc)  # raises UnknownNameError listing the valid names
     check_fisher_beta(policies, sc)
-    check_dask_address(dask_address, sc)
+    check_dask_address(dask_address, estimate_run_memory(sc))
     if not isinstance(jobs, (int, np.integer)) or isinstance(jobs, bool) or jobs == 0 \
             or jobs < -1:
         raise ParameterError(f"jobs must be a positive integer or -1; got {jobs!r}")

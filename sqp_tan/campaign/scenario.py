@@ -261,11 +261,12 @@ class Scenario:
         """
         from ..world.geo import terrain_window
         from ..world.terrain_io import load_terrain
+        from .terrain_cache import cached_terrain
 
         window = terrain_window(self)
         if window is None:
-            return _cached_terrain(self.terrain, load_terrain)
-        return _cached_terrain((self.terrain, window),
+            return cached_terrain(self.terrain, load_terrain)
+        return cached_terrain((self.terrain, window),
                                lambda key: load_terrain(key[0], window=key[1]))
 
     def horizon_length(self, l: int) -> int:
@@ -429,63 +430,10 @@ def _same(a, b) -> bool:
         return False
 
 
-_TERRAIN_CACHE: dict[Any, Any] = {}
 #: fields left out of :meth:`Scenario.to_dict` while unset
 _OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
 
 
-#: files up to this size are hashed whole for the terrain cache; of a larger one (a
-#: windowed GeoTIFF can be tens of GiB) the first and last MiB and the stat stamp
-_FULL_HASH_BYTES = 256 * 2 ** 20
-_FILE_DIGESTS: dict[Any, str] = {}
-
-
-def forget_file_digests() -> None:
-    """Make the next :func:`_cached_terrain` of every file hash its bytes again.
-
-    :func:`~sqp_tan.campaign.runner.run_campaign` calls this at its start, so that a
-    map edited in place between two campaigns of one process (even with its size,
-    modification time and inode restored) is read again, never served stale."""
-    _FILE_DIGESTS.clear()
-
-
-def file_digest(path) -> str:
-    """SHA-256 of a file's bytes (of a file over 256 MiB: its size, first and last
-    MiB); memoised by the file's stat stamp until :func:`forget_file_digests`."""
-    import hashlib
-
-    st = os.stat(path)
-    stamp = (os.fspath(path), st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns)
-    if stamp not in _FILE_DIGESTS:
-        h = hashlib.sha256(str(st.st_size).encode())
-        with open(path, "rb") as fh:
-            if st.st_size <= _FULL_HASH_BYTES:
-                for block in iter(lambda: fh.read(2 ** 20), b""):
-                    h.update(block)
-            else:
-                h.update(fh.read(2 ** 20))
-                fh.seek(-(2 ** 20), os.SEEK_END)
-                h.update(fh.read(2 ** 20))
-        for k in [k for k in _FILE_DIGESTS if k[0] == stamp[0]]:
-            del _FILE_DIGESTS[k]
-        _FILE_DIGESTS[stamp] = h.hexdigest()
-    return _FILE_DIGESTS[stamp]
-
-
-def _cached_terrain(key, loader):
-    """``loader(key)``, cached by the digest of the file's contents
-    (:func:`file_digest`), so an edited map is never served stale. ``key`` is a path
-    or name, or a ``(path, window)`` pair."""
-    path = key[0] if isinstance(key, tuple) else key
-    try:
-        stamp = (key, file_digest(path))
-    except (OSError, ValueError, TypeError):
-        stamp = (key,)
-    if stamp not in _TERRAIN_CACHE:
-        for k in [k for k in _TERRAIN_CACHE if k[0] == key]:
-            del _TERRAIN_CACHE[k]
-        _TERRAIN_CACHE[stamp] = loader(key)
-    return _TERRAIN_CACHE[stamp]
 
 
 def _toml_value(v) -> str:

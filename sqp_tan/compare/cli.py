@@ -7,25 +7,33 @@ import os
 import sys
 import time
 
-from .._io import atomic_write
-from ..errors import ParameterError, UnknownNameError
+from .._io import atomic_write, check_output_dir
+from ..errors import ParameterError, SqpTanError
 
 
 # ----------------------------------------------------------------------------- CLI
-def _floats(text: str) -> list[float]:
+def _list(text: str, convert, what: str, ok=lambda v: True) -> list:
+    """A non-empty comma-separated list (an empty one would compare nothing)."""
     try:
-        return [float(t) for t in text.split(",") if t.strip()]
+        values = [convert(t) for t in text.split(",") if t.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated numbers; got {text!r}") from None
+        values = None
+    if not values or not all(ok(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated {what}; got {text!r}")
+    return values
+
+
+def _floats(text: str) -> list[float]:
+    return _list(text, float, "finite numbers >= 0",
+                 lambda v: v >= 0 and v not in (float("inf"),))
 
 
 def _ints(text: str) -> list[int]:
-    try:
-        return [int(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers; got {text!r}") from None
+    return _list(text, int, "integers >= 0", lambda v: v >= 0)
+
+
+def _names(text: str) -> list[str]:
+    return _list(text, str.strip, "method names (see --list-methods)")
 
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
@@ -37,7 +45,7 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--small-only", action="store_true",
                    help="only the small instance (T=5, Ns=10): a quick check")
     p.add_argument("--no-small", action="store_true", help="leave out the small instance")
-    p.add_argument("--methods", type=lambda s: [t for t in s.split(",") if t],
+    p.add_argument("--methods", type=_names,
                    default=None, help="comma-separated method names (default: all); "
                                       "see --list-methods")
     p.add_argument("--list-methods", action="store_true", help="print the methods and exit")
@@ -76,6 +84,14 @@ def compare_command(args) -> int:
         print("sqp-tan: error: --repeats must be >= 1", file=sys.stderr)
         return 2
     try:
+        # the outputs are checked before any work: a bad --out fails at once
+        check_output_dir(args.out, subdirs=())
+        if args.save_instances is not None:
+            if not str(args.save_instances).strip() or os.path.isdir(args.save_instances):
+                raise ParameterError(f"--save-instances {args.save_instances!r} is not a file "
+                                     "name; give a file such as instances.npz")
+            check_output_dir(os.path.dirname(os.path.abspath(args.save_instances)),
+                             subdirs=())
         if args.methods:
             for m in args.methods:
                 _get_method(m)
@@ -95,8 +111,8 @@ def compare_command(args) -> int:
         t_inst = time.perf_counter() - t0
         rows = run_comparison(instances, methods=args.methods, repeats=args.repeats,
                               out_dir=args.out, progress=False if args.quiet else None)
-    except (ParameterError, UnknownNameError) as exc:
-        print(f"sqp-tan: error: {exc}", file=sys.stderr)
+    except SqpTanError as exc:  # ParameterError, UnknownNameError, OutputDirError
+        print(f"sqp-tan: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     text = (machine_info() + "\n" + "command: "
             + " ".join(getattr(args, "argv", None) or sys.argv) + "\n"

@@ -155,15 +155,31 @@ def load_instances(path) -> list:
         import tomli as tomllib
 
     from ..campaign.scenario import Scenario
+    from ..errors import ParameterError
     from ..planning.problem import ParticleOCP
 
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise ParameterError(f"instances file {path!r} not found (or not a file); write one "
+                             "with sqp-tan compare --save-instances FILE")
     out = []
-    with np.load(os.fspath(path), allow_pickle=False) as f:
-        for i in range(int(f["count"])):
-            sc = Scenario(**tomllib.loads(str(f[f"{i}_scenario"])))
-            ocp = ParticleOCP(sc, f[f"{i}_particles"], f[f"{i}_weights"], f[f"{i}_noise"],
-                              f[f"{i}_P_l"], beta=float(f[f"{i}_beta"]))
-            ocp.name = str(f[f"{i}_name"])
-            ocp.step = int(f[f"{i}_step"])
-            out.append(ocp)
+    i = "count"
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            count = f["count"]
+            if count.shape != () or count.dtype.kind not in "iu" or int(count) < 1:
+                raise ValueError(f"count must be an integer >= 1; got {count!r}")
+            for i in range(int(count)):
+                sc = Scenario(**tomllib.loads(str(f[f"{i}_scenario"])))
+                ocp = ParticleOCP(sc, f[f"{i}_particles"], f[f"{i}_weights"],
+                                  f[f"{i}_noise"], f[f"{i}_P_l"], beta=float(f[f"{i}_beta"]))
+                ocp.name = str(f[f"{i}_name"])
+                ocp.step = int(f[f"{i}_step"])
+                out.append(ocp)
+    except Exception as exc:  # noqa: BLE001 - zip, numpy, TOML, key and shape errors alike
+        where = "" if i == "count" else f" (instance {i})"
+        raise ParameterError(
+            f"{path!r} is not an instances file written by sqp-tan compare "
+            f"--save-instances{where}: {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+        ) from None
     return out

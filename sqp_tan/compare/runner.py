@@ -84,6 +84,11 @@ def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
     """
     if repeats < 1:
         raise ParameterError(f"repeats must be >= 1; got {repeats!r}")
+    if methods is not None and (isinstance(methods, str) or not list(methods)):
+        raise ParameterError(f"methods must be a non-empty list of method names; got "
+                             f"{methods!r}")
+    if not len(instances):
+        raise ParameterError("instances is empty: nothing to compare")
     names = _order(list(methods) if methods is not None else default_methods())
     have_casadi = _casadi_available()
     if not have_casadi and any(_get_method(m).optional == "casadi" for m in names):

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import as_array, compact_repr, positive, positive_int
+from .._validation import as_array, check_memory, compact_repr, limited, positive, positive_int
 from ..errors import ParameterError
 
 __all__ = ["InformationMap", "information_map", "plot_information_map", "QUANTITIES"]
@@ -99,7 +99,9 @@ def information_map(terrain, R: float, scale: float, *, extent=None,
     """
     from scipy.ndimage import gaussian_filter
 
-    R = positive("R", R)
+    from .model import WORLD_LIMITS
+
+    R = limited("R", R, WORLD_LIMITS)  # a plausible altimeter: 1e308 would draw nothing
     scale = positive("scale", scale, allow_zero=True)
     if extent is None:
         extent = getattr(terrain, "extent", None)
@@ -119,6 +121,16 @@ def information_map(terrain, R: float, scale: float, *, extent=None,
         hx = hy = max(x1 - x0, y1 - y0) / (n - 1)
     nx = int(np.floor((x1 - x0) / hx + 1e-9)) + 1
     ny = int(np.floor((y1 - y0) / hy + 1e-9)) + 1
+    # every size checked before the work: the grid (about 30 arrays of ny x nx) and the
+    # smoothing kernel (truncated at 4 sigma, in cells)
+    check_memory(30.0 * 8 * nx * ny, f"an information map of {nx} x {ny} points",
+                 "lower resolution")
+    if scale > 0:
+        radius = 4.0 * scale / min(hx, hy)
+        if radius > 4 * max(nx, ny):
+            raise ParameterError(
+                f"scale {scale:g} m is more than the map is wide ({max(x1 - x0, y1 - y0):.4g}"
+                " m): every point would get the same smoothed information; lower scale")
     x = x0 + hx * np.arange(nx)
     y = y0 + hy * np.arange(ny)
     XX, YY = np.meshgrid(x, y)

@@ -47,6 +47,7 @@ import numpy as np
 
 from ..errors import ParameterError, TerrainFileError
 from .geo import GeoReference, LocalFrame, is_raster_file
+from .raster_window import pixel_window
 
 __all__ = [
     "load_raster",
@@ -64,8 +65,6 @@ VOID_POLICIES = ("fill", "refuse")
 #: Largest void (connected nodata cells) filled by default (a 50 x 50 block).
 DEFAULT_MAX_VOID_CELLS = 2500
 
-# pixels read beyond a requested window (the spline's 4x4 support, plus rounding)
-_WINDOW_PAD = 3
 # rows of the local grid resampled at once (bounds the scratch memory)
 _ROW_BLOCK = 256
 # spacing (m) of the lattice of nodes transformed exactly by pyproj when resampling
@@ -301,9 +300,13 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
         t, scrs, how = _placement(src, path, crs, units, cellsize, origin)
         frame = None if scrs is None else _frame_of(src, scrs)
         rows, cols = src.height, src.width
+        if rows < 4 or cols < 4:  # the bicubic spline needs 4 x 4 nodes; resampling 2
+            raise TerrainFileError(
+                f"{path}: the raster has {cols} x {rows} pixels; a terrain needs at least "
+                "4 x 4 (use a larger extract of the map)")
         r0, c0, nr, nc = 0, 0, rows, cols
         if window is not None:
-            r0, c0, nr, nc = _pixel_window(window, t, frame, scrs, rows, cols, path)
+            r0, c0, nr, nc = pixel_window(window, t, frame, scrs, rows, cols, path)
         from rasterio.windows import Window
 
         win = Window(c0, r0, nc, nr)
@@ -387,37 +390,6 @@ def _placement(src, path, crs, units, cellsize, origin):
             raise ParameterError(f"{path} has a CRS ({_crs_label(scrs)}); drop units=")
         how = "from the CRS"
     return t, scrs, how
-
-
-def _pixel_window(window, t, frame, scrs, rows, cols, path):
-    """Pixel rows/columns ``(r0, c0, nr, nc)`` covering a local rectangle."""
-    from .._validation import as_array
-
-    w = as_array("window", window, (4,))
-    if not (w[0] < w[1] and w[2] < w[3]):
-        raise ParameterError(f"window must be (xmin, xmax, ymin, ymax) with min < max; "
-                             f"got {tuple(w)}")
-    s = np.linspace(0.0, 1.0, 41)
-    ex = np.r_[w[0] + (w[1] - w[0]) * s, np.full(41, w[1]), w[0] + (w[1] - w[0]) * s,
-               np.full(41, w[0])]
-    ey = np.r_[np.full(41, w[2]), w[2] + (w[3] - w[2]) * s, np.full(41, w[3]),
-               w[2] + (w[3] - w[2]) * s]
-    if frame is not None:
-        _, pyproj = _require(path)
-        tr = pyproj.Transformer.from_crs(frame.crs(), scrs, always_xy=True)
-        ex, ey = tr.transform(ex, ey)
-    ex, ey = np.asarray(ex), np.asarray(ey)
-    cc = (ex - t.c) / t.a                     # north-up: no rotation terms
-    rr = (ey - t.f) / t.e
-    c0 = max(int(math.floor(np.min(cc) - 0.5)) - _WINDOW_PAD, 0)
-    c1 = min(int(math.ceil(np.max(cc) - 0.5)) + _WINDOW_PAD, cols - 1)
-    r0 = max(int(math.floor(np.min(rr) - 0.5)) - _WINDOW_PAD, 0)
-    r1 = min(int(math.ceil(np.max(rr) - 0.5)) + _WINDOW_PAD, rows - 1)
-    if c1 - c0 < 3 or r1 - r0 < 3:
-        raise TerrainFileError(
-            f"{path}: the window x in [{w[0]:.6g}, {w[1]:.6g}], y in [{w[2]:.6g}, {w[3]:.6g}] "
-            "m (local frame) lies (almost) off the raster")
-    return r0, c0, r1 - r0 + 1, c1 - c0 + 1
 
 
 def _resample(X, Y, z, scrs, frame):
