@@ -139,17 +139,19 @@ def interrupt(out: Path, sig, phase: str = "run", args=ARGS) -> tuple[int, str]:
     return proc.returncode, err
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL],
+                         ids=["SIGINT", "SIGTERM", "SIGKILL"])
 @pytest.mark.parametrize("phase", ["run", "between"])
 def test_interrupted_campaign_loses_nothing_and_resumes_exactly(sig, phase, reference,
                                                                 tmp_path, capsys):
     ref_summary, ref_out = reference
     out = tmp_path / "camp"
     code, err = interrupt(out, sig, phase)
-    if sig == signal.SIGINT:
-        assert code == 130, err
-        assert "interrupted; finished runs are kept" in err
-        assert "Traceback" not in err
+    if sig in (signal.SIGINT, signal.SIGTERM):
+        assert code == (130 if sig == signal.SIGINT else 143), err
+        said = "interrupted" if sig == signal.SIGINT else "terminated (SIGTERM)"
+        assert f"{said}; finished runs are kept, run the same command again" in err, err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
         assert not list((out / "runs").glob(".tmp_*"))      # cleaned up on the way out
     else:
         assert code == -signal.SIGKILL
@@ -175,15 +177,16 @@ def test_interrupted_campaign_loses_nothing_and_resumes_exactly(sig, phase, refe
     assert finished(out) == after
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("phase", ["startup", "summary", "figures"])
-def test_ctrl_c_at_every_phase_exits_130(phase, tmp_path):
-    """A SIGINT is never swallowed: at start-up, while writing the summary and while
-    drawing the figures the command exits 130 with its one-line message."""
+def test_ctrl_c_at_every_phase_exits_130(phase, sig, tmp_path):
+    """A SIGINT (SIGTERM) is never swallowed: at start-up, while writing the summary and
+    while drawing the figures the command exits 130 (143) with its one-line message."""
     out = tmp_path / "camp"
     args = [a for a in ARGS if a != "--no-plots"] if phase == "figures" else ARGS
-    code, err = interrupt(out, signal.SIGINT, phase, args)
-    assert code == 130, err
-    assert "interrupted; finished runs are kept" in err
+    code, err = interrupt(out, sig, phase, args)
+    assert code == (130 if sig == signal.SIGINT else 143), err
+    assert "finished runs are kept" in err
     assert "Traceback" not in err
     runs = out / "runs"
     assert not list(runs.glob(".tmp_*")) and not list(out.glob(".tmp_*"))

@@ -8,7 +8,7 @@ in well under a minute.
 
 Exit codes: 0 success, 1 a failure during the campaign, 2 bad input (a clear
 message on stderr, no traceback), 130 interrupted (finished runs are kept; run
-the same command again to resume).
+the same command again to resume), 143 terminated by SIGTERM (the same).
 
 >>> from sqp_tan.cli import build_parser
 >>> args = build_parser().parse_args(["run", "--runs", "2", "--start", "0,500"])
@@ -41,7 +41,8 @@ _EXIT_CODES = """exit codes:
   0    success
   1    a failure during the work (message on stderr)
   2    bad input: a usage error or an unusable option or file (message on stderr)
-  130  interrupted (Ctrl-C): finished runs are kept; rerun the command to resume"""
+  130  interrupted (Ctrl-C): finished runs are kept; rerun the command to resume
+  143  terminated (SIGTERM): as 130"""
 
 _RUN_FILES = """files written in OUT:
   summary.json          the campaign summary (RMSE, PCRB, NEES, SCP statistics, events)
@@ -415,6 +416,24 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 _default_showwarning = warnings.showwarning
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be: the same clean-up, exit code 143."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise _Terminated
+
+
+def _handle_sigterm():
+    """Install the SIGTERM handler (main thread only); return the previous one."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _on_sigterm)
+
+
 def main(argv=None) -> int:
     """Entry point of ``sqp-tan``; returns the exit code.
 
@@ -426,7 +445,8 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        0 success, 1 failure, 2 bad input, 130 interrupted.
+        0 success, 1 failure, 2 bad input, 130 interrupted (Ctrl-C), 143 terminated
+        (SIGTERM).
     """
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -437,6 +457,7 @@ def main(argv=None) -> int:
     from .._progress import configure_logging
 
     configure_logging(args.verbose, quiet=getattr(args, "quiet", False))
+    previous = _handle_sigterm()
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
@@ -446,6 +467,10 @@ def main(argv=None) -> int:
     except _InputError as exc:
         print(f"{_PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except _Terminated:
+        print(f"{_PROG}: terminated (SIGTERM); finished runs are kept, run the same command "
+              "again to resume", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print(f"{_PROG}: interrupted; finished runs are kept, run the same command again to "
               "resume", file=sys.stderr)
@@ -453,6 +478,11 @@ def main(argv=None) -> int:
     except SqpTanError as exc:
         print(f"{_PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover
