@@ -447,3 +447,102 @@ def test_check_memory_is_one_rule():
     with pytest.raises(ParameterError, match=r"^a thing needs about 2e-08 GB of memory, more "
                                              r"than the 1e-08 GB available; lower it$"):
         check_memory(20, "a thing", "lower it", available=10)
+
+
+# ----------------------------------------------------------------------------- loky orphans
+WORKER_PARENT = """
+import os, sys, time
+from joblib import delayed
+from sqp_tan.campaign.runner import _local_results
+from sqp_tan._workers import watch_parent
+
+def task(i):
+    watch_parent()
+    return os.getpid()
+
+pids = set(_local_results([delayed(task)(i) for i in range(6)], 2))
+print(" ".join(map(str, sorted(pids))), flush=True)
+time.sleep(600)
+"""
+
+
+def _alive(pid: int) -> bool:
+    """A process that exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return not any(line.startswith("State:") and "Z" in line.split()[1] for line in fh)
+    except FileNotFoundError:
+        return False
+
+
+def _children(pid: int) -> set[int]:
+    out = set()
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    if int(fh.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.add(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+def _wait_gone(pids, what):
+    import time
+
+    deadline = time.monotonic() + 120  # a hang guard: the event is the workers' exit
+    while any(_alive(p) for p in pids):
+        assert time.monotonic() < deadline, f"{what} outlived their parent: {pids}"
+        time.sleep(0.05)
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_local_workers_end_when_their_parent_is_killed():
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", WORKER_PARENT], stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        pids = [int(p) for p in proc.stdout.readline().split()]   # the workers are idle now
+        assert pids and proc.pid not in pids
+        assert all(_alive(p) for p in pids)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        _wait_gone(pids, "idle loky workers")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_kill_9_of_a_jobs_2_campaign_leaves_no_worker(tmp_path):
+    """The reproducer: kill -9 of ``sqp-tan run --jobs 2`` once its first run is saved."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "sqp_tan", "run", "--T", "3", "--particles",
+                             "100", "--ns", "5", "--runs", "6", "--jobs", "2", "-q",
+                             "--no-plots", "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 600  # a hang guard: the event is the first run file
+        while not list((out / "runs").glob("*_000[0-9].npz")) if (out / "runs").is_dir() \
+                else True:
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.02)
+        workers = _children(proc.pid)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert workers, "no worker process was seen"
+        _wait_gone(workers, "the campaign's workers")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -47,6 +47,7 @@ import numpy as np
 from .._io import OutputLock, check_output_dir, clean_stale_temps
 from .._progress import advance, progress_bar
 from .._validation import available_memory, check_memory, compact_repr, flag, positive_int
+from .._workers import parent_marked, watch_parent
 from ..errors import ParameterError, SqpTanWarning
 from ..loop.closed_loop import ClosedLoopOptions, run_closed_loop, run_provenance, scenario_hash
 from ..loop.provenance import version_changes
@@ -90,6 +91,7 @@ def run_seed(sc, r: int) -> np.random.SeedSequence:
 
 def _run_one(sc, policy: str, r: int, options) -> RunResult:
     """One run (a module-level function so that joblib/Dask can pickle it)."""
+    watch_parent()  # a local worker ends with its campaign (kill -9 leaves no orphans)
     return run_closed_loop(sc, policy, rng=run_seed(sc, r), run_index=r, options=options)
 
 
@@ -247,7 +249,8 @@ def _local_results(calls: list, jobs: int):
         for fn, args, kw in calls:
             yield fn(*args, **kw)
         return
-    yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(calls)
+    with parent_marked():  # the workers spawned now end when this process dies
+        yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(calls)
 
 
 # ----------------------------------------------------------------------------- resources
