@@ -17,6 +17,11 @@ HEIGHT_RANGE = (-12_000.0, 10_000.0)
 
 #: longest repr of a value quoted in an error message
 MAX_REPR = 80
+#: appended to a terrain message that names a keyword of ``load_terrain``: those
+#: keywords have no ``sqp-tan`` flag, so the command line needs the file fixed
+CLI_GEOREF_HINT = ("(keywords of sqp_tan.load_terrain in Python; sqp-tan has no such flag: "
+                   "georeference the file instead, e.g. gdal_translate -a_srs EPSG:XXXX "
+                   "-a_ullr ULX ULY LRX LRY in.tif out.tif, or add a .prj / world file)")
 
 
 def short(value, limit: int = MAX_REPR) -> str:

@@ -546,3 +546,46 @@ def test_kill_9_of_a_jobs_2_campaign_leaves_no_worker(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+# ----------------------------------------------------------------------------- items 27, 28
+@pytest.mark.parametrize("terrain", ["default", 3, None, np.zeros((3, 3))])
+def test_information_map_names_a_wrong_type_of_terrain(terrain):
+    from sqp_tan.world.infomap import information_map
+
+    with pytest.raises(ParameterError, match=r"terrain must be a Terrain .*got "):
+        information_map(terrain, 100.0, 10.0, extent=(0, 1000, 0, 1000))
+
+
+@pytest.mark.parametrize("text", ["T = 3\n", "# comment\nT = 3\n", "\nT = 3\n"])
+def test_a_toml_file_with_a_utf8_bom_is_read(text, tmp_path):
+    from sqp_tan.campaign.scenario import load_scenario
+
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert load_scenario(p).T == 3
+    p.write_bytes(b"\xef\xbb\xbf" + b"T = = 3\n")       # still refused when it is bad
+    with pytest.raises(ParameterError, match=r"bom\.toml' is not valid TOML"):
+        load_scenario(p)
+
+
+def test_a_sweep_table_behind_a_bom_is_found(tmp_path, capsys):
+    p = tmp_path / "sw.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + b'T = 2\n[sweep]\nfisher_model = ["nope"]\n')
+    assert cli.main(["sweep", "--config", str(p), "--out", str(tmp_path / "s"), "-q",
+                     "--no-plots"]) == 2
+    assert "fisher_model" in capsys.readouterr().err
+
+
+def test_python_only_keywords_are_said_to_be_python_only(tmp_path, capsys):
+    """A raster without georeferencing: the message names load_terrain's keywords and what
+    to do on the command line, where they do not exist."""
+    rasterio = pytest.importorskip("rasterio")
+    p = tmp_path / "plain.tif"
+    with rasterio.open(p, "w", driver="GTiff", height=8, width=8, count=1,
+                       dtype="float64") as dst:
+        dst.write(np.full((8, 8), 100.0), 1)
+    assert cli.main(["run", "--terrain", str(p), "--out", str(tmp_path / "o"), "-q",
+                     "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "cellsize=" in err and "sqp-tan has no such flag" in err and "gdal_translate" in err

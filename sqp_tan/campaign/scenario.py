@@ -537,7 +537,7 @@ def load_scenario(path=None, **overrides) -> Scenario:
         digest = data.pop("_terrain_digest", None)
     elif path is not None:
         try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
+            data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is not TOML
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ParameterError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from exc
         except OSError as exc:

@@ -43,7 +43,7 @@ def _cmd_infomap(args) -> int:
             if not summ.is_file():
                 raise _InputError(f"campaign folder {str(camp)!r} has no summary.json")
             try:
-                scen = json.loads(summ.read_text(encoding="utf-8"))["scenario"]
+                scen = json.loads(summ.read_text(encoding="utf-8-sig"))["scenario"]
                 scen = dict(scen)
             except (ValueError, UnicodeDecodeError) as exc:
                 raise _InputError(f"{str(summ)!r} is not valid JSON ({exc}); is it the "
@@ -201,7 +201,8 @@ def _sweep_grid(args) -> dict:
         return parse_grid(args.grid)
     if args.config is not None:
         try:
-            table = tomllib.loads(Path(args.config).read_text(encoding="utf-8")).get(SWEEP_TABLE)
+            text = Path(args.config).read_text(encoding="utf-8-sig")  # a BOM is not TOML
+            table = tomllib.loads(text).get(SWEEP_TABLE)
         except (OSError, ValueError):
             table = None  # load_scenario reports an unreadable file
         if isinstance(table, dict):

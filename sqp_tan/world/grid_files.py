@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validation import MAX_POSITION, as_array, short
+from .._validation import CLI_GEOREF_HINT, MAX_POSITION, as_array, short
 from ..errors import ParameterError, ShapeError, TerrainError, TerrainFileError
 from .dem import GridTerrain
 
@@ -360,7 +360,8 @@ def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") ->
         if cellsize is None:
             raise TerrainFileError(
                 f"{path}: no georeferencing tags (ModelPixelScale/ModelTiepoint); pass "
-                "cellsize= (m) and optionally origin=(x0, y0), the south-west pixel centre")
+                "cellsize= (m) and optionally origin=(x0, y0), the south-west pixel centre "
+                + CLI_GEOREF_HINT)
         cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
         if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
             raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); got {cellsize!r}")

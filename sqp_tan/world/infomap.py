@@ -101,6 +101,9 @@ def information_map(terrain, R: float, scale: float, *, extent=None,
 
     from .model import WORLD_LIMITS
 
+    if not callable(getattr(terrain, "gradient", None)):
+        raise ParameterError(f"terrain must be a Terrain (sqp_tan.load_terrain, "
+                             f"DefaultTerrain, ...); got {type(terrain).__name__}")
     R = limited("R", R, WORLD_LIMITS)  # a plausible altimeter: 1e308 would draw nothing
     scale = positive("scale", scale, allow_zero=True)
     if extent is None:

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validation import CLI_GEOREF_HINT
 from ..errors import ParameterError, TerrainFileError
 from .geo import GeoReference, LocalFrame, is_raster_file
 from .raster_window import pixel_window
@@ -193,7 +194,7 @@ def _source_crs(src, crs, path):
     if not (out.is_geographic or out.is_projected):
         raise TerrainFileError(
             f"{path}: its CRS ({out.name}) is neither geographic nor projected, so its units "
-            "cannot be established; pass crs='EPSG:...' or units='m'")
+            "cannot be established; pass crs='EPSG:...' or units='m' " + CLI_GEOREF_HINT)
     return out
 
 
@@ -358,12 +359,13 @@ def _placement(src, path, crs, units, cellsize, origin):
     if not georeferenced and crs is not None:
         raise TerrainFileError(
             f"{path}: no geotransform, so crs= alone cannot place its pixels; pass "
-            "cellsize= (m) and optionally origin= instead")
+            "cellsize= (m) and optionally origin= instead " + CLI_GEOREF_HINT)
     if not georeferenced:
         if cellsize is None:
             raise TerrainFileError(
                 f"{path}: no georeferencing (no CRS, no geotransform); pass cellsize= (m) "
-                "and optionally origin=(x0, y0), the south-west pixel centre")
+                "and optionally origin=(x0, y0), the south-west pixel centre "
+                + CLI_GEOREF_HINT)
         cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
         if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
             raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); "
@@ -383,7 +385,7 @@ def _placement(src, path, crs, units, cellsize, origin):
             raise TerrainFileError(
                 f"{path}: has a geotransform but no coordinate reference system, so the "
                 "units of its coordinates cannot be established; state them: units='m' "
-                "(a local grid in metres) or crs='EPSG:...'")
+                "(a local grid in metres) or crs='EPSG:...' " + CLI_GEOREF_HINT)
         how = "metres, stated by units='m'"
     else:
         if units is not None:

@@ -71,7 +71,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validation import HEIGHT_RANGE, as_array, short
+from .._validation import CLI_GEOREF_HINT, HEIGHT_RANGE, as_array, short
 from ..errors import ParameterError, TerrainFileError
 from .dem import GridTerrain
 from .geo import RASTER_SUFFIXES
@@ -263,7 +263,7 @@ def _refuse_degrees(path, ter) -> None:
             f"{dy:.6g}, x in [{x0:.6g}, {x1:.6g}], y in [{y0:.6g}, {y1:.6g}]) and there is no "
             f"{path.with_suffix('.prj').name} giving its CRS, so its units cannot be "
             "established: add the .prj (e.g. gdal_translate -a_srs EPSG:4326), or pass "
-            "units='m' if the coordinates really are metres")
+            "units='m' if the coordinates really are metres " + CLI_GEOREF_HINT)
 
 
 _JACKSBORO_FILE = "jacksboro_fault_dem.npz"
