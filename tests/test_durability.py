@@ -244,7 +244,9 @@ def test_damaged_run_file_is_recomputed_with_a_warning(damage, campaign, tmp_pat
     shutil.copytree(campaign.out, out)
     victim = out / "runs" / run_file_name("fisher", 1)
     damage(victim)
-    (out / "runs" / ".tmp_leftover.npz").write_bytes(b"half a run")   # a killed writer
+    from sqp_tan._io import _HOST
+
+    (out / "runs" / f".tmp_{dead_pid()}_{_HOST}_leftover.npz").write_bytes(b"half a run")  # killed
     before = finished(out)
     with pytest.warns(SqpTanWarning, match=f"{victim.name} is incomplete"):
         res = run_campaign(tiny(), out=out, progress=False)

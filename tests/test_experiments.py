@@ -117,7 +117,10 @@ def test_resume_redoes_only_missing_or_broken_runs(campaign, tmp_path):
     mtime = keep.stat().st_mtime_ns
     (runs / run_file_name("straight", 1)).unlink()                 # interrupted before it
     (runs / run_file_name("fisher", 1)).write_bytes(b"PK\x03\x04 half-written")  # torn write
-    (runs / ".tmp_abc.npz").write_bytes(b"junk")                   # leftover temp file
+    from sqp_tan._io import _HOST
+
+    # a leftover temp file of this process's own interrupted write (the package's name)
+    (runs / f".tmp_{os.getpid()}_{_HOST}_abcd1234.npz").write_bytes(b"junk")
     with pytest.warns(UserWarning, match="incomplete or unreadable"):
         res = run_campaign(tiny(), out=out, progress=False)
     assert (res.computed, res.reused) == (2, 2)

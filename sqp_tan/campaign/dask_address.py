@@ -10,13 +10,17 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 
 from .._validation import available_memory, check_memory
 from ..errors import ParameterError
 
-__all__ = ["check_dask_address", "local_workers", "WORKERS_PER_CORE", "WORKER_BASE_BYTES"]
+__all__ = ["check_dask_address", "local_workers", "local_cluster", "connect",
+           "WORKERS_PER_CORE", "WORKER_BASE_BYTES"]
+
+logger = logging.getLogger("sqp_tan.campaign.runner")
 
 #: the most local Dask workers per core: more only queue for the same cores
 WORKERS_PER_CORE = 4
@@ -87,3 +91,24 @@ def check_dask_address(address, run_memory: float | None = None) -> None:
             f"dask_address {address!r} is not a scheduler address: give "
             f"'tcp://HOST:PORT' (e.g. 'tcp://{text.split(':')[0] or 'localhost'}:8786'), or "
             "'local' / 'local:N' to start a local cluster")
+
+
+def local_cluster(distributed, address):
+    """A process ``LocalCluster`` for ``address = "local"`` or ``"local:N"``, else ``None``."""
+    n = local_workers(address)  # bounded by the cores (and, up front, the memory)
+    if n is None:
+        return None
+    logger.info("starting a Dask LocalCluster of %d worker process(es)", n)
+    return distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                    dashboard_address=None)
+
+
+def connect(distributed, cluster, address):
+    """A Dask client of ``cluster`` or of the scheduler at ``address``; an unreachable
+    scheduler is a :class:`~sqp_tan.errors.ParameterError` that says so (not a disk
+    error: the connection failure is an ``OSError`` too)."""
+    try:
+        return distributed.Client(cluster if cluster is not None else address)
+    except (OSError, ValueError, TypeError) as exc:
+        raise ParameterError(f"cannot reach the Dask scheduler at {address!r}: {exc}; check "
+                             "the address and that the scheduler runs") from exc

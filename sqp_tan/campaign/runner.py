@@ -54,6 +54,7 @@ from ..loop.provenance import version_changes
 from ..loop.record import RunResult
 from ..planning.policies import make_planner, policy_names
 from ..planning.status import TextEnum
+from .dask_address import check_dask_address, connect, local_cluster
 from .summary import HEALTH_THRESHOLD, rmse_over_runs, summarize, write_json_atomic
 from .terrain_paths import TERRAIN_PATHS_KEY, terrain_paths
 
@@ -186,29 +187,6 @@ def _stale_reasons(path: Path, h: str, prov: dict, policy: str, r: int,
     return diff or (RunFileVerdict.SCENARIO_CHANGED,)
 
 
-def _local_cluster(distributed, address):
-    """A process ``LocalCluster`` for ``address = "local"`` or ``"local:N"``, else ``None``."""
-    from .dask_address import local_workers
-
-    n = local_workers(address)  # bounded by the cores (and, up front, the memory)
-    if n is None:
-        return None
-    logger.info("starting a Dask LocalCluster of %d worker process(es)", n)
-    return distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                    dashboard_address=None)
-
-
-def _connect(distributed, cluster, address):
-    """A Dask client of ``cluster`` or of the scheduler at ``address``; an unreachable
-    scheduler is a :class:`~sqp_tan.errors.ParameterError` that says so (not a disk
-    error: the connection failure is an ``OSError`` too)."""
-    try:
-        return distributed.Client(cluster if cluster is not None else address)
-    except (OSError, ValueError, TypeError) as exc:
-        raise ParameterError(f"cannot reach the Dask scheduler at {address!r}: {exc}; check "
-                             "the address and that the scheduler runs") from exc
-
-
 def _results(tasks: list, jobs: int, dask_address):
     """Yield finished :class:`RunResult` s in completion order."""
     from joblib import Parallel, delayed
@@ -223,10 +201,10 @@ def _results(tasks: list, jobs: int, dask_address):
             ) from exc
         from joblib import parallel_config
 
-        cluster = _local_cluster(distributed, dask_address)
+        cluster = local_cluster(distributed, dask_address)
         own = not isinstance(dask_address, distributed.Client)
         try:
-            client = dask_address if not own else _connect(distributed, cluster, dask_address)
+            client = dask_address if not own else connect(distributed, cluster, dask_address)
             try:
                 with parallel_config(backend="dask"):
                     yield from Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
@@ -296,10 +274,6 @@ def _gb(n: float) -> str:
     return f"{n / 1e9:.3g} GB"
 
 
-def _available_memory() -> int | None:
-    return available_memory()
-
-
 def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -> None:
     """Refuse, before any work, a campaign that cannot fit in memory or on disk.
 
@@ -320,7 +294,7 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
         With the estimate, what is available and what to lower.
     """
     mem = estimate_run_memory(sc)
-    avail = _available_memory()
+    avail = available_memory()
     held = max(1, int(jobs)) if jobs != -1 else (os.cpu_count() or 1)
     if avail is not None and mem * held > avail:
         at_once = f" ({held} at once: {_gb(mem * held)})" if held > 1 else ""
@@ -404,7 +378,6 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
     -------
     CampaignResult
     """
-    from .dask_address import check_dask_address
     from .scenario import Scenario
     from .terrain_cache import forget_file_digests
 
