@@ -369,7 +369,7 @@ def _tif(path, rows, cols, crs="EPSG:4326", x0=-84.0, y0=36.0, step=1e-3):
     rasterio = pytest.importorskip("rasterio")
     from affine import Affine
 
-    z = 100.0 + np.arange(rows * cols, dtype="float64").reshape(rows, cols)
+    z = 100.0 + 0.01 * np.arange(rows * cols, dtype="float64").reshape(rows, cols)
     with rasterio.open(path, "w", driver="GTiff", height=rows, width=cols, count=1,
                        dtype="float64", crs=crs, transform=Affine(step, 0, x0, 0, -step, y0)
                        ) as dst:
@@ -589,3 +589,40 @@ def test_python_only_keywords_are_said_to_be_python_only(tmp_path, capsys):
                      "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert "cellsize=" in err and "sqp-tan has no such flag" in err and "gdal_translate" in err
+
+
+# ----------------------------------------------------------------------------- item 13
+def test_a_huge_sparse_geotiff_is_refused_before_it_is_read(tmp_path, capsys):
+    rasterio = pytest.importorskip("rasterio")
+    from affine import Affine
+    from rasterio.windows import Window
+
+    from sqp_tan.errors import ParameterError as PE
+    from sqp_tan.world.terrain_io import load_terrain
+
+    p = tmp_path / "huge.tif"
+    with rasterio.open(p, "w", driver="GTiff", height=100_000, width=100_000, count=1,
+                       dtype="int16", crs="EPSG:32617", tiled=True, sparse_ok=True,
+                       transform=Affine(1.0, 0, 500000.0, 0, -1.0, 4_000_000.0)) as dst:
+        dst.write(np.full((256, 256), 100, dtype="int16"), 1, window=Window(0, 0, 256, 256))
+    assert p.stat().st_size < 50e6
+    with pytest.raises(PE, match=r"huge\.tif: reading 100000 x 100000 pixels .* needs about "
+                                 r".* GB of memory.*give both --start and --target"):
+        load_terrain(p)
+    assert cli.main(["run", "--terrain", str(p), "--out", str(tmp_path / "o"), "-q",
+                     "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "of memory" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_the_read_estimate_judges_every_raster(tmp_path, monkeypatch):
+    """Variation: an ordinary raster on a machine with little memory left."""
+    import sqp_tan._validation as val
+    from sqp_tan.world.terrain_io import load_terrain
+
+    tif = _tif(tmp_path / "small.tif", 200, 200, crs="EPSG:32617", x0=500000.0,
+               y0=4000000.0, step=30.0)
+    load_terrain(tif)
+    monkeypatch.setattr(val, "available_memory", lambda: 10 ** 6)
+    with pytest.raises(ParameterError, match=r"small\.tif: reading 200 x 200 pixels"):
+        load_terrain(tif)

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validation import CLI_GEOREF_HINT
+from .._validation import CLI_GEOREF_HINT, check_memory
 from ..errors import ParameterError, TerrainFileError
 from .geo import GeoReference, LocalFrame, is_raster_file
 from .raster_window import pixel_window
@@ -68,6 +68,12 @@ DEFAULT_MAX_VOID_CELLS = 2500
 
 # rows of the local grid resampled at once (bounds the scratch memory)
 _ROW_BLOCK = 256
+#: memory per grid node while a raster is read and modelled (heights, mask, filled
+#: copy, spline coefficients), bytes: the up-front estimate of a read
+_BYTES_PER_NODE = 64
+_SMALLER_REGION = ("fly a smaller region: give both --start and --target (start and "
+                   "target_xy), so that only what the flight can reach is read, or cut the "
+                   "map first (gdal_translate -srcwin / -projwin)")
 # spacing (m) of the lattice of nodes transformed exactly by pyproj when resampling
 _LATTICE_M = 1000.0
 
@@ -308,6 +314,10 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
         r0, c0, nr, nc = 0, 0, rows, cols
         if window is not None:
             r0, c0, nr, nc = pixel_window(window, t, frame, scrs, rows, cols, path)
+        # estimated before reading: a sparse file can declare far more pixels than fit
+        check_memory(_BYTES_PER_NODE * float(nr) * nc,
+                     f"{path}: reading {nc} x {nr} pixels (a window of {cols} x {rows})",
+                     _SMALLER_REGION)
         from rasterio.windows import Window
 
         win = Window(c0, r0, nc, nr)
@@ -416,6 +426,8 @@ def _resample(X, Y, z, scrs, frame):
     dy = math.hypot(px[2] - px[0], py[2] - py[0])
     nx = int(math.floor((xmax - xmin) / dx + 1e-9)) + 1
     ny = int(math.floor((ymax - ymin) / dy + 1e-9)) + 1
+    check_memory(_BYTES_PER_NODE * float(nx) * ny,
+                 f"resampling onto a local grid of {nx} x {ny} nodes", _SMALLER_REGION)
     if nx < 4 or ny < 4:
         raise TerrainFileError("the raster area read is too small for a terrain (< 4 x 4 nodes)")
     xl = xmin + 0.5 * (xmax - xmin - (nx - 1) * dx) + dx * np.arange(nx)
