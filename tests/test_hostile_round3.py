@@ -626,3 +626,21 @@ def test_the_read_estimate_judges_every_raster(tmp_path, monkeypatch):
     monkeypatch.setattr(val, "available_memory", lambda: 10 ** 6)
     with pytest.raises(ParameterError, match=r"small\.tif: reading 200 x 200 pixels"):
         load_terrain(tif)
+
+
+# ----------------------------------------------------------------------------- item 7
+@pytest.mark.parametrize("z", [-5000.0, 100.0, 99.0])
+def test_a_start_at_or_below_the_ground_is_refused(z, tmp_path):
+    terrain = tmp_path / "map.npz"
+    terrain.write_bytes(small_map_bytes(bump=400.0))      # heights 470..530 m
+    sc = Scenario.default(T=2, N=30, Ns=5, runs=1, terrain=str(terrain))
+    sc = sc.placed_on(sc.terrain_model())
+    m0 = np.array(sc.m0, dtype=float)
+    ground = float(sc.terrain_model().height(m0[:2]).ravel()[0])
+    m0[2] = ground + (z - 100.0) if z > 0 else z             # 0 m and 1 m below, and -5 km
+    below = sc.replace(m0=m0)
+    with pytest.raises(ParameterError, match=r"m0 starts at height .* at or below the ground"):
+        run_campaign(below, "straight", tmp_path / "o", progress=False)
+    assert not (tmp_path / "o").exists()
+    m0[2] = ground + 50.0
+    sc.replace(m0=m0).check_on_map()                          # 50 m above: a flight

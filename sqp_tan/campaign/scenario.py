@@ -351,7 +351,8 @@ class Scenario:
         Raises
         ------
         ParameterError
-            Naming the point, its coordinates and the map's extent.
+            Naming the point, its coordinates and the map's extent; or a start
+            ``m0`` at or below the ground there.
         """
         ter = self.terrain_model() if terrain is None else terrain
         ext = getattr(ter, "extent", None)
@@ -362,6 +363,13 @@ class Scenario:
                     raise ParameterError(
                         f"{name} ({p[0]:g}, {p[1]:g}) is off the map {self.terrain!r}, which "
                         f"covers x {x0:g}..{x1:g} m and y {y0:g}..{y1:g} m")
+        ground = float(np.asarray(ter.height(np.asarray(self.m0[:2], dtype=float))).ravel()[0])
+        if np.isfinite(ground) and self.m0[2] <= ground:
+            # an altimeter measures height above the ground: a start in the ground is no
+            # flight (the filter would weigh readings of a negative clearance)
+            raise ParameterError(
+                f"m0 starts at height {self.m0[2]:g} m, at or below the ground ({ground:.6g} m "
+                f"at the start on {self.terrain!r}); give m0[2] above the terrain")
         return self
 
     def implausible_speed(self) -> str | None:
