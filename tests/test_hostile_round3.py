@@ -644,3 +644,42 @@ def test_a_start_at_or_below_the_ground_is_refused(z, tmp_path):
     assert not (tmp_path / "o").exists()
     m0[2] = ground + 50.0
     sc.replace(m0=m0).check_on_map()                          # 50 m above: a flight
+
+
+# ----------------------------------------------------------------------------- item 4
+@pytest.mark.parametrize("dtype, stored, scale, offset, unit, metres", [
+    ("int16", 7424, 0.1, 0.0, "", 742.4),            # the reproducer: decimetres
+    ("int16", 1000, 0.5, 200.0, "m", 700.0),         # scale and offset
+    ("float32", 1000.0, 1.0, 0.0, "ft", 304.8),      # heights in feet
+    ("uint16", 30000, 0.01, -100.0, "metre", 200.0),
+])
+def test_a_rasters_declared_scale_offset_and_unit_are_applied(dtype, stored, scale, offset,
+                                                              unit, metres, tmp_path):
+    rasterio = pytest.importorskip("rasterio")
+    from affine import Affine
+
+    from sqp_tan.world.terrain_io import load_terrain
+
+    p = tmp_path / "scaled.tif"
+    with rasterio.open(p, "w", driver="GTiff", height=20, width=20, count=1, dtype=dtype,
+                       crs="EPSG:32617", transform=Affine(30.0, 0, 5e5, 0, -30.0, 4e6)) as dst:
+        dst.write(np.full((20, 20), stored, dtype=dtype), 1)
+        dst.scales, dst.offsets, dst.units = (scale,), (offset,), (unit,)
+    ter = load_terrain(p)
+    np.testing.assert_allclose(ter.z, metres, rtol=1e-6)
+
+
+def test_a_raster_height_unit_that_cannot_be_converted_is_refused(tmp_path):
+    rasterio = pytest.importorskip("rasterio")
+    from affine import Affine
+
+    from sqp_tan.errors import TerrainFileError
+    from sqp_tan.world.terrain_io import load_terrain
+
+    p = tmp_path / "furlong.tif"
+    with rasterio.open(p, "w", driver="GTiff", height=20, width=20, count=1, dtype="float32",
+                       crs="EPSG:32617", transform=Affine(30.0, 0, 5e5, 0, -30.0, 4e6)) as dst:
+        dst.write(np.full((20, 20), 5.0, dtype="float32"), 1)
+        dst.units = ("furlong",)
+    with pytest.raises(TerrainFileError, match=r"furlong\.tif: its heights are in 'furlong'"):
+        load_terrain(p)

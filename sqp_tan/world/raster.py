@@ -19,7 +19,8 @@ area read (no node outside the data).
 **Units.** Horizontal units come from the CRS. A raster without a CRS is
 refused unless its units are stated: ``units="m"`` (a local metric grid, no
 lon/lat) or ``crs=`` (the CRS to assume). A TIFF without any georeferencing
-also needs ``cellsize=`` (metres). Heights are taken as metres.
+also needs ``cellsize=`` (metres). Heights are the stored values times the band's
+declared scale, plus its offset, in its declared unit (metres, or feet converted).
 
 **Voids** (nodata or NaN cells). Policy ``voids="fill"`` (the default of this
 module): a void of at most ``max_void_cells`` connected cells (4-neighbour
@@ -325,6 +326,7 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
         mask = src.read_masks(1, window=win) == 0
         if src.nodata is not None and not np.isnan(src.nodata):
             mask |= z == src.nodata
+        z = _declared_heights(src, z, path)
     z, filled = fill_voids(z, mask, max_void_cells=max_void_cells, policy=voids,
                            where=f"{path} (window rows {r0}..{r0 + nr - 1}, "
                                  f"columns {c0}..{c0 + nc - 1})")
@@ -402,6 +404,30 @@ def _placement(src, path, crs, units, cellsize, origin):
             raise ParameterError(f"{path} has a CRS ({_crs_label(scrs)}); drop units=")
         how = "from the CRS"
     return t, scrs, how
+
+
+#: height units a raster may declare, and their size in metres
+_HEIGHT_UNITS = {"": 1.0, "m": 1.0, "metre": 1.0, "metres": 1.0, "meter": 1.0, "meters": 1.0,
+                 "ft": 0.3048, "foot": 0.3048, "feet": 0.3048, "us-ft": 1200 / 3937,
+                 "us_survey_foot": 1200 / 3937}
+
+
+def _declared_heights(src, z, path):
+    """Stored values as heights in metres: the band's declared scale, offset and unit
+    (an int16 DEM with scale 0.1 holds decimetres); an unknown unit is refused."""
+    scale = float((src.scales or (1.0,))[0] or 1.0)
+    offset = float((src.offsets or (0.0,))[0] or 0.0)
+    unit = str((src.units or ("",))[0] or "").strip().lower()
+    if unit not in _HEIGHT_UNITS:
+        raise TerrainFileError(
+            f"{path}: its heights are in {unit!r}, a unit sqp_tan cannot convert to metres "
+            f"(known: m, ft, us-ft); convert the file, e.g. gdal_calc")
+    if not (np.isfinite(scale) and np.isfinite(offset)) or scale == 0.0:
+        raise TerrainFileError(f"{path}: declares an unusable scale {scale!r} / offset "
+                               f"{offset!r} for its values")
+    if scale == 1.0 and offset == 0.0 and _HEIGHT_UNITS[unit] == 1.0:
+        return z
+    return (z * scale + offset) * _HEIGHT_UNITS[unit]
 
 
 def _resample(X, Y, z, scrs, frame):
