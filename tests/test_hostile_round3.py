@@ -683,3 +683,35 @@ def test_a_raster_height_unit_that_cannot_be_converted_is_refused(tmp_path):
         dst.units = ("furlong",)
     with pytest.raises(TerrainFileError, match=r"furlong\.tif: its heights are in 'furlong'"):
         load_terrain(p)
+
+
+# ----------------------------------------------------------------------------- item 23
+@pytest.mark.parametrize("keep", [200, 1000, 0.5, -100])
+def test_a_truncated_tiff_is_called_truncated(keep, tmp_path):
+    from sqp_tan.errors import TerrainFileError
+    from sqp_tan.world.terrain_io import load_terrain
+
+    full = _tif(tmp_path / "full.tif", 60, 60, crs="EPSG:32617", x0=5e5, y0=4e6, step=30.0)
+    data = full.read_bytes()
+    n = int(len(data) * keep) if isinstance(keep, float) else keep % len(data)
+    cut = tmp_path / "cut.tif"
+    cut.write_bytes(data[:n])
+    with pytest.raises(TerrainFileError, match=r"cut\.tif: the file is truncated"):
+        load_terrain(cut)
+    load_terrain(full)
+
+
+def test_a_vrt_with_a_missing_source_names_the_file_and_the_cause(tmp_path, capsys):
+    pytest.importorskip("rasterio")
+    vrt = tmp_path / "mosaic.vrt"
+    vrt.write_text(
+        '<VRTDataset rasterXSize="20" rasterYSize="20"><SRS>EPSG:32617</SRS>'
+        "<GeoTransform>500000, 30, 0, 4000000, 0, -30</GeoTransform>"
+        '<VRTRasterBand dataType="Float64" band="1"><SimpleSource>'
+        '<SourceFilename relativeToVRT="1">gone.tif</SourceFilename>'
+        "<SourceBand>1</SourceBand></SimpleSource></VRTRasterBand></VRTDataset>")
+    assert cli.main(["run", "--terrain", str(vrt), "--out", str(tmp_path / "o"), "-q",
+                     "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "mosaic.vrt" in err and "Read failed. See previous exception" not in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err

@@ -49,7 +49,7 @@ import numpy as np
 from .._validation import CLI_GEOREF_HINT, check_memory
 from ..errors import ParameterError, TerrainFileError
 from .geo import GeoReference, LocalFrame, is_raster_file
-from .raster_window import pixel_window
+from .raster_window import check_not_truncated, pixel_window, read_band
 
 __all__ = [
     "load_raster",
@@ -305,6 +305,7 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
     with _open(path) as src:
         if src.count < 1:
             raise TerrainFileError(f"{path}: the raster has no band")
+        check_not_truncated(src, path)
         t, scrs, how = _placement(src, path, crs, units, cellsize, origin)
         frame = None if scrs is None else _frame_of(src, scrs)
         rows, cols = src.height, src.width
@@ -317,13 +318,12 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
             r0, c0, nr, nc = pixel_window(window, t, frame, scrs, rows, cols, path)
         # estimated before reading: a sparse file can declare far more pixels than fit
         check_memory(_BYTES_PER_NODE * float(nr) * nc,
-                     f"{path}: reading {nc} x {nr} pixels (a window of {cols} x {rows})",
+                     f"{path}: reading {nc} x {nr} pixels (of {cols} x {rows})",
                      _SMALLER_REGION)
         from rasterio.windows import Window
 
         win = Window(c0, r0, nc, nr)
-        z = src.read(1, window=win, out_dtype="float64")
-        mask = src.read_masks(1, window=win) == 0
+        z, mask = read_band(src, win, path)
         if src.nodata is not None and not np.isnan(src.nodata):
             mask |= z == src.nodata
         z = _declared_heights(src, z, path)

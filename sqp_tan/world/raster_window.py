@@ -1,5 +1,7 @@
-"""The pixel window of a raster that covers a rectangle of the local frame
-(:func:`pixel_window`, used by :func:`~sqp_tan.world.raster.load_raster`)."""
+"""Reading a window of a raster's pixels, for :func:`~sqp_tan.world.raster.load_raster`:
+the window that covers a rectangle of the local frame (:func:`pixel_window`), a file
+too short for the pixels it declares (:func:`check_not_truncated`), and a read that
+fails, named with its cause (:func:`read_band`)."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import numpy as np
 
 from ..errors import ParameterError, TerrainFileError
 
-__all__ = ["pixel_window"]
+__all__ = ["pixel_window", "read_band", "check_not_truncated"]
 
 # pixels read beyond a requested window (the spline's 4x4 support, plus rounding)
 _WINDOW_PAD = 3
@@ -63,3 +65,56 @@ def pixel_window(window, t, frame, scrs, rows, cols, path):
             f"{path}: the window x in [{w[0]:.6g}, {w[1]:.6g}], y in [{w[2]:.6g}, {w[3]:.6g}] "
             "m (local frame) lies (almost) off the raster")
     return r0, c0, r1 - r0 + 1, c1 - c0 + 1
+
+
+def _root_cause(exc: BaseException) -> str:
+    """The innermost message of an exception chain (GDAL's, not rasterio's summary)."""
+    seen = exc
+    while (seen.__cause__ or seen.__context__) is not None:
+        seen = seen.__cause__ or seen.__context__
+    return " ".join(str(seen).split())[:300] or type(seen).__name__
+
+
+def read_band(src, win, path):
+    """Band 1 over ``win`` as float64 and its void mask; a failed read (a truncated or
+    damaged file, a ``.vrt`` whose source file is missing) names the file and the cause."""
+    from rasterio.errors import RasterioError
+
+    try:
+        z = src.read(1, window=win, out_dtype="float64")
+        mask = src.read_masks(1, window=win) == 0
+    except (RasterioError, OSError) as exc:
+        raise TerrainFileError(
+            f"{path}: its pixels cannot be read ({_root_cause(exc)}): the file is truncated "
+            "or damaged, or (a .vrt) a file it refers to is missing") from None
+    return z, mask
+
+
+def check_not_truncated(src, path) -> None:
+    """Refuse a TIFF whose first or last block of pixels lies beyond its end (a cut
+    download would otherwise be reported as missing its georeferencing); the empty
+    blocks of a sparse file (offset 0) are fine."""
+    import os
+
+    if src.driver != "GTiff":
+        return
+    have = os.path.getsize(path)
+    bh, bw = src.block_shapes[0]
+    last = (max(0, (src.width - 1) // bw), max(0, (src.height - 1) // bh))
+    offsets = []
+    for bx, by in ((0, 0), last):
+        try:
+            off = int(src.get_tag_item(f"BLOCK_OFFSET_{bx}_{by}", "TIFF", bidx=1) or 0)
+            size = int(src.get_tag_item(f"BLOCK_SIZE_{bx}_{by}", "TIFF", bidx=1) or 0)
+        except Exception:  # noqa: BLE001 - a driver or version without these items
+            return
+        offsets.append(off)
+        if off and off + size > have:
+            raise TerrainFileError(
+                f"{path}: the file is truncated: its pixels reach byte {off + size} but it "
+                f"holds {have} bytes; download or copy it again")
+    raw = src.width * src.height * src.count * np.dtype(src.dtypes[0]).itemsize
+    if not any(offsets) and have < raw:  # the block table itself was cut off
+        raise TerrainFileError(
+            f"{path}: the file is truncated: it declares {src.width} x {src.height} pixels "
+            f"but holds {have} bytes and no readable pixel block; download or copy it again")
