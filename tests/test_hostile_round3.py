@@ -715,3 +715,20 @@ def test_a_vrt_with_a_missing_source_names_the_file_and_the_cause(tmp_path, caps
     err = capsys.readouterr().err
     assert "mosaic.vrt" in err and "Read failed. See previous exception" not in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+
+
+# ----------------------------------------------------------------------------- item 6
+@pytest.mark.parametrize("width, p0_std", [(0.4, 300.0), (500.0, 300.0), (1000.0, 600.0)])
+def test_a_map_narrower_than_the_prior_is_refused(width, p0_std, tmp_path):
+    from sqp_tan.world.grid_files import save_terrain_npz
+
+    x = np.linspace(0.0, width, 5)
+    y = np.linspace(0.0, 2000.0, 21)
+    save_terrain_npz(tmp_path / "strip.npz", x, y, np.full((21, 5), 100.0))
+    P0 = np.diag([p0_std ** 2, p0_std ** 2, 400.0, 4.0, 4.0, 0.25])
+    sc = Scenario.default(T=2, N=30, Ns=5, runs=1, terrain=str(tmp_path / "strip.npz"),
+                          P0=P0)
+    with pytest.raises(ParameterError, match=r"strip\.npz' covers .* less than the prior's "
+                                             r"\+-1 standard deviation"):
+        run_campaign(sc, "straight", tmp_path / "o", progress=False)
+    assert not (tmp_path / "o").exists()

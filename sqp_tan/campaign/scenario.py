@@ -351,13 +351,18 @@ class Scenario:
         Raises
         ------
         ParameterError
-            Naming the point, its coordinates and the map's extent; or a start
-            ``m0`` at or below the ground there.
+            A point off the map, a map narrower than the prior, a start in the ground.
         """
         ter = self.terrain_model() if terrain is None else terrain
         ext = getattr(ter, "extent", None)
         if ext is not None:
             x0, x1, y0, y1 = ext
+            two_sd = 2.0 * np.sqrt(np.diag(self.P0)[:2])
+            if x1 - x0 < two_sd[0] or y1 - y0 < two_sd[1]:  # most particles off the map
+                raise ParameterError(
+                    f"the map {self.terrain!r} covers {x1 - x0:.4g} x {y1 - y0:.4g} m, less "
+                    f"than the prior's +-1 standard deviation ({two_sd[0]:.4g} x "
+                    f"{two_sd[1]:.4g} m); use a larger map or a smaller P0")
             for name, p in (("start", self.m0[:2]), ("target", self.target[:2])):
                 if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
                     raise ParameterError(
