@@ -732,3 +732,24 @@ def test_a_map_narrower_than_the_prior_is_refused(width, p0_std, tmp_path):
                                              r"\+-1 standard deviation"):
         run_campaign(sc, "straight", tmp_path / "o", progress=False)
     assert not (tmp_path / "o").exists()
+
+
+# ----------------------------------------------------------------------------- item 24
+@pytest.mark.parametrize("where", ["start", "target"])
+def test_an_asc_with_a_prj_takes_lonlat_positions(where, tmp_path):
+    pytest.importorskip("rasterio")
+    from sqp_tan.campaign.scenario import load_scenario
+
+    n, cs = 41, 0.001                                   # degrees, about 90 x 111 m cells
+    rows = "\n".join(" ".join(f"{300 + 5 * np.sin(i / 5) * np.cos(j / 7):.3f}"
+                              for i in range(n)) for j in range(n))
+    asc = tmp_path / "geo.asc"
+    asc.write_text(f"ncols {n}\nnrows {n}\nxllcorner -84.02\nyllcorner 36.0\ncellsize {cs}\n"
+                   f"NODATA_value -9999\n{rows}\n")
+    asc.with_suffix(".prj").write_text('GEOGCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",'
+                                       '6378137,298.257223563]],PRIMEM["Greenwich",0],'
+                                       'UNIT["degree",0.0174532925199433]]')
+    kw = {f"{where}_lonlat": (-84.0, 36.02)}
+    sc = load_scenario(None, terrain=str(asc), **kw)
+    xy = sc.m0[:2] if where == "start" else sc.target[:2]
+    assert np.all(np.abs(xy) < 100.0), xy              # about the centre of the tile

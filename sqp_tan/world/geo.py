@@ -262,7 +262,7 @@ def georef_record(terrain) -> dict:
 
 def is_raster_file(terrain: str) -> bool:
     """Whether ``terrain`` names a raster file read with rasterio (by its suffix, see
-    :data:`RASTER_SUFFIXES`), not a registered map name.
+    :data:`RASTER_SUFFIXES`, or an ``.asc`` with a ``.prj``), not a registered map name.
 
     Parameters
     ----------
@@ -276,7 +276,10 @@ def is_raster_file(terrain: str) -> bool:
 
     if terrain in terrain_names():
         return False
-    return Path(terrain).suffix.lower() in RASTER_SUFFIXES
+    suffix = Path(terrain).suffix.lower()
+    # an ESRI grid with a .prj sidecar is geo-referenced and read with rasterio too
+    return suffix in RASTER_SUFFIXES or (suffix == ".asc"
+                                         and Path(terrain).with_suffix(".prj").is_file())
 
 
 def terrain_window(sc):
