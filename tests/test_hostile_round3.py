@@ -753,3 +753,25 @@ def test_an_asc_with_a_prj_takes_lonlat_positions(where, tmp_path):
     sc = load_scenario(None, terrain=str(asc), **kw)
     xy = sc.m0[:2] if where == "start" else sc.target[:2]
     assert np.all(np.abs(xy) < 100.0), xy              # about the centre of the tile
+
+
+# ----------------------------------------------------------------------------- item 21
+@pytest.mark.parametrize("x0", [180.0, 185.0, -190.0])
+def test_a_raster_centred_past_the_antimeridian_gets_a_wrapped_frame(x0, tmp_path):
+    from sqp_tan.world.terrain_io import load_terrain
+
+    tif = _tif(tmp_path / "east.tif", 40, 40, x0=x0, y0=-17.0, step=0.005)
+    ter = load_terrain(tif)
+    assert -180.0 <= ter.georef.frame.lon0 < 180.0
+    assert ter.extent[1] - ter.extent[0] > 10_000.0          # about 40 x 0.005 deg wide
+
+
+@pytest.mark.parametrize("y0", [90.3, 95.0])
+def test_a_raster_past_a_pole_is_refused_naming_the_file(y0, tmp_path):
+    from sqp_tan.errors import TerrainFileError
+    from sqp_tan.world.terrain_io import load_terrain
+
+    tif = _tif(tmp_path / "polar.tif", 40, 40, x0=10.0, y0=y0, step=0.005)
+    with pytest.raises(TerrainFileError, match=r"polar\.tif: its centre is at latitude .* "
+                                               r"beyond a pole"):
+        load_terrain(tif)

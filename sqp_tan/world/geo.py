@@ -50,6 +50,7 @@ from ..errors import ParameterError, TerrainFileError
 
 __all__ = [
     "LocalFrame",
+    "frame_of_file",
     "GeoReference",
     "flight_window",
     "terrain_window",
@@ -258,6 +259,18 @@ def georef_record(terrain) -> dict:
     """
     georef = getattr(terrain, "georef", None)
     return {} if georef is None else {"terrain_georef": georef.to_dict()}
+
+
+def frame_of_file(lon: float, lat: float, path) -> LocalFrame:
+    """The local frame centred at a file's centre ``(lon, lat)`` (degrees): a longitude
+    past the antimeridian is wrapped into [-180, 180); a centre at or past a pole is
+    refused naming the file (its georeferencing cannot be right)."""
+    lon, lat = float(lon), float(lat)
+    if not (math.isfinite(lon) and math.isfinite(lat)) or not -90.0 < lat < 90.0:
+        raise TerrainFileError(
+            f"{path}: its centre is at latitude {lat:.6g} degrees, at or beyond a pole; the "
+            "file's georeferencing (its CRS or its geotransform) cannot be right")
+    return LocalFrame(lon0=(lon + 180.0) % 360.0 - 180.0, lat0=lat)
 
 
 def is_raster_file(terrain: str) -> bool:

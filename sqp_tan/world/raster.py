@@ -48,7 +48,7 @@ import numpy as np
 
 from .._validation import CLI_GEOREF_HINT, check_memory
 from ..errors import ParameterError, TerrainFileError
-from .geo import GeoReference, LocalFrame, is_raster_file
+from .geo import GeoReference, LocalFrame, frame_of_file, is_raster_file
 from .raster_window import check_not_truncated, pixel_window, read_band
 
 __all__ = [
@@ -215,7 +215,7 @@ def _frame_of(src, crs) -> LocalFrame:
     b = src.bounds
     to_ll = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
     lon, lat = to_ll.transform(0.5 * (b.left + b.right), 0.5 * (b.bottom + b.top))
-    return LocalFrame(lon0=float(lon), lat0=float(lat))
+    return frame_of_file(lon, lat, src.name)
 
 
 def raster_frame(path, *, crs=None) -> LocalFrame | None:
