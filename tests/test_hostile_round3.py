@@ -775,3 +775,65 @@ def test_a_raster_past_a_pole_is_refused_naming_the_file(y0, tmp_path):
     with pytest.raises(TerrainFileError, match=r"polar\.tif: its centre is at latitude .* "
                                                r"beyond a pole"):
         load_terrain(tif)
+
+
+# ----------------------------------------------------------------------------- item 5
+def _void_tif(path, void):
+    """A 200 x 200 UTM raster (30 m pixels, centre at the frame's origin) with a void
+    block ``void = (row0, row1, col0, col1)`` of nodata."""
+    rasterio = pytest.importorskip("rasterio")
+    from affine import Affine
+
+    z = 300.0 + 0.01 * np.arange(200 * 200, dtype="float64").reshape(200, 200)
+    r0, r1, c0, c1 = void
+    z[r0:r1, c0:c1] = -9999.0
+    with rasterio.open(path, "w", driver="GTiff", height=200, width=200, count=1,
+                       dtype="float64", crs="EPSG:32617", nodata=-9999.0,
+                       transform=Affine(30.0, 0, 5e5, 0, -30.0, 4e6)) as dst:
+        dst.write(z, 1)
+    return path
+
+
+@pytest.mark.parametrize("window", [
+    (-1500.0, -600.0, -1500.0, -600.0),     # a corner of the 60 x 60 void
+    (-3000.0, 3000.0, -400.0, 0.0),         # a thin strip across it
+])
+def test_a_window_cannot_shrink_a_void_under_the_limit(window, tmp_path):
+    from sqp_tan.errors import TerrainFileError
+    from sqp_tan.world.terrain_io import load_terrain
+
+    tif = _void_tif(tmp_path / "void.tif", (70, 130, 70, 130))     # 3600 cells
+    with pytest.raises(TerrainFileError, match=r"larger than max_void_cells"):
+        load_terrain(tif)                                          # the whole file
+    with pytest.raises(TerrainFileError, match=r"the window the flight can reach cuts "
+                                               r"through a void of at least \d+ connected "
+                                               r"cells .*larger than max_void_cells = 2500"):
+        load_terrain(tif, window=window)
+
+
+def test_a_small_void_cut_by_the_window_is_filled_with_a_warning(tmp_path):
+    from sqp_tan.world.terrain_io import load_terrain
+
+    tif = _void_tif(tmp_path / "small_void.tif", (90, 110, 90, 110))  # 400 cells
+    with pytest.warns(SqpTanWarning, match=r"cuts through void\(s\) of at most 400 cells"):
+        ter = load_terrain(tif, window=(-3000.0, 0.0, -3000.0, 0.0))
+    assert np.all(np.isfinite(ter.z))
+    with warnings_as_errors():
+        load_terrain(tif, window=(1000.0, 2500.0, 1000.0, 2500.0))  # away from it: silent
+
+
+def warnings_as_errors():
+    import warnings
+
+    ctx = warnings.catch_warnings()
+    ctx.__enter__()
+    warnings.simplefilter("error", SqpTanWarning)
+
+    class _Ctx:
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            ctx.__exit__(*exc)
+
+    return _Ctx()

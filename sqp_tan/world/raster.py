@@ -49,7 +49,7 @@ import numpy as np
 from .._validation import CLI_GEOREF_HINT, check_memory
 from ..errors import ParameterError, TerrainFileError
 from .geo import GeoReference, LocalFrame, frame_of_file, is_raster_file
-from .raster_window import check_not_truncated, pixel_window, read_band
+from .raster_window import check_cut_voids, check_not_truncated, pixel_window, read_band
 
 __all__ = [
     "load_raster",
@@ -327,6 +327,7 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
         if src.nodata is not None and not np.isnan(src.nodata):
             mask |= z == src.nodata
         z = _declared_heights(src, z, path)
+        check_cut_voids(src, mask, (r0, c0, nr, nc), max_void_cells, path)
     z, filled = fill_voids(z, mask, max_void_cells=max_void_cells, policy=voids,
                            where=f"{path} (window rows {r0}..{r0 + nr - 1}, "
                                  f"columns {c0}..{c0 + nc - 1})")

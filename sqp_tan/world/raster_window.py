@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import ParameterError, TerrainFileError
 
-__all__ = ["pixel_window", "read_band", "check_not_truncated"]
+__all__ = ["pixel_window", "read_band", "check_not_truncated", "check_cut_voids"]
 
 # pixels read beyond a requested window (the spline's 4x4 support, plus rounding)
 _WINDOW_PAD = 3
@@ -118,3 +118,68 @@ def check_not_truncated(src, path) -> None:
         raise TerrainFileError(
             f"{path}: the file is truncated: it declares {src.width} x {src.height} pixels "
             f"but holds {have} bytes and no readable pixel block; download or copy it again")
+
+
+def _void_mask(src, r0, c0, nr, nc, path):
+    from rasterio.windows import Window
+
+    from .._validation import check_memory
+
+    check_memory(9.0 * nr * nc, f"{path}: reading the voids around the window "
+                 f"({nc} x {nr} pixels)", "fly elsewhere, or fill the voids of the file first")
+    win = Window(c0, r0, nc, nr)
+    mask = src.read_masks(1, window=win) == 0
+    if src.nodata is not None and not np.isnan(src.nodata):
+        mask |= src.read(1, window=win) == src.nodata
+    return mask
+
+
+def check_cut_voids(src, mask, window, max_void_cells: int, path) -> None:
+    """Judge the voids a window cuts by their whole size, not the part inside it.
+
+    A void that reaches an edge of the window inside the raster continues beyond it:
+    the window is grown (doubling) until no such void reaches its edge, and a void
+    larger than ``max_void_cells`` there is refused as it would be in the whole file;
+    a smaller one is filled, with a warning that the window cut it.
+    """
+    import warnings
+
+    from scipy import ndimage
+
+    from ..errors import SqpTanWarning
+
+    r0, c0, nr, nc = window
+    rows, cols = src.height, src.width
+
+    def cut(m, r0, c0, nr, nc):  # labels of voids on an edge that is not the raster's
+        lab, _ = ndimage.label(m)
+        edges = [lab[0] if r0 > 0 else (), lab[-1] if r0 + nr < rows else (),
+                 lab[:, 0] if c0 > 0 else (), lab[:, -1] if c0 + nc < cols else ()]
+        return lab, {int(v) for e in edges for v in np.ravel(e) if v}
+
+    lab, touching = cut(mask, r0, c0, nr, nc)
+    if not touching:
+        return
+    inside = int(np.isin(lab, list(touching)).sum())
+    pad = max(nr, nc)
+    while True:
+        g0, h0 = max(r0 - pad, 0), max(c0 - pad, 0)
+        g1, h1 = min(r0 + nr + pad, rows), min(c0 + nc + pad, cols)
+        big = _void_mask(src, g0, h0, g1 - g0, h1 - h0, path)
+        blab, btouch = cut(big, g0, h0, g1 - g0, h1 - h0)
+        seeds = {int(v) for v in np.unique(blab[r0 - g0:r0 - g0 + nr, c0 - h0:c0 - h0 + nc])
+                 if v}
+        sizes = np.bincount(blab.ravel())
+        worst = max((int(sizes[v]) for v in seeds), default=0)
+        if worst > max_void_cells:
+            raise TerrainFileError(
+                f"{path}: the window the flight can reach cuts through a void of at least "
+                f"{worst} connected cells ({inside} of the cut voids' cells inside the window), "
+                f"larger than max_void_cells = {max_void_cells}; fill it from another source, "
+                "or fly elsewhere")
+        if not (seeds & btouch) or (g0, h0, g1, h1) == (0, 0, rows, cols):
+            break
+        pad *= 2
+    warnings.warn(f"{path}: the window the flight can reach cuts through void(s) of at most "
+                  f"{worst} cells ({inside} inside the window); they are filled",
+                  SqpTanWarning, stacklevel=3)
