@@ -17,6 +17,11 @@ HEIGHT_RANGE = (-12_000.0, 10_000.0)
 
 #: longest repr of a value quoted in an error message
 MAX_REPR = 80
+#: appended to a terrain message that names a keyword of ``load_terrain``: those
+#: keywords have no ``sqp-tan`` flag, so the command line needs the file fixed
+CLI_GEOREF_HINT = ("(keywords of sqp_tan.load_terrain in Python; sqp-tan has no such flag: "
+                   "georeference the file instead, e.g. gdal_translate -a_srs EPSG:XXXX "
+                   "-a_ullr ULX ULY LRX LRY in.tif out.tif, or add a .prj / world file)")
 
 
 def short(value, limit: int = MAX_REPR) -> str:
@@ -174,6 +179,39 @@ def frozen_array(a) -> np.ndarray:
     a = np.array(a, dtype=np.float64)
     a.flags.writeable = False
     return a
+
+
+def available_memory() -> int | None:
+    """The memory this process can still use (bytes): ``MemAvailable`` on Linux, else
+    the physical memory; ``None`` when it cannot be told."""
+    import os
+
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+
+
+def check_memory(need: float, what: str, fix: str, available=None) -> None:
+    """Refuse, before the work, ``what`` when its ``need`` (bytes) exceeds the memory
+    available: the one up-front check of every size (particles, grids, kernels).
+
+    Raises
+    ------
+    ParameterError
+        ``"<what> needs about X GB of memory, more than the Y GB available; <fix>"``.
+    """
+    avail = available_memory() if available is None else available
+    if avail is not None and need > avail:
+        raise ParameterError(f"{what} needs about {need / 1e9:.3g} GB of memory, more than "
+                             f"the {avail / 1e9:.3g} GB available; {fix}")
 
 
 def limited(name: str, value, limits: dict[str, tuple[float, float, str]]) -> float:

@@ -142,17 +142,19 @@ def interrupt(out: Path, sig, phase: str = "run", args=ARGS) -> tuple[int, str]:
     return proc.returncode, err
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL],
+                         ids=["SIGINT", "SIGTERM", "SIGKILL"])
 @pytest.mark.parametrize("phase", ["run", "between"])
 def test_interrupted_campaign_loses_nothing_and_resumes_exactly(sig, phase, reference,
                                                                 tmp_path, capsys):
     ref_summary, ref_out = reference
     out = tmp_path / "camp"
     code, err = interrupt(out, sig, phase)
-    if sig == signal.SIGINT:
-        assert code == 130, err
-        assert "interrupted; finished runs are kept" in err
-        assert "Traceback" not in err
+    if sig in (signal.SIGINT, signal.SIGTERM):
+        assert code == (130 if sig == signal.SIGINT else 143), err
+        said = "interrupted" if sig == signal.SIGINT else "terminated (SIGTERM)"
+        assert f"{said}; finished runs are kept, run the same command again" in err, err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
         assert not list((out / "runs").glob(".tmp_*"))      # cleaned up on the way out
     else:
         assert code == -signal.SIGKILL
@@ -178,15 +180,16 @@ def test_interrupted_campaign_loses_nothing_and_resumes_exactly(sig, phase, refe
     assert finished(out) == after
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("phase", ["startup", "summary", "figures"])
-def test_ctrl_c_at_every_phase_exits_130(phase, tmp_path):
-    """A SIGINT is never swallowed: at start-up, while writing the summary and while
-    drawing the figures the command exits 130 with its one-line message."""
+def test_ctrl_c_at_every_phase_exits_130(phase, sig, tmp_path):
+    """A SIGINT (SIGTERM) is never swallowed: at start-up, while writing the summary and
+    while drawing the figures the command exits 130 (143) with its one-line message."""
     out = tmp_path / "camp"
     args = [a for a in ARGS if a != "--no-plots"] if phase == "figures" else ARGS
-    code, err = interrupt(out, signal.SIGINT, phase, args)
-    assert code == 130, err
-    assert "interrupted; finished runs are kept" in err
+    code, err = interrupt(out, sig, phase, args)
+    assert code == (130 if sig == signal.SIGINT else 143), err
+    assert "finished runs are kept" in err
     assert "Traceback" not in err
     runs = out / "runs"
     assert not list(runs.glob(".tmp_*")) and not list(out.glob(".tmp_*"))
@@ -244,7 +247,9 @@ def test_damaged_run_file_is_recomputed_with_a_warning(damage, campaign, tmp_pat
     shutil.copytree(campaign.out, out)
     victim = out / "runs" / run_file_name("fisher", 1)
     damage(victim)
-    (out / "runs" / ".tmp_leftover.npz").write_bytes(b"half a run")   # a killed writer
+    from sqp_tan._io import _HOST
+
+    (out / "runs" / f".tmp_{dead_pid()}_{_HOST}_leftover.npz").write_bytes(b"half a run")  # killed
     before = finished(out)
     with pytest.warns(SqpTanWarning, match=f"{victim.name} is incomplete"):
         res = run_campaign(tiny(), out=out, progress=False)
@@ -351,15 +356,61 @@ def test_temp_files_of_dead_writers_are_cleaned_live_ones_kept(where, suffix, tm
     out = tmp_path / "o"
     d = out if where == "out" else out / "runs"
     d.mkdir(parents=True)
-    dead = d / f".tmp_{dead_pid()}_{_HOST}_abc{suffix}"          # a kill -9 mid-write
-    live = d / f".tmp_{os.getppid()}_{_HOST}_abc{suffix}"        # a live writer's
-    other_host = d / f".tmp_{dead_pid()}_00000000_abc{suffix}"   # cannot tell: kept
-    old_style = d / f".tmp_xyz{suffix}"                          # older versions: no pid
+    dead = d / f".tmp_{dead_pid()}_{_HOST}_abc_1234{suffix}"        # a kill -9 mid-write
+    live = d / f".tmp_{os.getppid()}_{_HOST}_abc_1234{suffix}"      # a live writer's
+    other_host = d / f".tmp_{dead_pid()}_00000000_abc_1234{suffix}"  # cannot tell: kept
+    old_style = d / f".tmp_xyz{suffix}"                  # no pid: not provably ours, kept
     for p in (dead, live, other_host, old_style):
         p.write_bytes(b"half")
     run_campaign(tiny(), policies="straight", out=out, progress=False)
-    assert not dead.exists() and not old_style.exists()
-    assert live.exists() and other_host.exists()
+    assert not dead.exists()
+    assert live.exists() and other_host.exists() and old_style.exists()
+
+
+@pytest.mark.parametrize("name", [
+    ".tmp_notes.txt",                                  # the reproducer: a user's file
+    ".tmp_{dead}_{host}_notes.txt",                    # the pattern's start, a user's tail
+    ".tmp_{dead}_{host}_abcd1234.docx",                # exact shape, a suffix we never write
+    ".tmp_{dead}_{host}_ABCD1234.json",                # upper case: mkstemp never makes it
+    ".tmp_{dead}_{host}_abcd12345.json",               # 9 random characters, not 8
+    ".tmp_{dead}_{host}_abcd1234",                     # no suffix
+])
+def test_temp_cleaning_keeps_every_file_not_provably_the_packages(name, tmp_path):
+    """Only the exact name of a temporary of the package, by a dead writer, is removed."""
+    from sqp_tan._io import _HOST, clean_stale_temps, is_own_temp
+
+    name = name.format(dead=dead_pid(), host=_HOST)
+    user = tmp_path / name
+    user.write_text("mine")
+    ours = tmp_path / f".tmp_{dead_pid()}_{_HOST}_q_w3rt7y.json"
+    ours.write_text("half")
+    assert not is_own_temp(name)
+    assert clean_stale_temps(tmp_path) == [ours]
+    assert user.read_text() == "mine"
+    # a folder named like a temporary is never touched either
+    (tmp_path / f".tmp_{dead_pid()}_{_HOST}_abcd1234.npz").mkdir()
+    assert clean_stale_temps(tmp_path) == []
+
+
+def test_the_package_names_its_temporaries_with_the_pattern_it_cleans(tmp_path):
+    """atomic_write's real temporary names match is_own_temp (the two cannot drift)."""
+    from sqp_tan import _io
+
+    seen = []
+    real = _io.tempfile.mkstemp
+
+    def spy(*a, **kw):
+        fd, name = real(*a, **kw)
+        seen.append(os.path.basename(name))
+        return fd, name
+
+    for suffix in (".json", ".npz", ".png", ".nc", ".csv"):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(_io.tempfile, "mkstemp", spy)
+            _io.atomic_write(tmp_path / f"f{suffix}", lambda fh: fh.write(b"x"), binary=True,
+                             suffix=suffix)
+            _io.atomic_save(tmp_path / f"g{suffix}", lambda t: open(t, "wb").close())
+    assert len(seen) == 10 and all(_io.is_own_temp(n) for n in seen), seen
 
 
 def test_fresh_replaces_only_the_runs_it_recomputes(tmp_path, capsys):

@@ -36,13 +36,18 @@ xarray is the optional extra ``sqp_tan[analysis]``; the command
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["open_campaign", "write_netcdf", "STATE_NAMES", "CONTROL_NAMES"]
+__all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "STATE_NAMES",
+           "CONTROL_NAMES"]
+
+#: the first bytes of a netCDF-3 and of a netCDF-4 (HDF5) file
+_NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
 
 #: labels of the ``state`` dimension (positions in m, velocities in m/s)
 STATE_NAMES = ("x1", "x2", "x3", "v1", "v2", "v3")
@@ -102,6 +107,24 @@ def _grid(values: dict, policies, runs, shape_dtype):
     return out
 
 
+def _one_campaign(records, runs_dir) -> list[str]:
+    """The scenario hash of the records, refused when there are several (naming what
+    differs: the scenario, the terrain, the options or the package version)."""
+    hashes = sorted({r.scenario_hash for r in records})
+    if len(hashes) > 1:
+        parts = {"scenario": "the scenario", "terrain": "the terrain's heights",
+                 "options": "the closed-loop options", "version": "the sqp_tan version"}
+        differ = [text for key, text in parts.items()
+                  if len({json.dumps(r.provenance.get(key), sort_keys=True)
+                          for r in records}) > 1]
+        what = (f"they differ in {' and '.join(differ)}" if differ
+                else f"hashes {', '.join(hashes)}")
+        raise ParameterError(f"{runs_dir} holds runs of {len(hashes)} different campaigns "
+                             f"({what}); open one campaign at a time, or run the campaign "
+                             "again there to recompute the others")
+    return hashes
+
+
 def open_campaign(out_dir):
     """The run files of a campaign as one ``xarray.Dataset``.
 
@@ -128,23 +151,17 @@ def open_campaign(out_dir):
     """
     xr = _xarray()
     from .. import __version__
-    from ..loop.record import RunResult
+    from ..loop.record import load_run_files
 
     out = Path(out_dir)
     runs_dir = out / "runs"
-    records = []
-    for f in sorted(runs_dir.glob("*.npz")) if runs_dir.is_dir() else []:
-        try:
-            records.append(RunResult.load(f))
-        except (OSError, ValueError, KeyError):
-            continue  # an incomplete or foreign file is not part of the campaign
+    # an incomplete, damaged or foreign file is not part of the campaign: skipped with
+    # a warning naming it (the verdict every reader of run files shares)
+    records = load_run_files(sorted(runs_dir.glob("*.npz")) if runs_dir.is_dir() else [])
     if not records:
         raise ParameterError(f"no complete run file in {runs_dir}; run a campaign there "
                              "first (sqp-tan run --out ...)")
-    hashes = sorted({r.scenario_hash for r in records})
-    if len(hashes) > 1:
-        raise ParameterError(f"{runs_dir} holds runs of {len(hashes)} different scenarios "
-                             f"(hashes {', '.join(hashes)}); open one campaign at a time")
+    hashes = _one_campaign(records, runs_dir)
     policies = sorted({r.policy for r in records})
     runs = sorted({r.run_index for r in records})
     T = records[0].T
@@ -209,6 +226,68 @@ def open_campaign(out_dir):
     return xr.Dataset(data_vars, coords=coords, attrs=attrs)
 
 
+def _is_netcdf(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return False
+    return any(head.startswith(m) for m in _NETCDF_MAGIC)
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    try:
+        path.relative_to(folder)
+    except ValueError:
+        return False
+    return True
+
+
+def check_netcdf_target(path, campaign=None) -> Path:
+    """Refuse a netCDF target that cannot be written or would replace a file that is
+    not an earlier netCDF export; create its folder; return the path.
+
+    Parameters
+    ----------
+    path : path-like
+        The target ``.nc`` file.
+    campaign : path-like, optional
+        The campaign folder being exported: nothing in its ``runs/`` folder, its
+        ``summary.json`` or its lock file may be the target.
+
+    Raises
+    ------
+    ParameterError
+        An empty path, an existing folder, a device, a campaign file, or an existing
+        file that is not netCDF (it is left as it is).
+    OutputDirError
+        The folder of ``path`` cannot be created or written.
+    """
+    from .._io import LOCK_NAME, check_output_dir
+
+    if not isinstance(path, (str, Path)) or not str(path).strip():
+        raise ParameterError(f"the netCDF target must be a file path; got {path!r}")
+    p = Path(path)
+    shown = str(p)
+    if p.is_dir():
+        raise ParameterError(f"the netCDF target {shown!r} is a folder; give a file name "
+                             "such as campaign.nc")
+    if os.path.lexists(p) and not p.is_file():
+        raise ParameterError(f"the netCDF target {shown!r} exists and is not a regular file")
+    if campaign is not None:
+        camp = Path(campaign).resolve()
+        real = p.resolve()
+        if _inside(real, camp / "runs") or real in (camp / "summary.json", camp / LOCK_NAME):
+            raise ParameterError(f"the netCDF target {shown!r} is a file of the campaign "
+                                 f"{str(campaign)!r}; choose another name, e.g. "
+                                 f"{str(Path(campaign) / 'campaign.nc')!r}")
+    if p.is_file() and not _is_netcdf(p):
+        raise ParameterError(f"the netCDF target {shown!r} exists and is not a netCDF file; "
+                             "it is not replaced: remove it or choose another name")
+    check_output_dir(p.parent if str(p.parent) else Path("."), subdirs=())
+    return p
+
+
 def write_netcdf(ds, path, engine: str | None = None) -> Path:
     """Write a Dataset of :func:`open_campaign` to a netCDF file.
 
@@ -225,9 +304,17 @@ def write_netcdf(ds, path, engine: str | None = None) -> Path:
     Returns
     -------
     pathlib.Path
-        ``path``.
+        ``path``, written atomically (a temporary file in its folder, then a rename).
+
+    Raises
+    ------
+    ParameterError, OutputDirError
+        A target refused by :func:`check_netcdf_target` (the campaign is the
+        Dataset's ``source`` attribute).
     """
     import importlib.util
+
+    check_netcdf_target(path, ds.attrs.get("source"))
 
     if engine is None:
         engine = "h5netcdf" if importlib.util.find_spec("h5netcdf") else "scipy"
@@ -241,8 +328,7 @@ def write_netcdf(ds, path, engine: str | None = None) -> Path:
             elif v.dtype.kind in "iu" and v.dtype.itemsize > 4:
                 ds[name] = v.astype(np.int32)
                 ds[name].attrs.update(v.attrs)
-    path = Path(path)
-    if path.parent != Path(""):
-        path.parent.mkdir(parents=True, exist_ok=True)
-    ds.to_netcdf(path, engine=engine)
-    return path
+    from .._io import atomic_save
+
+    # a temporary file, then a rename: a failed write leaves an existing file as it was
+    return atomic_save(Path(path), lambda tmp: ds.to_netcdf(tmp, engine=engine), suffix=".nc")

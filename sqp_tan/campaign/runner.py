@@ -46,13 +46,15 @@ import numpy as np
 
 from .._io import OutputLock, check_output_dir, clean_stale_temps
 from .._progress import advance, progress_bar
-from .._validation import compact_repr, positive_int
+from .._validation import available_memory, check_memory, compact_repr, flag, positive_int
+from .._workers import parent_marked, watch_parent
 from ..errors import ParameterError, SqpTanWarning
 from ..loop.closed_loop import ClosedLoopOptions, run_closed_loop, run_provenance, scenario_hash
 from ..loop.provenance import version_changes
 from ..loop.record import RunResult
 from ..planning.policies import make_planner, policy_names
 from ..planning.status import TextEnum
+from .dask_address import check_dask_address, connect, local_cluster
 from .summary import HEALTH_THRESHOLD, rmse_over_runs, summarize, write_json_atomic
 from .terrain_paths import TERRAIN_PATHS_KEY, terrain_paths
 
@@ -90,6 +92,7 @@ def run_seed(sc, r: int) -> np.random.SeedSequence:
 
 def _run_one(sc, policy: str, r: int, options) -> RunResult:
     """One run (a module-level function so that joblib/Dask can pickle it)."""
+    watch_parent()  # a local worker ends with its campaign (kill -9 leaves no orphans)
     return run_closed_loop(sc, policy, rng=run_seed(sc, r), run_index=r, options=options)
 
 
@@ -184,34 +187,6 @@ def _stale_reasons(path: Path, h: str, prov: dict, policy: str, r: int,
     return diff or (RunFileVerdict.SCENARIO_CHANGED,)
 
 
-def _local_cluster(distributed, address):
-    """A process ``LocalCluster`` for ``address = "local"`` or ``"local:N"``, else ``None``."""
-    if not isinstance(address, str) or address.split(":")[0] != "local":
-        return None
-    n_text = address[len("local:"):] if address.startswith("local:") else ""
-    try:
-        n = int(n_text) if n_text else (os.cpu_count() or 1)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise ParameterError(f"dask_address {address!r}: expected 'local' or 'local:N' with "
-                             "N >= 1 worker processes")
-    logger.info("starting a Dask LocalCluster of %d worker process(es)", n)
-    return distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                    dashboard_address=None)
-
-
-def _connect(distributed, cluster, address):
-    """A Dask client of ``cluster`` or of the scheduler at ``address``; an unreachable
-    scheduler is a :class:`~sqp_tan.errors.ParameterError` that says so (not a disk
-    error: the connection failure is an ``OSError`` too)."""
-    try:
-        return distributed.Client(cluster if cluster is not None else address)
-    except OSError as exc:
-        raise ParameterError(f"cannot reach the Dask scheduler at {address!r}: {exc}; check "
-                             "the address and that the scheduler runs") from exc
-
-
 def _results(tasks: list, jobs: int, dask_address):
     """Yield finished :class:`RunResult` s in completion order."""
     from joblib import Parallel, delayed
@@ -226,10 +201,10 @@ def _results(tasks: list, jobs: int, dask_address):
             ) from exc
         from joblib import parallel_config
 
-        cluster = _local_cluster(distributed, dask_address)
+        cluster = local_cluster(distributed, dask_address)
         own = not isinstance(dask_address, distributed.Client)
         try:
-            client = dask_address if not own else _connect(distributed, cluster, dask_address)
+            client = dask_address if not own else connect(distributed, cluster, dask_address)
             try:
                 with parallel_config(backend="dask"):
                     yield from Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
@@ -252,7 +227,8 @@ def _local_results(calls: list, jobs: int):
         for fn, args, kw in calls:
             yield fn(*args, **kw)
         return
-    yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(calls)
+    with parent_marked():  # the workers spawned now end when this process dies
+        yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(calls)
 
 
 # ----------------------------------------------------------------------------- resources
@@ -298,20 +274,6 @@ def _gb(n: float) -> str:
     return f"{n / 1e9:.3g} GB"
 
 
-def _available_memory() -> int | None:
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
-        return None
-
-
 def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -> None:
     """Refuse, before any work, a campaign that cannot fit in memory or on disk.
 
@@ -332,7 +294,7 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
         With the estimate, what is available and what to lower.
     """
     mem = estimate_run_memory(sc)
-    avail = _available_memory()
+    avail = available_memory()
     held = max(1, int(jobs)) if jobs != -1 else (os.cpu_count() or 1)
     if avail is not None and mem * held > avail:
         at_once = f" ({held} at once: {_gb(mem * held)})" if held > 1 else ""
@@ -340,6 +302,12 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
             f"a run with N={sc.N} particles, T={sc.T} steps and Ns={sc.Ns} needs about "
             f"{_gb(mem)} of memory{at_once}, more than the {_gb(avail)} available; "
             "lower N, T or Ns" + (" or jobs" if held > 1 else ""))
+    n_conv = getattr(sc, "converged_n", None)
+    if n_conv:  # the converged re-runs come after every run: judged before the first
+        check_memory(held * estimate_run_memory(sc.replace(N=int(n_conv))),
+                     f"the converged re-run with converged_n={n_conv} particles"
+                     + (f" ({held} at once)" if held > 1 else ""),
+                     "lower converged_n" + (" or jobs" if held > 1 else ""), avail)
     disk = estimate_run_file_size(sc, options) * int(n_runs)
     try:
         free = shutil.disk_usage(runs_dir).free
@@ -349,6 +317,18 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
         raise ParameterError(
             f"{n_runs} run file(s) of T={sc.T} steps need about {_gb(disk)} of disk, more "
             f"than the {_gb(free)} free in {str(runs_dir)!r}; lower runs or T")
+
+
+def check_fisher_beta(policies, sc) -> None:
+    """Refuse the ``fisher`` policy with ``beta = 0``: it would fly the straight policy
+    under the name ``fisher`` (and a paired comparison would compare it with itself)."""
+    if isinstance(policies, str):
+        policies = (policies,)
+    if "fisher" in policies and float(sc.beta) == 0.0:
+        raise ParameterError(
+            "policy 'fisher' with beta=0 has no Fisher term and would fly the straight "
+            "policy under the name 'fisher'; give beta > 0 (e.g. --beta 0.01) or fly "
+            "only the policy 'straight' (--policy straight)")
 
 
 def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_out", *,
@@ -399,6 +379,7 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
     CampaignResult
     """
     from .scenario import Scenario
+    from .terrain_cache import forget_file_digests
 
     if not isinstance(sc, Scenario):
         raise ParameterError(f"sc must be a Scenario; got {type(sc).__name__}")
@@ -417,6 +398,8 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
             raise ParameterError(f"policies must be names (str); got {p!r}")
         if p not in policy_names():
             make_planner(p, sc)  # raises UnknownNameError listing the valid names
+    check_fisher_beta(policies, sc)
+    check_dask_address(dask_address, estimate_run_memory(sc))
     if not isinstance(jobs, (int, np.integer)) or isinstance(jobs, bool) or jobs == 0 \
             or jobs < -1:
         raise ParameterError(f"jobs must be a positive integer or -1; got {jobs!r}")
@@ -424,7 +407,11 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
         raise ParameterError(
             f"options must be a ClosedLoopOptions; got {type(options).__name__}")
     options = options or ClosedLoopOptions()
+    resume, accept_versions = flag("resume", resume), flag("accept_versions", accept_versions)
+    if progress is not None:
+        progress = flag("progress", progress)
     K = positive_int("runs", sc.runs)
+    forget_file_digests()  # a map edited in place since the last campaign is read again
     sc.check_on_map()
     out = check_output_dir(out)
     runs_dir = out / "runs"

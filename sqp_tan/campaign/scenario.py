@@ -261,11 +261,12 @@ class Scenario:
         """
         from ..world.geo import terrain_window
         from ..world.terrain_io import load_terrain
+        from .terrain_cache import cached_terrain
 
         window = terrain_window(self)
         if window is None:
-            return _cached_terrain(self.terrain, load_terrain)
-        return _cached_terrain((self.terrain, window),
+            return cached_terrain(self.terrain, load_terrain)
+        return cached_terrain((self.terrain, window),
                                lambda key: load_terrain(key[0], window=key[1]))
 
     def horizon_length(self, l: int) -> int:
@@ -329,7 +330,9 @@ class Scenario:
             lines.append(f"{key} = {_toml_value(v)}")
         text = "\n".join(lines) + "\n"
         if path is not None:
-            Path(path).write_text(text)
+            from .._io import atomic_write
+
+            atomic_write(path, lambda fh: fh.write(text), binary=False, suffix=".toml")
         return text
 
     def check_on_map(self, terrain=None) -> Scenario:
@@ -348,17 +351,30 @@ class Scenario:
         Raises
         ------
         ParameterError
-            Naming the point, its coordinates and the map's extent.
+            A point off the map, a map narrower than the prior, a start in the ground.
         """
         ter = self.terrain_model() if terrain is None else terrain
         ext = getattr(ter, "extent", None)
         if ext is not None:
             x0, x1, y0, y1 = ext
+            two_sd = 2.0 * np.sqrt(np.diag(self.P0)[:2])
+            if x1 - x0 < two_sd[0] or y1 - y0 < two_sd[1]:  # most particles off the map
+                raise ParameterError(
+                    f"the map {self.terrain!r} covers {x1 - x0:.4g} x {y1 - y0:.4g} m, less "
+                    f"than the prior's +-1 standard deviation ({two_sd[0]:.4g} x "
+                    f"{two_sd[1]:.4g} m); use a larger map or a smaller P0")
             for name, p in (("start", self.m0[:2]), ("target", self.target[:2])):
                 if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
                     raise ParameterError(
                         f"{name} ({p[0]:g}, {p[1]:g}) is off the map {self.terrain!r}, which "
                         f"covers x {x0:g}..{x1:g} m and y {y0:g}..{y1:g} m")
+        ground = float(np.asarray(ter.height(np.asarray(self.m0[:2], dtype=float))).ravel()[0])
+        if np.isfinite(ground) and self.m0[2] <= ground:
+            # an altimeter measures height above the ground: a start in the ground is no
+            # flight (the filter would weigh readings of a negative clearance)
+            raise ParameterError(
+                f"m0 starts at height {self.m0[2]:g} m, at or below the ground ({ground:.6g} m "
+                f"at the start on {self.terrain!r}); give m0[2] above the terrain")
         return self
 
     def implausible_speed(self) -> str | None:
@@ -427,26 +443,10 @@ def _same(a, b) -> bool:
         return False
 
 
-_TERRAIN_CACHE: dict[Any, Any] = {}
 #: fields left out of :meth:`Scenario.to_dict` while unset
 _OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
 
 
-def _cached_terrain(key, loader):
-    """``loader(key)``, cached; a file is loaded again once it has changed on disk
-    (its size or modification time), so an edited map is never served stale. ``key``
-    is a path or name, or a ``(path, window)`` pair."""
-    path = key[0] if isinstance(key, tuple) else key
-    try:
-        st = os.stat(path)
-        stamp = (key, st.st_size, st.st_mtime_ns, st.st_ino)
-    except (OSError, ValueError):
-        stamp = (key,)
-    if stamp not in _TERRAIN_CACHE:
-        for k in [k for k in _TERRAIN_CACHE if k[0] == key]:
-            del _TERRAIN_CACHE[k]
-        _TERRAIN_CACHE[stamp] = loader(key)
-    return _TERRAIN_CACHE[stamp]
 
 
 def _toml_value(v) -> str:
@@ -550,7 +550,7 @@ def load_scenario(path=None, **overrides) -> Scenario:
         digest = data.pop("_terrain_digest", None)
     elif path is not None:
         try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
+            data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is not TOML
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ParameterError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from exc
         except OSError as exc:

@@ -23,18 +23,34 @@ def _cmd_infomap(args) -> int:
 
     import numpy as np
 
+    from .._io import check_output_dir
     from ..campaign.plots import frame_caption
     from ..campaign.scenario import Scenario, load_scenario
     from ..world.infomap import information_map, plot_information_map
+    from ..world.style import figure_path
 
     paths = None
     try:
+        if not str(args.out).strip() or Path(args.out).is_dir() \
+                or figure_path(args.out).is_dir():
+            raise _InputError(f"--out {str(args.out)!r} is not a file name; give an image "
+                              "file such as infomap.png")
+        out_png = figure_path(args.out)  # the file written, reported as it is
+        check_output_dir(out_png.parent, subdirs=())
         if args.campaign is not None:
             camp = Path(args.campaign)
             summ = camp / "summary.json"
             if not summ.is_file():
                 raise _InputError(f"campaign folder {str(camp)!r} has no summary.json")
-            scen = dict(json.loads(summ.read_text())["scenario"])
+            try:
+                scen = json.loads(summ.read_text(encoding="utf-8-sig"))["scenario"]
+                scen = dict(scen)
+            except (ValueError, UnicodeDecodeError) as exc:
+                raise _InputError(f"{str(summ)!r} is not valid JSON ({exc}); is it the "
+                                  "summary.json of a campaign?") from None
+            except (KeyError, TypeError):
+                raise _InputError(f"{str(summ)!r} has no 'scenario' table; it is not the "
+                                  "summary.json of a sqp-tan campaign") from None
             keep = {k: scen[k] for k in ("terrain", "R", "P0", "m0", "target", "start",
                                          "target_xy", "T", "dt", "u_max") if k in scen}
             if args.terrain is not None:
@@ -59,13 +75,13 @@ def _cmd_infomap(args) -> int:
             pad = 0.3 * max(float(np.max(hi - lo)), 1000.0)
             extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
         imap = information_map(ter, R, scale, extent=extent, resolution=args.resolution)
-        plot_information_map(imap, args.out, quantity=args.quantity, start=sc.m0[:2],
+        plot_information_map(imap, out_png, quantity=args.quantity, start=sc.m0[:2],
                              target=sc.target[:2], paths=paths, caption=frame_caption(ter),
                              title=f"information map of {Path(str(sc.terrain)).name}: "
                                    f"R = {R:g} m$^2$, smoothed at {scale:g} m")
     except (SqpTanError, ValueError, OSError, KeyError) as exc:
         raise _InputError(str(exc)) from exc
-    print(f"information map written to {args.out} (max {args.quantity}: "
+    print(f"information map written to {out_png} (max {args.quantity}: "
           f"{float(np.max(imap.trace if args.quantity == 'trace' else imap.min_eig)):.3g} "
           "1/m^2)")
     return 0
@@ -185,7 +201,8 @@ def _sweep_grid(args) -> dict:
         return parse_grid(args.grid)
     if args.config is not None:
         try:
-            table = tomllib.loads(Path(args.config).read_text(encoding="utf-8")).get(SWEEP_TABLE)
+            text = Path(args.config).read_text(encoding="utf-8-sig")  # a BOM is not TOML
+            table = tomllib.loads(text).get(SWEEP_TABLE)
         except (OSError, ValueError):
             table = None  # load_scenario reports an unreadable file
         if isinstance(table, dict):
@@ -238,15 +255,21 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from ..campaign.analysis import open_campaign, write_netcdf
+    from .._io import _describe_os_error
+    from ..campaign.analysis import check_netcdf_target, open_campaign, write_netcdf
 
     try:
+        check_netcdf_target(args.netcdf, args.out)  # before reading: a bad target fails at once
         ds = open_campaign(args.out)
-    except ImportError as exc:
+    except (ImportError, SqpTanError) as exc:
         raise _InputError(str(exc)) from exc
+    try:
+        path = write_netcdf(ds, args.netcdf)
     except SqpTanError as exc:
         raise _InputError(str(exc)) from exc
-    path = write_netcdf(ds, args.netcdf)
+    except OSError as exc:  # e.g. a full disk: the temporary file is gone, the target intact
+        raise _InputError(f"cannot write {str(args.netcdf)!r}: {_describe_os_error(exc)}; "
+                          "an existing file there is left as it was") from exc
     logging.getLogger("sqp_tan").info("wrote %s (%s)", path, ", ".join(
         f"{d} {n}" for d, n in ds.sizes.items()))
     return 0

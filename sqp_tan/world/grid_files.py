@@ -10,12 +10,13 @@ re-exports them; the formats are described there.
 from __future__ import annotations
 
 import math
+import os
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from .._validation import MAX_POSITION, as_array, short
+from .._validation import CLI_GEOREF_HINT, MAX_POSITION, as_array, short
 from ..errors import ParameterError, ShapeError, TerrainError, TerrainFileError
 from .dem import GridTerrain
 
@@ -359,7 +360,8 @@ def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") ->
         if cellsize is None:
             raise TerrainFileError(
                 f"{path}: no georeferencing tags (ModelPixelScale/ModelTiepoint); pass "
-                "cellsize= (m) and optionally origin=(x0, y0), the south-west pixel centre")
+                "cellsize= (m) and optionally origin=(x0, y0), the south-west pixel centre "
+                + CLI_GEOREF_HINT)
         cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
         if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
             raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); got {cellsize!r}")
@@ -421,8 +423,13 @@ def save_terrain_npz(path, x, y, z) -> None:
     -------
     None
     """
+    from .._io import atomic_write
+
     x, y, z = _check_grid(x, y, z)
-    np.savez(path, x=x, y=y, z=z)
+    path = os.fspath(path)
+    if not path.endswith(".npz"):  # as numpy.savez names it
+        path += ".npz"
+    atomic_write(path, lambda fh: np.savez(fh, x=x, y=y, z=z), binary=True, suffix=".npz")
 
 
 def save_terrain_asc(path, x, y, z, nodata: float = -9999) -> None:
@@ -457,12 +464,17 @@ def save_terrain_asc(path, x, y, z, nodata: float = -9999) -> None:
         raise TerrainError(
             "an ESRI ASCII grid needs increasing axes with one common step (square cells); "
             "use save_terrain_npz for other grids")
+    from .._io import atomic_write
+
     zz = np.where(np.isfinite(z), z, nodata)[::-1]
-    with open(path, "w", encoding="ascii") as fh:
+
+    def write(fh):
         fh.write(f"ncols {x.size}\nnrows {y.size}\n")
         fh.write(f"xllcorner {float(x[0] - 0.5 * cs)!r}\nyllcorner {float(y[0] - 0.5 * cs)!r}\n")
         fh.write(f"cellsize {cs!r}\nNODATA_value {nodata:g}\n")
         np.savetxt(fh, zz, fmt="%.17g")
+
+    atomic_write(path, write, binary=False, suffix=".asc")
 
 
 # ---------------------------------------------------------------------------- Jacksboro

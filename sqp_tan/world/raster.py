@@ -19,7 +19,8 @@ area read (no node outside the data).
 **Units.** Horizontal units come from the CRS. A raster without a CRS is
 refused unless its units are stated: ``units="m"`` (a local metric grid, no
 lon/lat) or ``crs=`` (the CRS to assume). A TIFF without any georeferencing
-also needs ``cellsize=`` (metres). Heights are taken as metres.
+also needs ``cellsize=`` (metres). Heights are the stored values times the band's
+declared scale, plus its offset, in its declared unit (metres, or feet converted).
 
 **Voids** (nodata or NaN cells). Policy ``voids="fill"`` (the default of this
 module): a void of at most ``max_void_cells`` connected cells (4-neighbour
@@ -45,8 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validation import CLI_GEOREF_HINT, check_memory
 from ..errors import ParameterError, TerrainFileError
-from .geo import GeoReference, LocalFrame, is_raster_file
+from .geo import GeoReference, LocalFrame, frame_of_file, is_raster_file
+from .raster_window import check_cut_voids, check_not_truncated, pixel_window, read_band
 
 __all__ = [
     "load_raster",
@@ -64,10 +67,14 @@ VOID_POLICIES = ("fill", "refuse")
 #: Largest void (connected nodata cells) filled by default (a 50 x 50 block).
 DEFAULT_MAX_VOID_CELLS = 2500
 
-# pixels read beyond a requested window (the spline's 4x4 support, plus rounding)
-_WINDOW_PAD = 3
 # rows of the local grid resampled at once (bounds the scratch memory)
 _ROW_BLOCK = 256
+#: memory per grid node while a raster is read and modelled (heights, mask, filled
+#: copy, spline coefficients), bytes: the up-front estimate of a read
+_BYTES_PER_NODE = 64
+_SMALLER_REGION = ("fly a smaller region: give both --start and --target (start and "
+                   "target_xy), so that only what the flight can reach is read, or cut the "
+                   "map first (gdal_translate -srcwin / -projwin)")
 # spacing (m) of the lattice of nodes transformed exactly by pyproj when resampling
 _LATTICE_M = 1000.0
 
@@ -194,7 +201,7 @@ def _source_crs(src, crs, path):
     if not (out.is_geographic or out.is_projected):
         raise TerrainFileError(
             f"{path}: its CRS ({out.name}) is neither geographic nor projected, so its units "
-            "cannot be established; pass crs='EPSG:...' or units='m'")
+            "cannot be established; pass crs='EPSG:...' or units='m' " + CLI_GEOREF_HINT)
     return out
 
 
@@ -208,7 +215,7 @@ def _frame_of(src, crs) -> LocalFrame:
     b = src.bounds
     to_ll = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
     lon, lat = to_ll.transform(0.5 * (b.left + b.right), 0.5 * (b.bottom + b.top))
-    return LocalFrame(lon0=float(lon), lat0=float(lat))
+    return frame_of_file(lon, lat, src.name)
 
 
 def raster_frame(path, *, crs=None) -> LocalFrame | None:
@@ -232,7 +239,8 @@ def raster_frame(path, *, crs=None) -> LocalFrame | None:
         st = p.stat()
     except OSError:
         st = None
-    key = (str(p.resolve()), None if st is None else (st.st_mtime_ns, st.st_size),
+    key = (str(p.resolve()), None if st is None else (st.st_mtime_ns, st.st_size, st.st_ino,
+                                                      st.st_ctime_ns),
            None if crs is None else str(crs))
     if st is None or key not in _FRAMES:
         with _open(path) as src:
@@ -297,19 +305,29 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
     with _open(path) as src:
         if src.count < 1:
             raise TerrainFileError(f"{path}: the raster has no band")
+        check_not_truncated(src, path)
         t, scrs, how = _placement(src, path, crs, units, cellsize, origin)
         frame = None if scrs is None else _frame_of(src, scrs)
         rows, cols = src.height, src.width
+        if rows < 4 or cols < 4:  # the bicubic spline needs 4 x 4 nodes; resampling 2
+            raise TerrainFileError(
+                f"{path}: the raster has {cols} x {rows} pixels; a terrain needs at least "
+                "4 x 4 (use a larger extract of the map)")
         r0, c0, nr, nc = 0, 0, rows, cols
         if window is not None:
-            r0, c0, nr, nc = _pixel_window(window, t, frame, scrs, rows, cols, path)
+            r0, c0, nr, nc = pixel_window(window, t, frame, scrs, rows, cols, path)
+        # estimated before reading: a sparse file can declare far more pixels than fit
+        check_memory(_BYTES_PER_NODE * float(nr) * nc,
+                     f"{path}: reading {nc} x {nr} pixels (of {cols} x {rows})",
+                     _SMALLER_REGION)
         from rasterio.windows import Window
 
         win = Window(c0, r0, nc, nr)
-        z = src.read(1, window=win, out_dtype="float64")
-        mask = src.read_masks(1, window=win) == 0
+        z, mask = read_band(src, win, path)
         if src.nodata is not None and not np.isnan(src.nodata):
             mask |= z == src.nodata
+        z = _declared_heights(src, z, path)
+        check_cut_voids(src, mask, (r0, c0, nr, nc), max_void_cells, path)
     z, filled = fill_voids(z, mask, max_void_cells=max_void_cells, policy=voids,
                            where=f"{path} (window rows {r0}..{r0 + nr - 1}, "
                                  f"columns {c0}..{c0 + nc - 1})")
@@ -354,12 +372,13 @@ def _placement(src, path, crs, units, cellsize, origin):
     if not georeferenced and crs is not None:
         raise TerrainFileError(
             f"{path}: no geotransform, so crs= alone cannot place its pixels; pass "
-            "cellsize= (m) and optionally origin= instead")
+            "cellsize= (m) and optionally origin= instead " + CLI_GEOREF_HINT)
     if not georeferenced:
         if cellsize is None:
             raise TerrainFileError(
                 f"{path}: no georeferencing (no CRS, no geotransform); pass cellsize= (m) "
-                "and optionally origin=(x0, y0), the south-west pixel centre")
+                "and optionally origin=(x0, y0), the south-west pixel centre "
+                + CLI_GEOREF_HINT)
         cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
         if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
             raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); "
@@ -379,7 +398,7 @@ def _placement(src, path, crs, units, cellsize, origin):
             raise TerrainFileError(
                 f"{path}: has a geotransform but no coordinate reference system, so the "
                 "units of its coordinates cannot be established; state them: units='m' "
-                "(a local grid in metres) or crs='EPSG:...'")
+                "(a local grid in metres) or crs='EPSG:...' " + CLI_GEOREF_HINT)
         how = "metres, stated by units='m'"
     else:
         if units is not None:
@@ -388,35 +407,28 @@ def _placement(src, path, crs, units, cellsize, origin):
     return t, scrs, how
 
 
-def _pixel_window(window, t, frame, scrs, rows, cols, path):
-    """Pixel rows/columns ``(r0, c0, nr, nc)`` covering a local rectangle."""
-    from .._validation import as_array
+#: height units a raster may declare, and their size in metres
+_HEIGHT_UNITS = {"": 1.0, "m": 1.0, "metre": 1.0, "metres": 1.0, "meter": 1.0, "meters": 1.0,
+                 "ft": 0.3048, "foot": 0.3048, "feet": 0.3048, "us-ft": 1200 / 3937,
+                 "us_survey_foot": 1200 / 3937}
 
-    w = as_array("window", window, (4,))
-    if not (w[0] < w[1] and w[2] < w[3]):
-        raise ParameterError(f"window must be (xmin, xmax, ymin, ymax) with min < max; "
-                             f"got {tuple(w)}")
-    s = np.linspace(0.0, 1.0, 41)
-    ex = np.r_[w[0] + (w[1] - w[0]) * s, np.full(41, w[1]), w[0] + (w[1] - w[0]) * s,
-               np.full(41, w[0])]
-    ey = np.r_[np.full(41, w[2]), w[2] + (w[3] - w[2]) * s, np.full(41, w[3]),
-               w[2] + (w[3] - w[2]) * s]
-    if frame is not None:
-        _, pyproj = _require(path)
-        tr = pyproj.Transformer.from_crs(frame.crs(), scrs, always_xy=True)
-        ex, ey = tr.transform(ex, ey)
-    ex, ey = np.asarray(ex), np.asarray(ey)
-    cc = (ex - t.c) / t.a                     # north-up: no rotation terms
-    rr = (ey - t.f) / t.e
-    c0 = max(int(math.floor(np.min(cc) - 0.5)) - _WINDOW_PAD, 0)
-    c1 = min(int(math.ceil(np.max(cc) - 0.5)) + _WINDOW_PAD, cols - 1)
-    r0 = max(int(math.floor(np.min(rr) - 0.5)) - _WINDOW_PAD, 0)
-    r1 = min(int(math.ceil(np.max(rr) - 0.5)) + _WINDOW_PAD, rows - 1)
-    if c1 - c0 < 3 or r1 - r0 < 3:
+
+def _declared_heights(src, z, path):
+    """Stored values as heights in metres: the band's declared scale, offset and unit
+    (an int16 DEM with scale 0.1 holds decimetres); an unknown unit is refused."""
+    scale = float((src.scales or (1.0,))[0] or 1.0)
+    offset = float((src.offsets or (0.0,))[0] or 0.0)
+    unit = str((src.units or ("",))[0] or "").strip().lower()
+    if unit not in _HEIGHT_UNITS:
         raise TerrainFileError(
-            f"{path}: the window x in [{w[0]:.6g}, {w[1]:.6g}], y in [{w[2]:.6g}, {w[3]:.6g}] "
-            "m (local frame) lies (almost) off the raster")
-    return r0, c0, r1 - r0 + 1, c1 - c0 + 1
+            f"{path}: its heights are in {unit!r}, a unit sqp_tan cannot convert to metres "
+            f"(known: m, ft, us-ft); convert the file, e.g. gdal_calc")
+    if not (np.isfinite(scale) and np.isfinite(offset)) or scale == 0.0:
+        raise TerrainFileError(f"{path}: declares an unusable scale {scale!r} / offset "
+                               f"{offset!r} for its values")
+    if scale == 1.0 and offset == 0.0 and _HEIGHT_UNITS[unit] == 1.0:
+        return z
+    return (z * scale + offset) * _HEIGHT_UNITS[unit]
 
 
 def _resample(X, Y, z, scrs, frame):
@@ -441,6 +453,8 @@ def _resample(X, Y, z, scrs, frame):
     dy = math.hypot(px[2] - px[0], py[2] - py[0])
     nx = int(math.floor((xmax - xmin) / dx + 1e-9)) + 1
     ny = int(math.floor((ymax - ymin) / dy + 1e-9)) + 1
+    check_memory(_BYTES_PER_NODE * float(nx) * ny,
+                 f"resampling onto a local grid of {nx} x {ny} nodes", _SMALLER_REGION)
     if nx < 4 or ny < 4:
         raise TerrainFileError("the raster area read is too small for a terrain (< 4 x 4 nodes)")
     xl = xmin + 0.5 * (xmax - xmin - (nx - 1) * dx) + dx * np.arange(nx)
@@ -539,10 +553,16 @@ def save_terrain_geotiff(path, x, y, z, crs, *, nodata: float = -9999.0) -> None
         raise ParameterError("x and y must be increasing with at least 2 values each")
     dx, dy = (x[-1] - x[0]) / (x.size - 1), (y[-1] - y[0]) / (y.size - 1)
     t = Affine(dx, 0.0, x[0] - 0.5 * dx, 0.0, -dy, y[-1] + 0.5 * dy)
+    from .._io import atomic_save
+
     data = np.where(np.isfinite(z), z, nodata)[::-1]
-    with rasterio.open(path, "w", driver="GTiff", height=y.size, width=x.size, count=1,
-                       dtype="float64", crs=crs, transform=t, nodata=nodata) as dst:
-        dst.write(data, 1)
+
+    def save(tmp):
+        with rasterio.open(tmp, "w", driver="GTiff", height=y.size, width=x.size, count=1,
+                           dtype="float64", crs=crs, transform=t, nodata=nodata) as dst:
+            dst.write(data, 1)
+
+    atomic_save(path, save, suffix=".tif")
 
 
 def lonlat_to_terrain(terrain: str, lonlat, *, name: str = "lonlat") -> tuple[float, float]:

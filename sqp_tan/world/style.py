@@ -17,6 +17,13 @@ POLICY_COLORS = {"fisher": "tab:red", "straight": "tab:blue"}
 DPI = 150
 
 
+def figure_path(path) -> Path:
+    """The file :func:`finish_figure` writes for ``path``: ``path`` itself, with
+    ``.png`` added when it has no suffix (as matplotlib names it)."""
+    path = Path(path)
+    return path if path.suffix else path.with_name(path.name + ".png")
+
+
 def finish_figure(fig, path):
     """Save ``fig`` to ``path`` (PNG at :data:`DPI`, tight box) unless ``path`` is None.
 
@@ -25,7 +32,9 @@ def finish_figure(fig, path):
     fig : matplotlib.figure.Figure or SubFigure
         A sub-figure is saved as the figure it is part of.
     path : path-like or None
-        Where to write; missing parent folders are made.
+        Where to write (``.png`` is added to a name without a suffix,
+        :func:`figure_path`); missing parent folders are made. The figure is written
+        to a temporary file in the same folder, then renamed onto that path.
 
     Returns
     -------
@@ -37,7 +46,11 @@ def finish_figure(fig, path):
 
         while not isinstance(fig, Figure):  # a SubFigure: save the figure it is in
             fig = fig.figure
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=DPI, bbox_inches="tight")
+        from .._io import atomic_save
+
+        path = figure_path(path)
+        fmt = path.suffix[1:].lower()
+        # a temporary file, then a rename: a failed save never leaves a torn figure
+        atomic_save(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=DPI,
+                                                  bbox_inches="tight"))
     return fig
