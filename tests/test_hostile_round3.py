@@ -527,8 +527,10 @@ def test_kill_9_of_a_jobs_2_campaign_leaves_no_worker(tmp_path):
     import time
 
     out = tmp_path / "o"
+    # 400 runs: far more work than can be done between the first file and the kill, on
+    # any machine (the campaign must still be running when its workers are listed)
     proc = subprocess.Popen([sys.executable, "-m", "sqp_tan", "run", "--T", "3", "--particles",
-                             "100", "--ns", "5", "--runs", "6", "--jobs", "2", "-q",
+                             "100", "--ns", "5", "--runs", "200", "--jobs", "2", "-q",
                              "--no-plots", "--out", str(out)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     try:
