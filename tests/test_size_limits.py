@@ -21,12 +21,10 @@ PACKAGE = REPO / "sqp_tan"
 MAX_FUNCTION_LINES = 80
 MAX_MODULE_LINES = 600
 
-# Known offenders, being split by others at the time this test was written; each is a
+# Known offenders (none left: the last ones were split in release 0.2); each would be a
 # "path::qualname" (function) or a "path" (module). Empty this set once they are fixed;
 # an entry that no longer offends only warns.
-KNOWN_EXCEPTIONS: set[str] = {
-    "sqp_tan/planning/scp.py::_run",
-}
+KNOWN_EXCEPTIONS: set[str] = set()
 
 
 def _docstring_lines(node) -> range:
