@@ -839,3 +839,43 @@ def warnings_as_errors():
             ctx.__exit__(*exc)
 
     return _Ctx()
+
+
+# ----------------------------------------------------------------------------- estimate / solve_scp
+@pytest.mark.parametrize("controls", [1e300, -2e4])
+def test_estimate_names_implausible_controls(controls):
+    import sqp_tan
+
+    sc = sqp_tan.Scenario.default(T=3, N=100)
+    with pytest.raises(sqp_tan.ParameterError, match="controls must be accelerations"):
+        sqp_tan.estimate(sc, np.full((3, 3), controls), np.zeros(3), rng=0)
+
+
+@pytest.mark.parametrize("scenario", ["nope", None, 3.0])
+def test_estimate_names_a_wrong_type_scenario(scenario):
+    import sqp_tan
+
+    with pytest.raises(sqp_tan.ParameterError, match="scenario must be a Scenario"):
+        sqp_tan.estimate(scenario, np.zeros((3, 3)), np.zeros(3), rng=0)
+
+
+def test_estimate_checks_the_memory_of_its_particles_first(monkeypatch):
+    import sqp_tan
+    import sqp_tan._validation as validation
+
+    sc = sqp_tan.Scenario.default(T=3, N=100)
+    with pytest.raises(sqp_tan.ParameterError, match=r"estimate with 1000000000000 particles"):
+        sqp_tan.estimate(sc, np.zeros((3, 3)), np.zeros(3), rng=0, n_particles=10**12)
+    monkeypatch.setattr(validation, "available_memory", lambda: 10**6)   # a tiny machine
+    with pytest.raises(sqp_tan.ParameterError, match="lower n_particles"):
+        sqp_tan.estimate(sc, np.zeros((3, 3)), np.zeros(3), rng=0, n_particles=10**4)
+
+
+@pytest.mark.parametrize("ocp", ["nope", None])
+def test_solve_scp_names_a_wrong_type_problem(ocp):
+    import sqp_tan
+
+    with pytest.raises(sqp_tan.ParameterError, match="ocp must be a ParticleOCP"):
+        sqp_tan.solve_scp(ocp)
+    with pytest.raises(sqp_tan.ParameterError, match="ocp must be a ParticleOCP"):
+        sqp_tan.solve_scp(sqp_tan.Scenario.default())

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import as_array, as_generator, compact_repr
+from .._validation import as_array, as_generator, check_memory, compact_repr
 from ..errors import ParameterError, ShapeError
 from ..estimation.estimators import make_estimator
 from ..estimation.options import FilterOptions
@@ -100,6 +100,12 @@ class EstimateResult:
         return compact_repr(self)
 
 
+#: largest plausible control (m/s^2, about 1000 g): beyond it a flight is not a flight
+MAX_ACCELERATION = 1e4
+#: the memory one particle takes in an estimator, with its working copies (bytes)
+PARTICLE_BYTES = 1000.0
+
+
 def estimate(scenario, controls, measurements, *, estimator: str | None = None,
              n_particles: int | None = None, rng, z0: float | None = None,
              options=None, filter_options=None) -> EstimateResult:
@@ -159,11 +165,22 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
         An estimator that refuses the scenario's model (e.g. ``"mpf"`` with drag);
         an unknown field or a bad value in ``filter_options``.
     """
+    if not callable(getattr(scenario, "dynamics_model", None)) or \
+            not callable(getattr(scenario, "terrain_model", None)):
+        raise ParameterError(f"scenario must be a Scenario; got {type(scenario).__name__}")
     fopts = resolve_filter_options(scenario, filter_options)
     u = as_array("controls", controls, (None, 3))
     T = u.shape[0]
     if T < 1:
         raise ShapeError("controls must hold at least one control (shape (T, 3), T >= 1)")
+    if np.max(np.abs(u)) > MAX_ACCELERATION:
+        raise ParameterError(
+            f"controls must be accelerations of at most {MAX_ACCELERATION:g} m/s^2 in "
+            f"magnitude; the largest is {np.max(np.abs(u)):.3g}")
+    n = int(n_particles) if isinstance(n_particles, (int, np.integer)) and \
+        not isinstance(n_particles, bool) else int(getattr(scenario, "N", 0))
+    check_memory(PARTICLE_BYTES * float(n) + 2000.0 * (T + 1),
+                 f"estimate with {n} particles", "lower n_particles")
     zs = as_array("measurements", measurements, None, finite=False)
     if zs.shape != (T,):
         raise ShapeError(

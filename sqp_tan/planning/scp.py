@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._validation import as_array, compact_repr
-from ..errors import SolverFailure, SolverWarning
+from ..errors import ParameterError, SolverFailure, SolverWarning
 from .fisher_models import resolve_fisher_model
 from .options import SCPOptions
 from .polish import polish_answer
@@ -455,6 +455,9 @@ trust_region, solver_options, max_solver_retries, raise_on_failure, polish
         solver did not fail (a start that hit the iteration cap but reached a lower
         cost beats a converged one; every accepted step lowered the true cost).
     """
+    if not callable(getattr(ocp, "evaluate", None)) or \
+            not callable(getattr(ocp, "straight_guidance", None)):
+        raise ParameterError(f"ocp must be a ParticleOCP; got {type(ocp).__name__}")
     opts = _options(options, dict(
         solver=solver, fisher_model=fisher_model, max_iter=max_iter, tol_grad=tol_grad,
         tol_pred=tol_pred, tol_step=tol_step, seeded_starts=seeded_starts, starts=starts,
