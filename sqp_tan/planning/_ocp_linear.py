@@ -67,6 +67,19 @@ def resolve_backend(ocp, backend: str) -> str:
     return backend
 
 
+def numpy_fisher_hessian(ocp, info) -> np.ndarray:
+    """The Fisher term's exact Hessian in ``u.ravel()`` by the NumPy recursion
+    (:func:`~sqp_tan.estimation.fisher.fisher_hessian`) from ``ocp``'s Fisher
+    information ``info``, zero-padded from the Fisher steps to ``(3n, 3n)``."""
+    Hm, _ = fisher_hessian(ocp.dynamics, ocp.measurement, ocp.weights, info,
+                           ocp.fisher_weights, ocp.beta, ocp.fisher_cost.dpsi,
+                           ocp.fisher_cost.d2psi)
+    p = 3 * ocp.fisher_steps
+    H = np.zeros((3 * ocp.n, 3 * ocp.n))
+    H[:p, :p] = Hm
+    return H
+
+
 def _c(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
@@ -179,14 +192,7 @@ class LinearEvaluator:
                                 res, self.Sn, derivatives, derivatives)
 
     def _numpy_hessian(self, info) -> np.ndarray:
-        ocp = self.ocp
-        Hm, _ = fisher_hessian(ocp.dynamics, ocp.measurement, ocp.weights, info,
-                               ocp.fisher_weights, ocp.beta, ocp.fisher_cost.dpsi,
-                               ocp.fisher_cost.d2psi)
-        p = 3 * ocp.fisher_steps
-        H = np.zeros((3 * ocp.n, 3 * ocp.n))
-        H[:p, :p] = Hm
-        return H
+        return numpy_fisher_hessian(self.ocp, info)
 
     def _info(self, J, X, ds, g, hess) -> FisherInformation:
         ocp = self.ocp

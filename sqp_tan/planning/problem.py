@@ -54,13 +54,12 @@ from .._validation import (
 from ..errors import ParameterError, ShapeError
 from ..estimation.fisher import (
     FisherInformation,
-    fisher_hessian,
     fisher_information,
     propagate_particles,
 )
 from ..registry import Registry
 from ..world.measurement import Altimeter
-from ._ocp_linear import LinearEvaluator, resolve_backend
+from ._ocp_linear import LinearEvaluator, numpy_fisher_hessian, resolve_backend
 
 __all__ = [
     "Costs",
@@ -488,14 +487,7 @@ class ParticleOCP:
                 "them); use fisher_model 'hessian' instead")
         if self._fast is not None:
             return self._fused_hessian(self.check_u(u))
-        ev = self.evaluate(u, derivatives=True)
-        Hm, _ = fisher_hessian(self.dynamics, self.measurement, self.weights, ev.info,
-                               self.fisher_weights, self.beta, self.fisher_cost.dpsi,
-                               self.fisher_cost.d2psi)
-        p = 3 * self.fisher_steps
-        H = np.zeros((3 * self.n, 3 * self.n))
-        H[:p, :p] = Hm
-        return H
+        return numpy_fisher_hessian(self, self.evaluate(u, derivatives=True).info)
 
     def _fused_hessian(self, u: np.ndarray) -> np.ndarray:
         """The exact Fisher Hessian (read-only) from one fused call that also
