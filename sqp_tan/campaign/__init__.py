@@ -15,7 +15,7 @@ from .._lazy import lazy_attributes
 # submodules load on first use, so that importing the stage stays cheap
 _NAMES = {"config": ("Campaign", "HORIZONS")}
 _MODULES = ("config", "scenario", "runner", "summary", "intervals", "sweep", "analysis",
-            "plots", "terrain_paths")
+            "plots", "terrain_paths", "toml_file")
 # the names of the flat layout's module ``sqp_tan.campaign``, which this package replaces
 __all__ = ["Campaign", "HORIZONS"]
 

@@ -52,11 +52,7 @@ from ..planning.options import SCPOptions
 from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
 from ..world.model import WORLD_LIMITS, WorldModel, implausible_speed
 from .config import HORIZONS, Campaign
-
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from .toml_file import read_toml
 
 __all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS", "KEYS", "RECORDED_KEYS"]
 
@@ -549,12 +545,7 @@ def load_scenario(path=None, **overrides) -> Scenario:
         data = summary_scenario(p)
         digest = data.pop("_terrain_digest", None)
     elif path is not None:
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is not TOML
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ParameterError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from exc
-        except OSError as exc:
-            raise ParameterError(f"scenario file {str(p)!r} cannot be read: {exc}") from exc
+        data = read_toml(p)
         _resolve_relative_paths(data, p.parent)
     data.pop(SWEEP_TABLE, None)  # the grid of ``sqp-tan sweep``, not a scenario key
     data.update({k: v for k, v in overrides.items() if v is not None})

@@ -40,7 +40,7 @@ from .._io import atomic_write
 from .._progress import advance, progress_bar
 from ..errors import ParameterError
 
-__all__ = ["parse_grid", "check_grid", "grid_points", "point_folder", "run_sweep",
+__all__ = ["parse_grid", "check_grid", "sweep_table", "grid_points", "point_folder", "run_sweep",
            "SweepResult", "open_sweep", "plot_sweep", "UNSWEEPABLE"]
 
 logger = logging.getLogger(__name__)
@@ -53,7 +53,7 @@ _SAFE = re.compile(r"[^A-Za-z0-9.+\-=_]")
 # ----------------------------------------------------------------------------- the grid
 def _value(text: str):
     """``"1e-3"`` -> 0.001, ``"49"`` -> 49, ``"true"`` -> True, else the text."""
-    from .scenario import tomllib
+    from .toml_file import tomllib
 
     try:
         return tomllib.loads(f"v = {text}")["v"]
@@ -141,6 +141,20 @@ def check_grid(sc, grid: Mapping[str, Sequence]) -> list[dict]:
         except (ParameterError, TypeError, ValueError) as exc:
             raise ParameterError(f"sweep point {point_folder(point)}: {exc}") from exc
     return points
+
+
+def sweep_table(path) -> dict | None:
+    """The ``[sweep]`` table of a scenario TOML file as a grid (None when it has none).
+
+    A scalar value is a one-value list.
+    """
+    from .scenario import SWEEP_TABLE
+    from .toml_file import read_toml
+
+    table = read_toml(path).get(SWEEP_TABLE)
+    if not isinstance(table, dict):
+        return None
+    return {str(k): (v if isinstance(v, list) else [v]) for k, v in table.items()}
 
 
 def grid_points(grid: Mapping[str, Sequence]) -> list[dict]:

@@ -194,19 +194,15 @@ def _cmd_run(args) -> int:
 
 def _sweep_grid(args) -> dict:
     """The grid of ``sqp-tan sweep``: ``--grid``, else the ``[sweep]`` table of ``--config``."""
-    from ..campaign.scenario import SWEEP_TABLE, tomllib
-    from ..campaign.sweep import parse_grid
+    from ..campaign.sweep import parse_grid, sweep_table
 
     if args.grid:
         return parse_grid(args.grid)
-    if args.config is not None:
-        try:
-            text = Path(args.config).read_text(encoding="utf-8-sig")  # a BOM is not TOML
-            table = tomllib.loads(text).get(SWEEP_TABLE)
-        except (OSError, ValueError):
-            table = None  # load_scenario reports an unreadable file
-        if isinstance(table, dict):
-            return {str(k): (v if isinstance(v, list) else [v]) for k, v in table.items()}
+    # the file was read by load_scenario already (which reports an unreadable one)
+    toml = args.config is not None and Path(args.config).suffix.lower() != ".json"
+    table = sweep_table(args.config) if toml else None
+    if table is not None:
+        return table
     raise _InputError("sqp-tan sweep needs a grid: --grid KEY=V1,V2 ... or a [sweep] table "
                       "in --config")
 
