@@ -125,15 +125,13 @@ def paired_interval(statistic, samples, *, n_resamples: int = N_RESAMPLES, seed:
 
 
 def paired_band(samples_sq, *, n_resamples: int = N_RESAMPLES, seed: int = SEED,
-                confidence_level: float = CONFIDENCE_LEVEL, scale=None):
+                confidence_level: float = CONFIDENCE_LEVEL):
     """Per-step bootstrap band of the RMSE over runs, ``sqrt(mean_r sq[r, k])``.
 
     Parameters
     ----------
     samples_sq : array (K, T+1)
         Squared errors per run and step.
-    scale : array (T+1,), optional
-        Divide the RMSE by it (e.g. the PCRB, held at its campaign value).
 
     Returns
     -------
@@ -143,11 +141,9 @@ def paired_band(samples_sq, *, n_resamples: int = N_RESAMPLES, seed: int = SEED,
     K, n = sq.shape
     if K < 3:
         return np.full(n, np.nan), np.full(n, np.nan)
-    div = np.ones(n) if scale is None else np.asarray(scale, dtype=np.float64)
 
     def stat(x, axis=-1):
-        rmse = np.sqrt(np.mean(x, axis=axis))                   # steps first, resamples after
-        return rmse / div.reshape(div.shape + (1,) * (rmse.ndim - 1))
+        return np.sqrt(np.mean(x, axis=axis))                   # steps first, resamples after
 
     ci = _bootstrap(stat, (sq.T,), n_resamples, seed, confidence_level)
     return np.asarray(ci.low, float), np.asarray(ci.high, float)

@@ -240,7 +240,7 @@ class Recorder:
                    "linearize_s": "linearize_time"}
 
     def __init__(self, T: int, N: int, options) -> None:
-        from .record import RUN_ARRAYS
+        from .record import RUN_ARRAYS, RUN_FIELDS
 
         self.T = T
         self.events = dict.fromkeys(EVENT_NAMES, 0)
@@ -252,7 +252,7 @@ class Recorder:
         self._fields = [f.name for f in RUN_ARRAYS
                         if f.source == "recorder" and f.name != "snapshot_steps"]
         for name in self._fields:
-            setattr(self, name, next(f for f in RUN_ARRAYS if f.name == name).allocate(T, S, M))
+            setattr(self, name, RUN_FIELDS[name].allocate(T, S, M))
 
     def measurement(self, k: int, z: float, info, estimator) -> None:
         """Record step ``k``'s reading, the update (``None``: rejected) and the estimate:
