@@ -53,6 +53,7 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--maps", nargs="+", default=["default", "hills", "jacksboro"])
+    p.add_argument("--betas", nargs="+", type=float, default=BETAS)
     p.add_argument("--md", type=Path)
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -60,7 +61,7 @@ def main(argv=None) -> int:
     lines = ["| map | beta | fisher/straight RMSE_h time-avg [95%] | final [95%] | pairs |",
              "|---|---|---|---|---|"]
     for name in args.maps:
-        res = run_sweep(scs[name], {"beta": BETAS}, out=args.out / name, jobs=args.jobs,
+        res = run_sweep(scs[name], {"beta": args.betas}, out=args.out / name, jobs=args.jobs,
                         progress=False)
         for rec in res.points:
             c = rec["comparison"]

@@ -1,17 +1,17 @@
-"""Is campaign B's fisher/straight ratio really different from campaign A's? A paired bootstrap.
+"""Is campaign B really different from campaign A? A paired bootstrap over the worlds.
 
-Run:  python benchmarks/paired_campaigns.py A_DIR B_DIR [--resamples 4000] [--seed 0]
+Run:  python benchmarks/paired_campaigns.py A_DIR B_DIR [--resamples 9999] [--seed 0]
 
 A and B are two finished campaigns (``runs/*.npz``) flown over the same worlds
-(the same scenario seed and runs, e.g. two SCP models or two caps): run r of
-either shares its true initial state and noises, so the straight runs must agree
-(checked). The statistic is each campaign's fisher/straight ratio of the
-time-averaged and of the final RMSE_h (as in ``summary.json``: RMSE over runs at
-each step, then averaged over steps); the runs are resampled with replacement,
-the same draw for both campaigns and both policies, and the difference B - A of
-the ratios is reported with its 95 % percentile interval and the share of draws
-in which B's ratio is the larger (worse). Also: in how many runs B's fisher
-flight has the lower time-averaged error.
+(the same scenario seed and runs): run r of either shares its true initial state
+and noises. Their straight runs may differ (a change of estimator or planning set
+also changes the straight policy's flights), so both policies of both campaigns
+are resampled together, the same run indices for all four
+(:func:`sqp_tan.campaign.intervals.paired_interval`: ``scipy.stats.bootstrap``,
+``paired=True``, BCa, a seeded generator). Reported, each as B - A with its 95 %
+interval: the fisher/straight ratio of the time-averaged and of the final RMSE_h
+(as in ``summary.json``), each policy's time-averaged RMSE_h, and each policy's
+pooled NEES/2.
 """
 
 from __future__ import annotations
@@ -22,61 +22,91 @@ import os
 
 import numpy as np
 
+from sqp_tan.campaign.intervals import (
+    paired_interval,
+    pooled_mean,
+    ratio_of_final_rmse,
+    ratio_of_time_avg_rmse,
+    time_avg_rmse,
+)
 from sqp_tan.campaign.summary import load_runs
 
 
-def squared_errors(folder: str) -> dict[str, dict[int, np.ndarray]]:
-    """Per policy and run index: the horizontal squared error at each step, (T+1,)."""
+def per_run(folder: str) -> dict[str, dict[int, tuple[np.ndarray, ...]]]:
+    """Per policy and run index: (horizontal squared error, NEES/2), each (T+1,), and
+    the true initial state (what identifies the run's world)."""
     runs = load_runs(sorted(glob.glob(os.path.join(folder, "runs", "*.npz"))))
     if not runs:
         raise SystemExit(f"no run files under {folder}/runs")
-    return {p: {r.run_index: np.sum((r.x_true[:, :2] - r.x_est[:, :2]) ** 2, axis=1)
+    return {p: {r.run_index: (r.error[:, 0] ** 2 + r.error[:, 1] ** 2, np.asarray(r.nees),
+                              np.asarray(r.x_true[0]))
                 for r in rr} for p, rr in runs.items()}
 
 
 def ratios(fisher: np.ndarray, straight: np.ndarray) -> np.ndarray:
     """fisher/straight ratios (time-averaged RMSE_h, final RMSE_h) of (runs, T+1) errors."""
-    def rmse(e):
-        per_step = np.sqrt(e.mean(axis=0))
-        return np.array([per_step.mean(), per_step[-1]])
-    return rmse(fisher) / rmse(straight)
+    return np.array([ratio_of_time_avg_rmse(fisher.T, straight.T),
+                     ratio_of_final_rmse(fisher.T, straight.T)])
+
+
+def _diff(stat):
+    """``stat(B...) - stat(A...)`` of a statistic of ``n`` samples (A's first)."""
+    def d(*xs, axis=-1):
+        n = len(xs) // 2
+        return stat(*xs[n:], axis=axis) - stat(*xs[:n], axis=axis)
+    return d
+
+
+def rows(A, B, *, n_resamples: int, seed: int):
+    """The table's rows: (name, A, B, B - A, (low, high))."""
+    idx = sorted(set(A["fisher"]) & set(A["straight"]) & set(B["fisher"]) & set(B["straight"]))
+    if len(idx) < 3:
+        raise SystemExit(f"the campaigns share {len(idx)} paired runs; 3 or more needed")
+
+    def stack(c, p, j):
+        return np.stack([c[p][i][j] for i in idx])                 # (K, T+1)
+
+    if not all(np.array_equal(stack(A, p, 2), stack(B, p, 2)) for p in ("fisher", "straight")):
+        raise SystemExit("the true initial states differ: the campaigns did not fly the "
+                         "same worlds (same seed and runs needed)")
+
+    fa, sa, fb, sb = (stack(c, p, 0) for c, p in ((A, "fisher"), (A, "straight"),
+                                                 (B, "fisher"), (B, "straight")))
+    kw = dict(n_resamples=n_resamples, seed=seed)
+    out = []
+    for name, stat, xa, xb in (
+            ("fisher/straight time-avg RMSE_h", ratio_of_time_avg_rmse, (fa, sa), (fb, sb)),
+            ("fisher/straight final RMSE_h", ratio_of_final_rmse, (fa, sa), (fb, sb)),
+            ("fisher time-avg RMSE_h (m)", time_avg_rmse, (fa,), (fb,)),
+            ("straight time-avg RMSE_h (m)", time_avg_rmse, (sa,), (sb,))):
+        a = float(stat(*(x.T for x in xa)))
+        b = float(stat(*(x.T for x in xb)))
+        out.append((name, a, b, b - a, paired_interval(_diff(stat), (*xa, *xb), **kw)))
+    for p in ("fisher", "straight"):
+        na, nb = stack(A, p, 1), stack(B, p, 1)
+        if np.all(np.isfinite(na)) and np.all(np.isfinite(nb)):
+            a, b = float(pooled_mean(na.T)), float(pooled_mean(nb.T))
+            out.append((f"{p} pooled NEES/2", a, b, b - a,
+                        paired_interval(_diff(pooled_mean), (na, nb), **kw)))
+    return len(idx), out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("a")
     ap.add_argument("b")
-    ap.add_argument("--resamples", type=int, default=4000)
+    ap.add_argument("--resamples", type=int, default=9999)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    A, B = squared_errors(args.a), squared_errors(args.b)
-    idx = sorted(set(A["fisher"]) & set(B["fisher"]) & set(A["straight"]))
-    if not idx:
-        raise SystemExit("the campaigns share no run index")
-    sa = np.array([A["straight"][i] for i in idx])
-    if "straight" in B and set(idx) <= set(B["straight"]):
-        sb = np.array([B["straight"][i] for i in idx])
-        if not np.allclose(sa, sb):
-            raise SystemExit("the straight runs differ: the campaigns did not fly the same "
-                             "worlds (same seed and runs needed)")
-    fa = np.array([A["fisher"][i] for i in idx])
-    fb = np.array([B["fisher"][i] for i in idx])
-    ra, rb = ratios(fa, sa), ratios(fb, sa)
-    rng = np.random.default_rng(args.seed)
-    n = len(idx)
-    diff = np.empty((args.resamples, 2))
-    for k in range(args.resamples):
-        sel = rng.integers(0, n, n)
-        diff[k] = ratios(fb[sel], sa[sel]) - ratios(fa[sel], sa[sel])
+    n, table = rows(per_run(args.a), per_run(args.b), n_resamples=args.resamples,
+                    seed=args.seed)
     print(f"{n} paired runs; A = {args.a}, B = {args.b}")
-    print("| statistic | A | B | B - A | 95 % interval | share of draws with B worse |")
-    print("|---|---|---|---|---|---|")
-    for j, name in enumerate(("fisher/straight time-avg RMSE_h", "fisher/straight final RMSE_h")):
-        lo, hi = np.percentile(diff[:, j], [2.5, 97.5])
-        print(f"| {name} | {ra[j]:.3f} | {rb[j]:.3f} | {rb[j] - ra[j]:+.3f} | "
-              f"[{lo:+.3f}, {hi:+.3f}] | {np.mean(diff[:, j] > 0):.2f} |")
-    better = int(np.sum(np.sqrt(fb.mean(axis=1)) < np.sqrt(fa.mean(axis=1))))
-    print(f"\nruns in which B's fisher flight has the lower time-averaged error: {better} of {n}")
+    print("| statistic | A | B | B - A [95 %] |")
+    print("|---|---|---|---|")
+    for name, a, b, d, (lo, hi) in table:
+        ivl = (f"[{lo:+.3f}, {hi:+.3f}]" if np.isfinite(lo) and np.isfinite(hi)
+               else "(no interval: identical samples)")
+        print(f"| {name} | {a:.3f} | {b:.3f} | {d:+.3f} {ivl} |")
     return 0
 
 

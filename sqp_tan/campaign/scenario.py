@@ -81,6 +81,7 @@ KEYS: dict[str, tuple[str, str]] = {
     "planning_set": ("campaign", "planning_set"), "dynamics": ("world", "dynamics"),
     "drag": ("world", "drag"), "resampling": ("filter", "resampling"),
     "ess_threshold": ("filter", "ess_threshold"), "regularize": ("filter", "regularize"),
+    "bandwidth_scale": ("filter", "bandwidth_scale"),
     "scp_max_iter": ("scp", "max_iter"), "seeded_starts": ("scp", "seeded_starts"),
     "estimator": ("campaign", "estimator"), "converged_n": ("campaign", "converged_n"),
 }
@@ -113,7 +114,8 @@ class Scenario:
         (:class:`~sqp_tan.problem.Costs`).
     filter : FilterOptions, optional
         The estimator's options (:class:`~sqp_tan.filter.FilterOptions`); a scenario
-        sets and records ``resampling``, ``ess_threshold`` and ``regularize`` only,
+        sets and records ``resampling``, ``ess_threshold``, ``regularize`` and
+        ``bandwidth_scale`` only,
         the others must keep their defaults.
     scp : SCPOptions, optional
         The planner's SCP options (:class:`~sqp_tan.scp_options.SCPOptions`); a
@@ -285,6 +287,8 @@ class Scenario:
             v = getattr(getattr(self, part), name)
             if v is None and key in _OPTIONAL_KEYS:
                 continue
+            if key in _ADDED_KEYS and _same(v, _ADDED_KEYS[key]):
+                continue
             if isinstance(v, np.ndarray):
                 v = v.tolist()
             elif isinstance(v, tuple):
@@ -441,6 +445,9 @@ def _same(a, b) -> bool:
 
 #: fields left out of :meth:`Scenario.to_dict` while unset
 _OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
+#: keys added after campaigns were written, left out of :meth:`Scenario.to_dict` at the
+#: value every earlier campaign flew (so their scenario hash is what it was)
+_ADDED_KEYS = {"bandwidth_scale": 1.0}
 
 
 
