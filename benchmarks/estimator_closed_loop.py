@@ -25,6 +25,8 @@ VARIANTS = {
     "pf-sys": dict(estimator="pf", planning_set="systematic"),
     "pf-bw05": dict(estimator="pf", bandwidth_scale=0.5),
     "pf-sys-bw05": dict(estimator="pf", planning_set="systematic", bandwidth_scale=0.5),
+    "pf-mlr-bw05": dict(estimator="pf", planning_set="most_likely_resampled",
+                        bandwidth_scale=0.5),
     "mpf": dict(estimator="mpf"),
     "mpf-bw05": dict(estimator="mpf", bandwidth_scale=0.5),
 }
