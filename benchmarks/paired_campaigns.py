@@ -1,6 +1,9 @@
 """Is campaign B really different from campaign A? A paired bootstrap over the worlds.
 
-Run:  python benchmarks/paired_campaigns.py A_DIR B_DIR [--resamples 9999] [--seed 0]
+Run:  python benchmarks/paired_campaigns.py A_DIR B_DIR [A2_DIR B2_DIR ...] [--resamples 9999]
+
+More than one pair (e.g. the same two variants on two sets of worlds) pools the
+pairs' runs into one sample of worlds.
 
 A and B are two finished campaigns (``runs/*.npz``) flown over the same worlds
 (the same scenario seed and runs): run r of either shares its true initial state
@@ -49,6 +52,15 @@ def ratios(fisher: np.ndarray, straight: np.ndarray) -> np.ndarray:
                      ratio_of_final_rmse(fisher.T, straight.T)])
 
 
+def pooled(campaigns: list[dict]) -> dict:
+    """Several campaigns' runs as one: run ``r`` of the ``j``-th becomes ``(j, r)``."""
+    out: dict = {}
+    for j, c in enumerate(campaigns):
+        for p, runs in c.items():
+            out.setdefault(p, {}).update({(j, r): v for r, v in runs.items()})
+    return out
+
+
 def _diff(stat):
     """``stat(B...) - stat(A...)`` of a statistic of ``n`` samples (A's first)."""
     def d(*xs, axis=-1):
@@ -93,14 +105,17 @@ def rows(A, B, *, n_resamples: int, seed: int):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("a")
-    ap.add_argument("b")
+    ap.add_argument("folders", nargs="+", metavar="A B", help="campaign folders, in pairs")
     ap.add_argument("--resamples", type=int, default=9999)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    n, table = rows(per_run(args.a), per_run(args.b), n_resamples=args.resamples,
-                    seed=args.seed)
-    print(f"{n} paired runs; A = {args.a}, B = {args.b}")
+    if len(args.folders) % 2:
+        ap.error("give the campaign folders in pairs: A B [A2 B2 ...]")
+    pairs = list(zip(args.folders[::2], args.folders[1::2], strict=True))
+    A, B = pooled([per_run(a) for a, _ in pairs]), pooled([per_run(b) for _, b in pairs])
+    n, table = rows(A, B, n_resamples=args.resamples, seed=args.seed)
+    print(f"{n} paired runs; A = {' + '.join(a for a, _ in pairs)}, "
+          f"B = {' + '.join(b for _, b in pairs)}")
     print("| statistic | A | B | B - A [95 %] |")
     print("|---|---|---|---|")
     for name, a, b, d, (lo, hi) in table:
