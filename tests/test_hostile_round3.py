@@ -618,16 +618,19 @@ def test_a_huge_sparse_geotiff_is_refused_before_it_is_read(tmp_path, capsys):
 
 
 def test_the_read_estimate_judges_every_raster(tmp_path, monkeypatch):
-    """Variation: an ordinary raster on a machine with little memory left."""
+    """Variation: an ordinary raster on a machine with little memory left is read, with a
+    warning (the limit is the same on every machine; the free memory only warns)."""
     import sqp_tan._validation as val
     from sqp_tan.world.terrain_io import load_terrain
 
     tif = _tif(tmp_path / "small.tif", 200, 200, crs="EPSG:32617", x0=500000.0,
                y0=4000000.0, step=30.0)
-    load_terrain(tif)
+    whole = load_terrain(tif)
     monkeypatch.setattr(val, "available_memory", lambda: 10 ** 6)
-    with pytest.raises(ParameterError, match=r"small\.tif: reading 200 x 200 pixels"):
-        load_terrain(tif)
+    with pytest.warns(SqpTanWarning, match=r"small\.tif: reading 200 x 200 pixels .* more "
+                                           r"than the 0\.001 GB available now"):
+        again = load_terrain(tif)
+    np.testing.assert_array_equal(again.z, whole.z)
 
 
 # ----------------------------------------------------------------------------- item 7

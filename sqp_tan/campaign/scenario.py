@@ -332,7 +332,12 @@ class Scenario:
         return text
 
     def check_on_map(self, terrain=None) -> Scenario:
-        """Refuse a start or a target off a gridded map; return ``self``.
+        """Refuse a flight off its map or too low or high for an altimeter; return ``self``.
+
+        The rules are :mod:`sqp_tan.campaign.map_checks`: start and target on the
+        map, a map as wide as the prior, the region the flight covers mostly on the
+        map (a warning when a quarter of it is off), and a start above the ground
+        and at most 15 km above it.
 
         Parameters
         ----------
@@ -347,30 +352,12 @@ class Scenario:
         Raises
         ------
         ParameterError
-            A point off the map, a map narrower than the prior, a start in the ground.
+            A point off the map, a map narrower than the prior, a flight mostly off
+            the map, a start in the ground or beyond an altimeter's range.
         """
-        ter = self.terrain_model() if terrain is None else terrain
-        ext = getattr(ter, "extent", None)
-        if ext is not None:
-            x0, x1, y0, y1 = ext
-            two_sd = 2.0 * np.sqrt(np.diag(self.P0)[:2])
-            if x1 - x0 < two_sd[0] or y1 - y0 < two_sd[1]:  # most particles off the map
-                raise ParameterError(
-                    f"the map {self.terrain!r} covers {x1 - x0:.4g} x {y1 - y0:.4g} m, less "
-                    f"than the prior's +-1 standard deviation ({two_sd[0]:.4g} x "
-                    f"{two_sd[1]:.4g} m); use a larger map or a smaller P0")
-            for name, p in (("start", self.m0[:2]), ("target", self.target[:2])):
-                if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
-                    raise ParameterError(
-                        f"{name} ({p[0]:g}, {p[1]:g}) is off the map {self.terrain!r}, which "
-                        f"covers x {x0:g}..{x1:g} m and y {y0:g}..{y1:g} m")
-        ground = float(np.asarray(ter.height(np.asarray(self.m0[:2], dtype=float))).ravel()[0])
-        if np.isfinite(ground) and self.m0[2] <= ground:
-            # an altimeter measures height above the ground: a start in the ground is no
-            # flight (the filter would weigh readings of a negative clearance)
-            raise ParameterError(
-                f"m0 starts at height {self.m0[2]:g} m, at or below the ground ({ground:.6g} m "
-                f"at the start on {self.terrain!r}); give m0[2] above the terrain")
+        from .map_checks import check_on_map
+
+        check_on_map(self, self.terrain_model() if terrain is None else terrain)
         return self
 
     def implausible_speed(self) -> str | None:

@@ -6,15 +6,20 @@ sqp_tan[geo]``) into a :class:`~sqp_tan.dem.GridTerrain` in metres of the
 local frame of the file (:class:`~sqp_tan.geo.LocalFrame`, centred on the file),
 with a :class:`~sqp_tan.geo.GeoReference` (``terrain.georef``).
 
-**Resampling.** The heights are interpolated with the C2 bicubic spline of
-:class:`~sqp_tan.dem.GridTerrain` fitted on the raster's own grid (degrees or
-metres), at the nodes of a regular grid of the local frame: the node positions
-are transformed by pyproj (exactly on a lattice of nodes about 1 km apart and,
-between them, by a bicubic spline of that smooth map, checked against the exact
-transform on 20 rows of nodes to 1e-4 pixel, else every node exactly), the grid
-has the raster's native pixel size
-in metres at the centre, and covers the largest north-up rectangle inside the
-area read (no node outside the data).
+**Resampling** (:mod:`sqp_tan.world.raster_resample`). The heights are interpolated
+with the C2 bicubic spline of :class:`~sqp_tan.dem.GridTerrain` fitted on the raster's
+own grid (degrees or metres), at the nodes of a regular grid of the local frame: the
+node positions are transformed by pyproj (exactly on a lattice of nodes about 1 km
+apart and, between them, by a bicubic spline of that smooth map, checked against the
+exact transform on 20 rows of nodes to 1e-4 pixel, else every node exactly), the grid
+has the raster's native pixel size in metres at the centre, and covers a north-up
+rectangle inside the area read (no node outside the data) within 1000 km of the
+frame's centre. A geographic raster stored past the antimeridian (179.85..180.15) is
+read on both sides of it.
+
+**Size.** The pixels read and the nodes resampled are estimated before the work and
+refused above :data:`~sqp_tan.world.raster_resample.MAX_TERRAIN_NODES` (1e8) on every
+machine; a smaller grid that needs more memory than is available is a warning.
 
 **Units.** Horizontal units come from the CRS. A raster without a CRS is
 refused unless its units are stated: ``units="m"`` (a local metric grid, no
@@ -39,16 +44,16 @@ refuses non-finite heights.
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .._validation import CLI_GEOREF_HINT, check_memory
+from .._validation import CLI_GEOREF_HINT
 from ..errors import ParameterError, TerrainFileError
 from .geo import GeoReference, LocalFrame, frame_of_file, is_raster_file
+from .raster_resample import check_terrain_size, resample_to_frame
 from .raster_window import check_cut_voids, check_not_truncated, pixel_window, read_band
 
 __all__ = [
@@ -67,16 +72,9 @@ VOID_POLICIES = ("fill", "refuse")
 #: Largest void (connected nodata cells) filled by default (a 50 x 50 block).
 DEFAULT_MAX_VOID_CELLS = 2500
 
-# rows of the local grid resampled at once (bounds the scratch memory)
-_ROW_BLOCK = 256
-#: memory per grid node while a raster is read and modelled (heights, mask, filled
-#: copy, spline coefficients), bytes: the up-front estimate of a read
-_BYTES_PER_NODE = 64
 _SMALLER_REGION = ("fly a smaller region: give both --start and --target (start and "
                    "target_xy), so that only what the flight can reach is read, or cut the "
                    "map first (gdal_translate -srcwin / -projwin)")
-# spacing (m) of the lattice of nodes transformed exactly by pyproj when resampling
-_LATTICE_M = 1000.0
 
 
 def _require(path) -> tuple:
@@ -297,11 +295,21 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
     ParameterError
         Options that contradict the file.
     """
-    from .dem import GridTerrain
-
     path = Path(os.fspath(path))
     if units not in (None, "m"):
         raise ParameterError(f"units must be 'm' (metres) or None; got {units!r}")
+    try:
+        return _read_raster(path, window, crs, units, cellsize, origin, voids,
+                            max_void_cells, off_map)
+    except MemoryError as exc:
+        raise _out_of_memory(path, exc) from None
+
+
+def _read_raster(path, window, crs, units, cellsize, origin, voids, max_void_cells,
+                 off_map):
+    """:func:`load_raster` after its options are checked."""
+    from .dem import GridTerrain
+
     with _open(path) as src:
         if src.count < 1:
             raise TerrainFileError(f"{path}: the raster has no band")
@@ -317,9 +325,8 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
         if window is not None:
             r0, c0, nr, nc = pixel_window(window, t, frame, scrs, rows, cols, path)
         # estimated before reading: a sparse file can declare far more pixels than fit
-        check_memory(_BYTES_PER_NODE * float(nr) * nc,
-                     f"{path}: reading {nc} x {nr} pixels (of {cols} x {rows})",
-                     _SMALLER_REGION)
+        check_terrain_size(float(nr) * nc, f"{path}: reading {nc} x {nr} pixels (of {cols} "
+                           f"x {rows})", _SMALLER_REGION)
         from rasterio.windows import Window
 
         win = Window(c0, r0, nc, nr)
@@ -345,14 +352,21 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
         if frame is None:
             ter = GridTerrain(X, Y, z, off_map=off_map, source=str(path))
         else:
-            xl, yl, zl = _resample(X, Y, z, scrs, frame)
+            xl, yl, zl = resample_to_frame(X, Y, z, scrs, frame, path, _SMALLER_REGION)
             ter = GridTerrain(xl, yl, zl, off_map=off_map, source=str(path))
-    except ParameterError:
+    except (ParameterError, TerrainFileError):
         raise
     except ValueError as exc:
         raise TerrainFileError(f"{path}: {exc}") from exc
     ter.georef = georef
     return ter
+
+
+def _out_of_memory(path, exc: MemoryError) -> TerrainFileError:
+    """A read that ran out of memory although it was within the size limit (the
+    machine had less free memory than the grid needs), named with the way out."""
+    return TerrainFileError(f"{path}: ran out of memory while reading and resampling the "
+                            f"raster ({exc or 'MemoryError'}); {_SMALLER_REGION}")
 
 
 def _placement(src, path, crs, units, cellsize, origin):
@@ -429,95 +443,6 @@ def _declared_heights(src, z, path):
     if scale == 1.0 and offset == 0.0 and _HEIGHT_UNITS[unit] == 1.0:
         return z
     return (z * scale + offset) * _HEIGHT_UNITS[unit]
-
-
-def _resample(X, Y, z, scrs, frame):
-    """Heights on a regular local-frame grid inside the footprint of the source grid."""
-    from .dem import GridTerrain
-
-    _, pyproj = _require("(resampling)")
-    fwd = pyproj.Transformer.from_crs(scrs, frame.crs(), always_xy=True)
-    back = pyproj.Transformer.from_crs(frame.crs(), scrs, always_xy=True)
-    # footprint edges (pixel centres) in the local frame: largest inscribed north-up box
-    wx, wy = fwd.transform(np.full(Y.size, X[0]), Y)
-    ex_, ey_ = fwd.transform(np.full(Y.size, X[-1]), Y)
-    sx, sy = fwd.transform(X, np.full(X.size, Y[0]))
-    nx_, ny_ = fwd.transform(X, np.full(X.size, Y[-1]))
-    xmin, xmax = float(np.max(wx)), float(np.min(ex_))
-    ymin, ymax = float(np.max(sy)), float(np.min(ny_))
-    # native pixel size (m) at the centre
-    xc, yc = X[X.size // 2], Y[Y.size // 2]
-    px, py = fwd.transform(np.array([xc, xc + (X[1] - X[0]), xc]),
-                           np.array([yc, yc, yc + (Y[1] - Y[0])]))
-    dx = math.hypot(px[1] - px[0], py[1] - py[0])
-    dy = math.hypot(px[2] - px[0], py[2] - py[0])
-    nx = int(math.floor((xmax - xmin) / dx + 1e-9)) + 1
-    ny = int(math.floor((ymax - ymin) / dy + 1e-9)) + 1
-    check_memory(_BYTES_PER_NODE * float(nx) * ny,
-                 f"resampling onto a local grid of {nx} x {ny} nodes", _SMALLER_REGION)
-    if nx < 4 or ny < 4:
-        raise TerrainFileError("the raster area read is too small for a terrain (< 4 x 4 nodes)")
-    xl = xmin + 0.5 * (xmax - xmin - (nx - 1) * dx) + dx * np.arange(nx)
-    yl = ymin + 0.5 * (ymax - ymin - (ny - 1) * dy) + dy * np.arange(ny)
-    # clamp: rounding at the footprint edge; evaluated once, so no per-cell table
-    src_ter = GridTerrain(X, Y, z, cell_table=False)
-    to_source = _node_transform(back, xl, yl, tol=1e-4 * min(abs(X[1] - X[0]),
-                                                               abs(Y[1] - Y[0])))
-    zl = np.empty((ny, nx))
-    for lo in range(0, ny, _ROW_BLOCK):
-        hi = min(ny, lo + _ROW_BLOCK)
-        zl[lo:hi] = src_ter.height(to_source(xl, yl[lo:hi]))
-    return xl, yl, zl
-
-
-def _node_transform(back, xl, yl, tol: float):
-    """``(x (nx,), y (nb,)) -> (nb, nx, 2)`` source coordinates of a block of local nodes.
-
-    pyproj transforms a lattice of nodes about every ``_LATTICE_M`` metres
-    exactly; between them the (very smooth) map is interpolated by the
-    not-a-knot bicubic spline of :mod:`sqp_tan.world.bspline`, evaluated separably on the
-    tensor grid of nodes. The interpolant is checked against the exact
-    transform at 2000 nodes off the lattice; if it is off by more than ``tol``
-    (source units) every node is transformed exactly.
-    """
-    from .bspline import BSPLINE_POWER, prefilter
-
-    def exact(x, y):
-        XX, YY = np.meshgrid(x, y)
-        sx, sy = back.transform(XX, YY)
-        return np.stack([sx, sy], axis=-1)
-
-    mx = int(math.ceil((xl[-1] - xl[0]) / _LATTICE_M)) + 1
-    my = int(math.ceil((yl[-1] - yl[0]) / _LATTICE_M)) + 1
-    if xl.size * yl.size <= 16 * mx * my or mx < 4 or my < 4:
-        return exact
-    cx, cy = np.linspace(xl[0], xl[-1], mx), np.linspace(yl[0], yl[-1], my)
-    lattice = exact(cx, cy)                                   # (my, mx, 2)
-    coef = [prefilter(lattice[..., k]) for k in (0, 1)]       # (my + 2, mx + 2) each
-
-    def weights(q, c):
-        u = (q - c[0]) / (c[1] - c[0])
-        i = np.clip(np.floor(u).astype(np.intp), 0, c.size - 2)
-        t = u - i
-        w = np.stack([np.ones_like(t), t, t * t, t**3], axis=-1) @ BSPLINE_POWER
-        return i, w                                           # coefficients i .. i + 3
-
-    ix, wx = weights(xl, cx)
-
-    def interpolated(x, y):
-        if x is not xl:
-            return exact(x, y)
-        jy, wy = weights(np.asarray(y, float), cy)
-        out = np.empty((jy.size, xl.size, 2))
-        for k in (0, 1):
-            ty = sum(wy[:, a, None] * coef[k][jy + a] for a in range(4))   # (nb, mx + 2)
-            out[..., k] = sum(wx[None, :, b] * ty[:, ix + b] for b in range(4))
-        return out
-
-    rng = np.random.default_rng(0)
-    rows = np.sort(rng.choice(yl.size, size=min(yl.size, 20), replace=False))
-    err = np.abs(interpolated(xl, yl[rows]) - exact(xl, yl[rows])).max()
-    return interpolated if err <= tol else exact
 
 
 def save_terrain_geotiff(path, x, y, z, crs, *, nodata: float = -9999.0) -> None:

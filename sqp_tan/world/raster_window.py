@@ -45,6 +45,10 @@ def pixel_window(window, t, frame, scrs, rows, cols, path):
 
         tr = pyproj.Transformer.from_crs(frame.crs(), scrs, always_xy=True)
         ex, ey = tr.transform(ex, ey)
+        if scrs.is_geographic:  # a tile stored past the antimeridian: both sides of it
+            from .raster_resample import unwrap_longitude
+
+            ex = unwrap_longitude(ex, t.c + 0.5 * cols * t.a)
     ex, ey = np.asarray(ex, dtype=float), np.asarray(ey, dtype=float)
     with np.errstate(all="ignore"):
         cc = (ex - t.c) / t.a                     # north-up: no rotation terms
@@ -123,10 +127,11 @@ def check_not_truncated(src, path) -> None:
 def _void_mask(src, r0, c0, nr, nc, path):
     from rasterio.windows import Window
 
-    from .._validation import check_memory
+    from .raster_resample import check_terrain_size
 
-    check_memory(9.0 * nr * nc, f"{path}: reading the voids around the window "
-                 f"({nc} x {nr} pixels)", "fly elsewhere, or fill the voids of the file first")
+    check_terrain_size(float(nr) * nc, f"{path}: reading the voids around the window "
+                       f"({nc} x {nr} pixels)", "fly elsewhere, or fill the voids of the file "
+                       "first", bytes_per_node=9.0)
     win = Window(c0, r0, nc, nr)
     mask = src.read_masks(1, window=win) == 0
     if src.nodata is not None and not np.isnan(src.nodata):
