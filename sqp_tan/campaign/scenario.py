@@ -52,7 +52,7 @@ from ..planning.options import SCPOptions
 from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
 from ..world.model import WORLD_LIMITS, WorldModel, implausible_speed
 from .config import HORIZONS, Campaign
-from .toml_file import read_toml
+from .toml_file import read_toml, toml_string
 
 __all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS", "KEYS", "RECORDED_KEYS"]
 
@@ -328,7 +328,9 @@ class Scenario:
         if path is not None:
             from .._io import atomic_write
 
-            atomic_write(path, lambda fh: fh.write(text), binary=False, suffix=".toml")
+            # UTF-8 whatever the locale: TOML files are UTF-8 (read_toml reads them so)
+            atomic_write(path, lambda fh: fh.write(text.encode("utf-8")), binary=True,
+                         suffix=".toml")
         return text
 
     def check_on_map(self, terrain=None) -> Scenario:
@@ -455,7 +457,7 @@ def _toml_value(v) -> str:
             raise ParameterError(f"cannot write non-finite {v} to TOML")
         return repr(v)
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return toml_string(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise ParameterError(f"cannot write {type(v).__name__} to TOML")

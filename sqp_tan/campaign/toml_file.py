@@ -2,7 +2,15 @@
 
 One reader for :func:`~sqp_tan.campaign.scenario.load_scenario` and
 ``sqp-tan sweep``: UTF-8 with or without a byte-order mark, every failure a
-:class:`~sqp_tan.errors.ParameterError` that names the file.
+:class:`~sqp_tan.errors.ParameterError` that names the file. The writer,
+:meth:`~sqp_tan.campaign.scenario.Scenario.to_toml`, quotes its strings with
+:func:`toml_string`.
+
+The package writes TOML itself rather than through ``tomli-w``: a scenario file
+is flat (keys, numbers, strings, arrays) and meant to be edited, and ``tomli-w``
+writes every array one element per line (the 6x6 ``P0`` alone would take 49
+lines); the one subtle part, escaping strings, is :func:`toml_string`, tested
+against the reader for arbitrary text.
 """
 
 from __future__ import annotations
@@ -16,7 +24,7 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["read_toml", "tomllib"]
+__all__ = ["read_toml", "toml_string", "tomllib"]
 
 
 def read_toml(path, what: str = "scenario file") -> dict:
@@ -44,3 +52,46 @@ def read_toml(path, what: str = "scenario file") -> dict:
         raise ParameterError(f"{what} {str(p)!r} is not valid TOML: {exc}") from exc
     except OSError as exc:
         raise ParameterError(f"{what} {str(p)!r} cannot be read: {exc}") from exc
+
+
+#: the escapes of a TOML basic string with a short form (TOML 1.0, "String")
+_TOML_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n",
+                 "\f": "\\f", "\r": "\\r"}
+
+
+def toml_string(text: str) -> str:
+    r"""``text`` as a TOML basic string: quotes, backslashes and every control
+    character (U+0000 to U+001F, U+007F) escaped, as the TOML 1.0 specification
+    requires; any other character as it is (the file is UTF-8).
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ParameterError
+        ``text`` holds a lone surrogate (not a Unicode scalar value: TOML cannot
+        hold it, e.g. an undecodable file name).
+
+    Examples
+    --------
+    >>> print(toml_string('a "b"\tc\\d'))
+    "a \"b\"\tc\\d"
+    """
+    out = []
+    for ch in text:
+        if ch in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[ch])
+        elif ch < " " or ch == "\x7f":
+            out.append(f"\\u{ord(ch):04X}")
+        elif "\ud800" <= ch <= "\udfff":
+            raise ParameterError(f"cannot write {text!r} to TOML: it holds the lone surrogate "
+                                 f"U+{ord(ch):04X} (not a Unicode character)")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
