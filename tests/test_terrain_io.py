@@ -216,6 +216,7 @@ def _geokeys(model_type=1, raster_type=1, unit=9001):
     return [1, 1, 0, len(keys)] + [v for k in keys for v in k]
 
 
+@pytest.mark.filterwarnings("ignore:the tifffile GeoTIFF reader is deprecated:DeprecationWarning")
 def test_geotiff_round_trip_with_georeferencing(tmp_path):
     tifffile = pytest.importorskip("tifffile")
     x, y, z = _grid(dx=20.0, dy=30.0, x0=500010.0, y0=4000015.0)
@@ -235,6 +236,7 @@ def test_geotiff_round_trip_with_georeferencing(tmp_path):
     _assert_same_grid(load_geotiff(path2), x, y, z)
 
 
+@pytest.mark.filterwarnings("ignore:the tifffile GeoTIFF reader is deprecated:DeprecationWarning")
 def test_geotiff_without_tags_needs_cellsize(tmp_path):
     tifffile = pytest.importorskip("tifffile")
     x, y, z = _grid()
@@ -248,6 +250,7 @@ def test_geotiff_without_tags_needs_cellsize(tmp_path):
         load_geotiff(path, cellsize=-1.0)
 
 
+@pytest.mark.filterwarnings("ignore:the tifffile GeoTIFF reader is deprecated:DeprecationWarning")
 def test_geotiff_refuses_geographic_and_holes(tmp_path):
     tifffile = pytest.importorskip("tifffile")
     x, y, z = _grid()
@@ -271,6 +274,7 @@ def test_geotiff_refuses_geographic_and_holes(tmp_path):
         load_geotiff(path, cellsize=25.0)
 
 
+@pytest.mark.filterwarnings("ignore:the tifffile GeoTIFF reader is deprecated:DeprecationWarning")
 def test_geotiff_without_tifffile_says_what_to_install(tmp_path, monkeypatch):
     path = tmp_path / "map.tif"
     path.write_bytes(b"II*\x00")
@@ -278,6 +282,25 @@ def test_geotiff_without_tifffile_says_what_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "rasterio", None)
     with pytest.raises(TerrainFileError, match=r"pip install sqp_tan\[geotiff\]"):
         load_terrain(path)
+
+
+def test_the_tifffile_fallback_is_deprecated_pointing_to_the_geo_extra(tmp_path, monkeypatch):
+    """Called directly or reached through load_terrain without rasterio, the tifffile
+    reader warns (DeprecationWarning, naming the geo extra) and still reads the file."""
+    tifffile = pytest.importorskip("tifffile")
+    from sqp_tan.world import terrain_io
+
+    x, y, z = _grid()
+    path = tmp_path / "plain.tif"
+    tifffile.imwrite(path, z[::-1])
+    with pytest.deprecated_call(match=r"tifffile GeoTIFF reader is deprecated.*sqp_tan\[geo\]"):
+        ter = load_geotiff(path, cellsize=25.0, origin=(x[0], y[0]))
+    _assert_same_grid(ter, x, y, z)
+    monkeypatch.setattr(terrain_io, "_has_rasterio", lambda: False)
+    with pytest.warns(DeprecationWarning, match=r"pip install 'sqp_tan\[geo\]'") as rec:
+        ter = load_terrain(path, cellsize=25.0, origin=(x[0], y[0]))
+    assert len(rec) == 1 and rec[0].filename == __file__     # points at the caller
+    _assert_same_grid(ter, x, y, z)
 
 
 # ---------------------------------------------------------------------- Jacksboro

@@ -20,8 +20,9 @@ from .._validation import CLI_GEOREF_HINT, MAX_POSITION, as_array, short
 from ..errors import ParameterError, ShapeError, TerrainError, TerrainFileError
 from .dem import GridTerrain
 
-__all__ = ["load_npz", "load_asc", "load_geotiff", "save_terrain_npz", "save_terrain_asc",
-           "TerrainFileNotFoundError", "NODATA_RTOL"]
+__all__ = ["load_npz", "load_asc", "load_geotiff", "read_geotiff_fallback",
+           "save_terrain_npz", "save_terrain_asc", "TerrainFileNotFoundError", "NODATA_RTOL",
+           "GEOTIFF_FALLBACK_DEPRECATION"]
 
 
 class TerrainFileNotFoundError(TerrainFileError, FileNotFoundError):
@@ -282,8 +283,21 @@ def _asc_check_holes(path: Path, header: dict[str, float], zf: np.ndarray, x: np
             f"y = {y[nrows - 1 - r]:.6g}; fill the holes before loading")
 
 
+#: the deprecation of the tifffile reader (:func:`load_geotiff`)
+GEOTIFF_FALLBACK_DEPRECATION = (
+    "the tifffile GeoTIFF reader is deprecated and will be removed: it reads north-up "
+    "rasters in projected metres only (no CRS transform, window or void filling), so it "
+    "does not give the answers of the rasterio reader; install the geo extra, "
+    "pip install 'sqp_tan[geo]', and load_terrain reads GeoTIFF files with rasterio")
+
+
 def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") -> GridTerrain:
     """Load the first band of a GeoTIFF in projected metres (needs ``tifffile``).
+
+    .. deprecated:: 0.2
+        Emits a :class:`DeprecationWarning`: install the ``geo`` extra
+        (rasterio and pyproj), through which :func:`~sqp_tan.terrain_io.load_terrain`
+        reads GeoTIFF files in any CRS (:func:`sqp_tan.raster.load_raster`).
 
     Parameters
     ----------
@@ -309,12 +323,22 @@ def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") ->
         ``tifffile`` missing, unreadable file, geographic or non-metre CRS,
         rotated raster, no georeferencing and no ``cellsize``, holes.
     """
+    import warnings
+
+    warnings.warn(GEOTIFF_FALLBACK_DEPRECATION, DeprecationWarning, stacklevel=2)
+    return read_geotiff_fallback(path, cellsize=cellsize, origin=origin, off_map=off_map)
+
+
+def read_geotiff_fallback(path, *, cellsize=None, origin=None,
+                          off_map: str = "clamp") -> GridTerrain:
+    """:func:`load_geotiff` without its deprecation warning (the caller gives it)."""
     try:
         import tifffile
     except ImportError:
         raise TerrainFileError(
-            f"reading GeoTIFF {str(path)!r} needs the optional tifffile package: "
-            "pip install sqp_tan[geotiff]  (or convert the map to .npz or .asc)") from None
+            f"reading GeoTIFF {str(path)!r} needs rasterio and pyproj: pip install "
+            "'sqp_tan[geo]' (or the deprecated tifffile reader: pip install "
+            "sqp_tan[geotiff]; or convert the map to .npz or .asc)") from None
     path = Path(path)
     if not path.is_file():
         raise TerrainFileNotFoundError(f"terrain file not found: {str(path)!r}")

@@ -45,7 +45,8 @@ for tests and examples.
     any georeferencing, ``cellsize=`` states them. An ``.asc`` with a ``.prj``
     sidecar is read the same way.
 
-    **Fallback** without rasterio: GeoTIFF through ``tifffile``
+    **Fallback** without rasterio, **deprecated** (a :class:`DeprecationWarning`
+    says to install the ``geo`` extra): GeoTIFF through ``tifffile``
     (:func:`load_geotiff`, ``pip install sqp_tan[geotiff]``), first band only,
     without CRS support. The georeferencing is read from the
     ``ModelPixelScale`` and ``ModelTiepoint`` tags (``PixelIsArea`` or
@@ -76,10 +77,12 @@ from ..errors import ParameterError, TerrainFileError
 from .dem import GridTerrain
 from .geo import RASTER_SUFFIXES
 from .grid_files import (
+    GEOTIFF_FALLBACK_DEPRECATION,
     TerrainFileNotFoundError,
     load_asc,
-    load_geotiff,
+    load_geotiff,  # noqa: F401 - re-exported (sqp_tan.terrain_io.load_geotiff)
     load_npz,
+    read_geotiff_fallback,
 )
 from .raster import DEFAULT_MAX_VOID_CELLS, load_raster
 from .terrain import Terrain, named_terrain, register_terrain, terrain_names
@@ -209,7 +212,10 @@ def _load_file(path, suffix, off_map, cellsize, origin, window, crs, units, void
             raise ParameterError(
                 "window, crs, units and voids='fill' need rasterio and pyproj: "
                 "pip install sqp_tan[geo]")
-        return load_geotiff(path, cellsize=cellsize, origin=origin, off_map=off_map)
+        import warnings
+
+        warnings.warn(GEOTIFF_FALLBACK_DEPRECATION, DeprecationWarning, stacklevel=3)
+        return read_geotiff_fallback(path, cellsize=cellsize, origin=origin, off_map=off_map)
     if window is not None or crs is not None or voids == "fill":
         raise ParameterError(
             f"window, crs and voids='fill' apply to rasters read with rasterio; {path.name} "
