@@ -3,6 +3,13 @@
 Build (warnings are errors; no network access is needed)::
 
     python -m sphinx -W --keep-going -b html docs docs/_build/html
+
+Links into the documentation of Python, NumPy, SciPy, CVXPY and xarray
+(intersphinx) are opt-in, since they need those projects' inventories: set
+``SQP_TAN_INTERSPHINX=1`` to fetch them over the network, or put
+``<name>.inv`` files (``python.inv``, ``numpy.inv``, ...) in
+``docs/_inventories/`` (or the folder ``SQP_TAN_INVENTORIES`` names) to build
+offline. Without either, the build needs nothing beyond the machine.
 """
 
 from __future__ import annotations
@@ -38,7 +45,40 @@ root_doc = "index"
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**/.ipynb_checkpoints"]
 templates_path: list[str] = []
 
-# No network: no intersphinx, unresolved cross-references are not errors (nitpicky off).
+#: the projects intersphinx may link to: name -> documentation root
+INTERSPHINX_TARGETS = {
+    "python": "https://docs.python.org/3",
+    "numpy": "https://numpy.org/doc/stable",
+    "scipy": "https://docs.scipy.org/doc/scipy",
+    "cvxpy": "https://www.cvxpy.org",
+    "xarray": "https://docs.xarray.dev/en/stable",
+}
+
+
+def intersphinx_setup(environ=os.environ) -> dict:
+    """The ``intersphinx_mapping``: each project with a local inventory
+    (``<folder>/<name>.inv``, the folder ``SQP_TAN_INVENTORIES`` or
+    ``docs/_inventories``), and, when ``SQP_TAN_INTERSPHINX`` is set to anything but
+    ``""`` or ``"0"``, every other one fetched from the network; empty otherwise."""
+    folder = Path(environ.get("SQP_TAN_INVENTORIES") or ROOT / "docs" / "_inventories")
+    online = environ.get("SQP_TAN_INTERSPHINX", "") not in ("", "0")
+    mapping = {}
+    for name, url in INTERSPHINX_TARGETS.items():
+        local = folder / f"{name}.inv"
+        if local.is_file():
+            mapping[name] = (url, str(local))
+        elif online:
+            mapping[name] = (url, None)
+    return mapping
+
+
+intersphinx_mapping = intersphinx_setup()
+if intersphinx_mapping:
+    extensions.append("sphinx.ext.intersphinx")
+intersphinx_timeout = 10
+
+# Unresolved cross-references are not errors (nitpicky off): without intersphinx, the
+# names of other projects have no target.
 nitpicky = False
 # Pages written by other engineers may not exist yet: index.md lists them in an
 # ``optional-toctree`` (defined below), which keeps only the pages that exist.

@@ -48,6 +48,8 @@ def _env() -> dict[str, str]:
     env["MPLBACKEND"] = "Agg"
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     env.setdefault("OMP_NUM_THREADS", "1")
+    # the offline build: no intersphinx inventories fetched from the network
+    env.pop("SQP_TAN_INTERSPHINX", None)
     return env
 
 
@@ -137,3 +139,27 @@ def test_tutorial_runs(tutorial, tmp_path):
     assert proc.returncode == 0, (
         f"{tutorial.name} failed (exit {proc.returncode}):\n--- stdout\n{proc.stdout[-4000:]}"
         f"\n--- stderr\n{proc.stderr[-6000:]}")
+
+
+def _conf():
+    spec = importlib.util.spec_from_file_location("sqp_tan_docs_conf", DOCS / "conf.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_intersphinx_is_opt_in(tmp_path):
+    """Offline by default; the network only when asked; local inventories always."""
+    conf = _conf()
+    names = set(conf.INTERSPHINX_TARGETS)
+    assert {"python", "numpy", "scipy", "cvxpy", "xarray"} <= names
+    empty = {"SQP_TAN_INVENTORIES": str(tmp_path)}
+    assert conf.intersphinx_setup(empty) == {}
+    assert conf.intersphinx_setup({**empty, "SQP_TAN_INTERSPHINX": "0"}) == {}
+    online = conf.intersphinx_setup({**empty, "SQP_TAN_INTERSPHINX": "1"})
+    assert set(online) == names and all(inv is None for _, inv in online.values())
+    (tmp_path / "numpy.inv").write_bytes(b"# Sphinx inventory version 2\n")
+    local = conf.intersphinx_setup(empty)
+    assert local == {"numpy": (conf.INTERSPHINX_TARGETS["numpy"], str(tmp_path / "numpy.inv"))}
+    mixed = conf.intersphinx_setup({**empty, "SQP_TAN_INTERSPHINX": "yes"})
+    assert mixed["numpy"][1] == str(tmp_path / "numpy.inv") and mixed["scipy"][1] is None
