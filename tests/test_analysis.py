@@ -31,7 +31,8 @@ def test_dataset_layout_and_values(campaign):
 
     ds = open_campaign(campaign.out)
     assert dict(ds.sizes) == {"policy": 2, "run": 2, "k": 4, "l": 3, "state": 6,
-                              "control": 3, "event": ds.sizes["event"]}
+                              "control": 3, "event": ds.sizes["event"], "component": 3,
+                              "interval": 2}
     assert list(ds.policy.values) == ["fisher", "straight"]
     assert list(ds.state.values) == ["x1", "x2", "x3", "v1", "v2", "v3"]
     assert bool(ds.present.all())
@@ -182,9 +183,12 @@ def test_a_failed_export_leaves_the_old_file_intact(campaign, tmp_path, monkeypa
     assert main(["export", str(campaign.out), "--netcdf", str(nc)]) == 0
     good = nc.read_bytes()
 
-    def torn(self, path, **kw):
-        with open(path, "wb") as fh:
-            fh.write(b"CDF\x01 torn")
+    def torn(self, path, **kw):   # the encoder fails midway (a file or a buffer)
+        if hasattr(path, "write"):
+            path.write(b"CDF\x01 torn")
+        else:
+            with open(path, "wb") as fh:
+                fh.write(b"CDF\x01 torn")
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(xr.Dataset, "to_netcdf", torn)

@@ -14,7 +14,14 @@ Dimensions:
 * ``k = 0..T``: the filter's steps (measurement ``z[k]``, estimate after it);
 * ``l = 0..T-1``: the receding steps (the control applied between ``k = l``
   and ``k = l + 1``, and the SCP solve that chose it);
-* ``state = x1, x2, x3, v1, v2, v3``; ``control = u1, u2, u3``; ``event``.
+* ``state = x1, x2, x3, v1, v2, v3`` (the run records' declared layout, if any:
+  :func:`~sqp_tan.campaign.cf.state_layout`); ``control = u1, u2, u3``; ``event``;
+* ``component = x1, x2, horizontal`` and ``interval = low, high`` (the statistics).
+
+Coordinates besides the dimensions: ``time`` over ``k`` (``k dt``, seconds),
+``control_time`` over ``l``, ``state_units`` and ``state_long_name`` over
+``state``; for a geo-referenced terrain ``lon``, ``lat``, ``x``, ``y`` over
+``(policy, run, k)`` (the true positions).
 
 Variables (a missing ``(policy, run)`` pair is NaN, -1, ``False`` or ``""``;
 ``present`` says which pairs exist): ``x_true``, ``x_est``, ``error``
@@ -24,13 +31,20 @@ Variables (a missing ``(policy, run)`` pair is NaN, -1, ``False`` or ``""``;
 ``tempering_stages``, ``collapse_detected`` over ``k``;
 ``u``, ``scp_nit``, ``scp_success``, ``scp_status``, ``scp_cost``,
 ``scp_time``, ``solver_time``, ``step_time``, ``seeded``, ``fallback`` over
-``l``; ``events`` (counts), ``wall_time``, ``target``, ``target_miss``.
-Attributes: ``scenario`` (the scenario as JSON text), ``scenario_hash``,
-``sqp_tan_version`` (of the package that opened the campaign) and, when
-``summary.json`` is there, ``summary_sqp_tan_version`` (of the one that wrote it).
+``l``; ``events`` (counts), ``wall_time``, ``target``, ``target_miss``; the
+statistics of ``summary.json`` (``rmse``, ``pcrb_mc_std``, the intervals, the
+ratios: :func:`~sqp_tan.campaign.cf.statistics_variables`); for a geo-referenced
+terrain ``crs``, ``lon_est``, ``lat_est``, ``target_lon``, ``target_lat``.
+Attributes: ``Conventions`` (``CF-1.10``), ``history``, ``scenario`` (the
+scenario as JSON text), ``scenario_hash``, ``sqp_tan_version`` (of the package
+that opened the campaign), ``interval_*`` (the bootstrap's settings) and, when
+``summary.json`` describes the run files, ``summary_sqp_tan_version`` (of the one
+that wrote it). Every variable and coordinate has CF attributes
+(:mod:`sqp_tan.campaign.cf`); the file layout is in ``docs/contracts.md``.
 
 xarray is the optional extra ``sqp_tan[analysis]``; the command
-``sqp-tan export OUT --netcdf campaign.nc`` writes the same Dataset to netCDF.
+``sqp-tan export OUT --netcdf campaign.nc`` writes the same Dataset to netCDF
+(:func:`write_netcdf`).
 """
 
 from __future__ import annotations
@@ -43,8 +57,9 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "STATE_NAMES",
-           "CONTROL_NAMES"]
+__all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "check_export_target",
+           "default_engine",
+           "STATE_NAMES", "CONTROL_NAMES", "CONTROL_UNITS"]
 
 #: the first bytes of a netCDF-3 and of a netCDF-4 (HDF5) file
 _NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
@@ -53,6 +68,8 @@ _NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
 STATE_NAMES = ("x1", "x2", "x3", "v1", "v2", "v3")
 #: labels of the ``control`` dimension (accelerations, m/s^2)
 CONTROL_NAMES = ("u1", "u2", "u3")
+#: their units (UDUNITS)
+CONTROL_UNITS = "m s-2"
 
 #: the run-record arrays over the filter's steps ``k`` and the receding steps ``l``
 #: that become variables (their meaning and unit come from the record's schema)
@@ -125,6 +142,136 @@ def _one_campaign(records, runs_dir) -> list[str]:
     return hashes
 
 
+def _summary_of(out: Path, records, scenario_hash: str) -> tuple[dict, bool]:
+    """The campaign's ``summary.json`` when it describes exactly these run files (the
+    same scenario hash and run indices per policy), else the summary computed from
+    them (:func:`~sqp_tan.campaign.summary.summarize`: the same deterministic numbers)."""
+    runs = {}
+    for r in records:
+        runs.setdefault(r.policy, set()).add(r.run_index)
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+        if (summary["scenario"]["scenario_hash"] == scenario_hash
+                and {p: set(b["run_indices"]) for p, b in summary["policies"].items()} == runs):
+            return summary, True
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    from .summary import summarize
+
+    return summarize(records), False
+
+
+def _state_attrs(layout, square: bool = False) -> dict:
+    """``units`` when every component has the same one, else a pointer to ``state_units``."""
+    from .cf import squared_units
+
+    units = {squared_units(c.units) if square else c.units for c in layout}
+    if len(units) == 1 and None not in units:
+        return {"units": units.pop()}
+    return {"comment": "units per state component: the square of the state_units coordinate"
+            if square else "units per state component: the state_units coordinate"}
+
+
+def _record_variables(var, layout, records) -> tuple[dict, list]:
+    """The Dataset's variables of the run records (``var(get, dims, attrs)`` builds one)."""
+    from ..loop.record import RUN_FIELDS
+    from .cf import flag_attributes
+
+    data_vars = {}
+    state = _state_attrs(layout)
+    for name, (dims, desc, units) in {**_variables(_K_NAMES), **_variables(_L_NAMES)}.items():
+        attrs = {"long_name": desc}
+        if "state" in dims:
+            attrs.update(state)
+        elif "control" in dims:
+            attrs["units"] = CONTROL_UNITS
+        field = RUN_FIELDS[name]
+        attrs.update(flag_attributes(name, np.int8 if field.dtype == "bool" else field.dtype))
+        if units and "flag_values" not in attrs and not {"state", "control"} & set(dims):
+            attrs["units"] = units
+        data_vars[name] = var(lambda rec, n=name: getattr(rec, n), dims, attrs)
+    data_vars["error"] = var(lambda rec: rec.error, ("k", "state"),
+                             {"long_name": "estimation error x_est - x_true", **state})
+    data_vars["P_diag"] = var(lambda rec: np.diagonal(rec.P, axis1=1, axis2=2),
+                              ("k", "state"),
+                              {"long_name": "diagonal of the particle covariance",
+                               **_state_attrs(layout, square=True)})
+    data_vars["pcrb_std"] = var(lambda rec: rec.pcrb_std, ("k", "state"),
+                                {"long_name": "filter-conditioned bound sqrt(diag(J^-1)) "
+                                              "(not the PCRB: see pcrb_mc_std)", **state})
+    events = sorted({e for rec in records for e in rec.events})
+    data_vars["events"] = var(lambda rec: np.array([int(rec.events.get(e, 0))
+                                                    for e in events], dtype=np.int64),
+                              ("event",), {"long_name": "event counts of the run",
+                                           "units": "1"})
+    data_vars["wall_time"] = var(lambda rec: rec.wall_time, (),
+                                 {"long_name": "wall time of the run", "units": "s"})
+    data_vars["target"] = var(lambda rec: rec.target, ("state",),
+                              {"long_name": "target state", **state})
+    data_vars["target_miss"] = var(lambda rec: rec.target_miss, (),
+                                   {"long_name": "3-D distance of the true final position "
+                                                 "to the target", "units": "m"})
+    return data_vars, events
+
+
+def _coords(policies, runs, T: int, dt: float, layout, events) -> dict:
+    """The coordinates, each with its attributes."""
+    k, l = np.arange(T + 1), np.arange(T)
+    return {
+        "policy": ("policy", list(policies), {"long_name": "policy"}),
+        "run": ("run", np.array(runs, dtype=np.int64),
+                {"long_name": "run index r (run r of every policy flies the same world)",
+                 "units": "1"}),
+        "k": ("k", k, {"long_name": "filter step k (measurement z[k], estimate after it)",
+                       "units": "1"}),
+        "l": ("l", l, {"long_name": "receding step l (the control between k = l and "
+                                    "k = l + 1)", "units": "1"}),
+        "time": ("k", k * dt, {"standard_name": "time", "axis": "T", "units": "s",
+                               "long_name": "time of step k since the start of the run"}),
+        "control_time": ("l", l * dt, {"units": "s", "long_name": "time of the start of "
+                                       "receding step l since the start of the run"}),
+        "state": ("state", [c.name for c in layout], {"long_name": "state component"}),
+        "state_units": ("state", [c.units or "" for c in layout],
+                        {"long_name": "units of the state component (UDUNITS)"}),
+        "state_long_name": ("state", [c.long_name for c in layout],
+                            {"long_name": "what the state component is"}),
+        "control": ("control", list(CONTROL_NAMES),
+                    {"long_name": "control component (acceleration)"}),
+        "event": ("event", list(events), {"long_name": "event name"}),
+        "component": ("component", ["x1", "x2", "horizontal"],
+                      {"long_name": "error component of the statistics (horizontal: "
+                                    "x1 and x2 together)"}),
+        "interval": ("interval", ["low", "high"], {"long_name": "end of the interval"}),
+    }
+
+
+def _add_geo(data_vars, coords, attrs, records, get) -> None:
+    """lon/lat coordinates and the ``crs`` grid mapping, for a geo-referenced terrain."""
+    import warnings
+
+    from ..errors import SqpTanError, SqpTanWarning
+    from ..world.geo import scenario_frame
+    from .cf import geo_variables
+
+    frame = scenario_frame(records[0].scenario)
+    if frame is None:
+        return
+    try:
+        c, d, a = geo_variables(frame, get(lambda r: r.x_true), get(lambda r: r.x_est),
+                                get(lambda r: r.target),
+                                (records[0].scenario.get("terrain_georef") or {}).get("crs"))
+    except SqpTanError as exc:   # pyproj missing: the Dataset without lon/lat
+        warnings.warn(f"no lon/lat coordinates: {exc}", SqpTanWarning, stacklevel=3)
+        return
+    coords.update(c)
+    data_vars.update(d)
+    attrs.update(a)
+    for name, (dims, _, vattrs) in data_vars.items():
+        if dims[:3] == ("policy", "run", "k") or name in ("target", "target_lon",
+                                                           "target_lat"):
+            vattrs["grid_mapping"] = "crs"
+
+
 def open_campaign(out_dir):
     """The run files of a campaign as one ``xarray.Dataset``.
 
@@ -133,13 +280,16 @@ def open_campaign(out_dir):
     out_dir : path-like
         The campaign's output directory (the ``--out`` of ``sqp-tan run``, the
         ``out`` of :func:`~sqp_tan.experiments.run_campaign`): its complete run
-        files ``runs/*.npz`` are read.
+        files ``runs/*.npz`` are read, and its ``summary.json`` when it describes
+        those files (else the summary is computed from them).
 
     Returns
     -------
     xarray.Dataset
         Dimensions ``policy``, ``run``, ``k``, ``l``, ``state``, ``control``,
-        ``event``; the variables and attributes listed in :mod:`sqp_tan.analysis`.
+        ``event``, ``component``, ``interval``; the variables and attributes
+        listed in :mod:`sqp_tan.analysis` (CF-1.10 metadata:
+        :mod:`sqp_tan.campaign.cf`).
 
     Raises
     ------
@@ -152,6 +302,13 @@ def open_campaign(out_dir):
     xr = _xarray()
     from .. import __version__
     from ..loop.record import load_run_files
+    from .cf import (
+        CONVENTIONS,
+        flag_attributes,
+        history_line,
+        state_layout,
+        statistics_variables,
+    )
 
     out = Path(out_dir)
     runs_dir = out / "runs"
@@ -169,60 +326,40 @@ def open_campaign(out_dir):
         raise ParameterError(f"{runs_dir}: runs of different lengths T")
     by_key = {(r.policy, r.run_index): r for r in records}
 
-    def var(get, dims, attrs):
-        vals = {key: np.asarray(get(rec)) for key, rec in by_key.items()}
+    def get(fn):
+        vals = {key: np.asarray(fn(rec)) for key, rec in by_key.items()}
         first = next(iter(vals.values()))
-        data = _grid(vals, policies, runs, (first.shape, first.dtype))
-        return (("policy", "run", *dims), data, attrs)
+        return _grid(vals, policies, runs, (first.shape, first.dtype))
 
-    data_vars = {}
-    for name, (dims, desc, units) in {**_variables(_K_NAMES), **_variables(_L_NAMES)}.items():
-        data_vars[name] = var(lambda rec, n=name: getattr(rec, n), dims,
-                              {"long_name": desc, "units": units})
-    data_vars["error"] = var(lambda rec: rec.error, ("k", "state"),
-                             {"long_name": "estimation error x_est - x_true",
-                              "units": "m, m/s"})
-    data_vars["P_diag"] = var(lambda rec: np.diagonal(rec.P, axis1=1, axis2=2),
-                              ("k", "state"),
-                              {"long_name": "diagonal of the particle covariance",
-                               "units": "m^2, m^2/s^2"})
-    data_vars["pcrb_std"] = var(lambda rec: rec.pcrb_std, ("k", "state"),
-                                {"long_name": "filter-conditioned bound sqrt(diag(J^-1)) "
-                                              "(not the PCRB: see sqp_tan.pcrb)",
-                                 "units": "m, m/s"})
-    events = sorted({e for rec in records for e in rec.events})
-    data_vars["events"] = var(lambda rec: np.array([int(rec.events.get(e, 0))
-                                                    for e in events], dtype=np.int64),
-                              ("event",), {"long_name": "event counts of the run"})
-    data_vars["wall_time"] = var(lambda rec: rec.wall_time, (),
-                                 {"long_name": "wall time of the run", "units": "s"})
-    data_vars["target"] = var(lambda rec: rec.target, ("state",),
-                              {"long_name": "target state", "units": "m, m/s"})
-    data_vars["target_miss"] = var(lambda rec: rec.target_miss, (),
-                                   {"long_name": "3-D distance of the true final position "
-                                                 "to the target", "units": "m"})
+    def var(fn, dims, attrs):
+        return (("policy", "run", *dims), get(fn), attrs)
+
+    layout = state_layout(records[0], n=records[0].x_true.shape[1])
+    data_vars, events = _record_variables(var, layout, records)
     present = np.zeros((len(policies), len(runs)), dtype=bool)
     for p, r in by_key:
         present[policies.index(p), runs.index(r)] = True
     data_vars["present"] = (("policy", "run"), present,
-                            {"long_name": "this (policy, run) has a run file"})
+                            {"long_name": "this (policy, run) has a run file",
+                             **flag_attributes("present")})
+    summary, from_file = _summary_of(out, records, hashes[0])
+    stats, stat_attrs = statistics_variables(summary, policies, T + 1)
+    data_vars.update(stats)
     attrs = {
+        "Conventions": CONVENTIONS,
         "title": "sqp_tan campaign",
+        "history": history_line(f"open_campaign({str(out)!r})"),
         "source": str(out.resolve()),
         "scenario": json.dumps(records[0].scenario, sort_keys=True),
         "scenario_hash": hashes[0],
         "sqp_tan_version": __version__,
+        **stat_attrs,
     }
-    summary = out / "summary.json"
-    if summary.is_file():
-        try:
-            attrs["summary_sqp_tan_version"] = str(
-                json.loads(summary.read_text()).get("sqp_tan_version", "unknown"))
-        except (OSError, ValueError):
-            pass
-    coords = {"policy": list(policies), "run": np.array(runs, dtype=np.int64),
-              "k": np.arange(T + 1), "l": np.arange(T), "state": list(STATE_NAMES),
-              "control": list(CONTROL_NAMES), "event": events}
+    if from_file:
+        attrs["summary_sqp_tan_version"] = str(summary.get("sqp_tan_version", "unknown"))
+    coords = _coords(policies, runs, T, float(records[0].scenario["dt"]), layout,
+                     events)
+    _add_geo(data_vars, coords, attrs, records, get)
     return xr.Dataset(data_vars, coords=coords, attrs=attrs)
 
 
@@ -243,9 +380,64 @@ def _inside(path: Path, folder: Path) -> bool:
     return True
 
 
+def check_export_target(path, campaign=None, *, label: str = "netCDF",
+                        example: str = "campaign.nc", recognise=None) -> Path:
+    """Refuse an export target that cannot be written or would replace a file that
+    is not an earlier export of the same kind; create its folder; return the path.
+
+    Parameters
+    ----------
+    path : path-like
+        The target file.
+    campaign : path-like, optional
+        The campaign folder being exported: nothing in its ``runs/`` folder, its
+        ``summary.json`` or its lock file may be the target.
+    label : str
+        The kind of file, for the messages (``"netCDF"``, ``"GeoJSON"``).
+    example : str
+        A file name to suggest.
+    recognise : callable, optional
+        ``recognise(path) -> bool``: whether an existing file is an earlier export
+        (which may be replaced); default: a netCDF file.
+
+    Raises
+    ------
+    ParameterError
+        An empty path, an existing folder, a device, a campaign file, or an existing
+        file that is not of this kind (it is left as it is).
+    OutputDirError
+        The folder of ``path`` cannot be created or written.
+    """
+    from .._io import LOCK_NAME, check_output_dir
+
+    recognise = recognise or _is_netcdf
+    if not isinstance(path, (str, Path)) or not str(path).strip():
+        raise ParameterError(f"the {label} target must be a file path; got {path!r}")
+    p = Path(path)
+    shown = str(p)
+    if p.is_dir():
+        raise ParameterError(f"the {label} target {shown!r} is a folder; give a file name "
+                             f"such as {example}")
+    if os.path.lexists(p) and not p.is_file():
+        raise ParameterError(f"the {label} target {shown!r} exists and is not a regular file")
+    if campaign is not None:
+        camp = Path(campaign).resolve()
+        real = p.resolve()
+        if _inside(real, camp / "runs") or real in (camp / "summary.json", camp / LOCK_NAME):
+            raise ParameterError(f"the {label} target {shown!r} is a file of the campaign "
+                                 f"{str(campaign)!r}; choose another name, e.g. "
+                                 f"{str(Path(campaign) / example)!r}")
+    if p.is_file() and not recognise(p):
+        raise ParameterError(f"the {label} target {shown!r} exists and is not a {label} file; "
+                             "it is not replaced: remove it or choose another name")
+    check_output_dir(p.parent if str(p.parent) else Path("."), subdirs=())
+    return p
+
+
 def check_netcdf_target(path, campaign=None) -> Path:
     """Refuse a netCDF target that cannot be written or would replace a file that is
-    not an earlier netCDF export; create its folder; return the path.
+    not an earlier netCDF export; create its folder; return the path
+    (:func:`check_export_target` for netCDF).
 
     Parameters
     ----------
@@ -263,33 +455,20 @@ def check_netcdf_target(path, campaign=None) -> Path:
     OutputDirError
         The folder of ``path`` cannot be created or written.
     """
-    from .._io import LOCK_NAME, check_output_dir
+    return check_export_target(path, campaign)
 
-    if not isinstance(path, (str, Path)) or not str(path).strip():
-        raise ParameterError(f"the netCDF target must be a file path; got {path!r}")
-    p = Path(path)
-    shown = str(p)
-    if p.is_dir():
-        raise ParameterError(f"the netCDF target {shown!r} is a folder; give a file name "
-                             "such as campaign.nc")
-    if os.path.lexists(p) and not p.is_file():
-        raise ParameterError(f"the netCDF target {shown!r} exists and is not a regular file")
-    if campaign is not None:
-        camp = Path(campaign).resolve()
-        real = p.resolve()
-        if _inside(real, camp / "runs") or real in (camp / "summary.json", camp / LOCK_NAME):
-            raise ParameterError(f"the netCDF target {shown!r} is a file of the campaign "
-                                 f"{str(campaign)!r}; choose another name, e.g. "
-                                 f"{str(Path(campaign) / 'campaign.nc')!r}")
-    if p.is_file() and not _is_netcdf(p):
-        raise ParameterError(f"the netCDF target {shown!r} exists and is not a netCDF file; "
-                             "it is not replaced: remove it or choose another name")
-    check_output_dir(p.parent if str(p.parent) else Path("."), subdirs=())
-    return p
+
+def default_engine() -> str:
+    """``"h5netcdf"`` (netCDF-4) when h5netcdf and h5py are installed, else ``"scipy"``
+    (netCDF-3, needs nothing beyond SciPy)."""
+    import importlib.util
+
+    return ("h5netcdf" if all(importlib.util.find_spec(m) for m in ("h5netcdf", "h5py"))
+            else "scipy")
 
 
 def write_netcdf(ds, path, engine: str | None = None) -> Path:
-    """Write a Dataset of :func:`open_campaign` to a netCDF file.
+    """Write a Dataset of :func:`open_campaign` to a CF-1.10 netCDF file.
 
     Parameters
     ----------
@@ -298,8 +477,8 @@ def write_netcdf(ds, path, engine: str | None = None) -> Path:
     path : path-like
         Output file (``.nc``).
     engine : str, optional
-        xarray's netCDF engine; default ``h5netcdf`` (netCDF-4) when installed,
-        else ``scipy`` (netCDF-3, needs nothing beyond SciPy).
+        xarray's netCDF engine; default :func:`default_engine` (``h5netcdf``,
+        netCDF-4, when installed, else ``scipy``, netCDF-3).
 
     Returns
     -------
@@ -311,24 +490,36 @@ def write_netcdf(ds, path, engine: str | None = None) -> Path:
     ParameterError, OutputDirError
         A target refused by :func:`check_netcdf_target` (the campaign is the
         Dataset's ``source`` attribute).
+
+    Notes
+    -----
+    The file is the Dataset as :func:`~sqp_tan.campaign.cf.encode_for_file`
+    encodes it: the time coordinates in ``seconds since`` a reference (read back
+    as dates by xarray; ``decode_times=False`` gives the seconds), booleans as
+    int8 flags, and a ``history`` line for the write.
     """
-    import importlib.util
+    import io
+
+    from .._io import atomic_save, atomic_write
+    from .cf import encode_for_file
 
     check_netcdf_target(path, ds.attrs.get("source"))
-
-    if engine is None:
-        engine = "h5netcdf" if importlib.util.find_spec("h5netcdf") else "scipy"
-    ds = ds.copy()
-    if engine == "scipy":
-        # netCDF-3 has no booleans and no 64-bit integers: store them as int8 / int32
-        for name, v in ds.variables.items():
-            if v.dtype == bool:
-                ds[name] = v.astype(np.int8)
-                ds[name].attrs.update(v.attrs, flag_values="0, 1")
-            elif v.dtype.kind in "iu" and v.dtype.itemsize > 4:
-                ds[name] = v.astype(np.int32)
-                ds[name].attrs.update(v.attrs)
-    from .._io import atomic_save
-
+    engine = engine or default_engine()
+    ds = encode_for_file(ds, engine)
+    # encoded in memory, then written as plain bytes: a write error of the disk (full,
+    # a file-size limit) is an OSError of Python's own write, never one inside HDF5
+    buf = io.BytesIO()
+    try:
+        ds.to_netcdf(buf, engine=engine)
+        data = buf.getvalue()
+    except (ValueError, TypeError):
+        if engine != "h5netcdf":
+            raise
+        data = b""
+    if engine == "h5netcdf" and not data.startswith(_NETCDF_MAGIC[-1]):
+        # an xarray before 2025.07 writes a file-like object with scipy whatever the
+        # engine (or refuses it): netCDF-4 then goes straight to the temporary file
+        return atomic_save(Path(path), lambda tmp: ds.to_netcdf(tmp, engine=engine),
+                           suffix=".nc")
     # a temporary file, then a rename: a failed write leaves an existing file as it was
-    return atomic_save(Path(path), lambda tmp: ds.to_netcdf(tmp, engine=engine), suffix=".nc")
+    return atomic_write(Path(path), lambda fh: fh.write(data), binary=True, suffix=".nc")

@@ -252,9 +252,9 @@ def summarize(run_files: Iterable, scenario: dict | None = None, *,
 
     Parameters
     ----------
-    run_files : iterable of path-like
+    run_files : iterable of path-like or RunResult
         Run files written by :meth:`~sqp_tan.run_record.RunResult.save` (any
-        policies; all from the same scenario).
+        policies; all from the same scenario), or records already read.
     scenario : dict, optional
         Scenario dict to report; default the one stored in the run files, with
         ``runs`` set to the number of runs found per policy.

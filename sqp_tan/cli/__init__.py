@@ -315,15 +315,21 @@ def _add_run_output_args(run: argparse.ArgumentParser, default_out: str = "sqp_t
 
 
 def _add_export_parser(sub) -> None:
-    """The ``export`` subcommand: a campaign as one netCDF file."""
+    """The ``export`` subcommand: a campaign as one netCDF file and/or GeoJSON."""
     exp = sub.add_parser(
-        "export", help="write a campaign as one netCDF file (needs the analysis extra)",
+        "export", help="write a campaign as one CF netCDF file (needs the analysis extra) "
+                       "and/or its trajectories as GeoJSON (geo-referenced campaigns)",
         description="Read the run files of a campaign (OUT/runs/*.npz) into one "
-                    "xarray Dataset (sqp_tan.open_campaign) and write it as netCDF.",
+                    "xarray Dataset (sqp_tan.open_campaign) and write it as CF-1.10 "
+                    "netCDF, and/or write the true and estimated trajectories, the start "
+                    "and the target of every run in longitude/latitude as GeoJSON.",
         epilog=_EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     exp.add_argument("out", metavar="OUT", help="output directory of a campaign")
-    exp.add_argument("--netcdf", required=True, metavar="FILE",
+    exp.add_argument("--netcdf", metavar="FILE",
                      help="netCDF file to write (e.g. campaign.nc)")
+    exp.add_argument("--geojson", metavar="FILE",
+                     help="GeoJSON file of the trajectories to write (e.g. runs.geojson); "
+                          "the campaign must be geo-referenced")
     _verbose(exp)
     exp.set_defaults(func=_cmd_export)
 

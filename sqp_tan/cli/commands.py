@@ -251,11 +251,60 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from .._io import _describe_os_error
-    from ..campaign.analysis import check_netcdf_target, open_campaign, write_netcdf
+    from ..campaign.analysis import check_netcdf_target
+    from ..campaign.gis import check_geojson_target
+
+    if args.netcdf is None and args.geojson is None:
+        raise _InputError("export needs --netcdf FILE, --geojson FILE or both")
+    try:
+        # before reading: a bad target fails at once
+        if args.netcdf is not None:
+            check_netcdf_target(args.netcdf, args.out)
+        if args.geojson is not None:
+            check_geojson_target(args.geojson, args.out)
+            if (args.netcdf is not None
+                    and Path(args.netcdf).resolve() == Path(args.geojson).resolve()):
+                raise _InputError("--netcdf and --geojson name the same file")
+    except SqpTanError as exc:
+        raise _InputError(str(exc)) from exc
+    geojson = _export_geojson(args) if args.geojson is not None else None
+    if args.netcdf is not None:
+        _export_netcdf(args)
+    if geojson is not None:
+        _write_export(args.geojson, geojson)
+    return 0
+
+
+def _export_geojson(args) -> str:
+    """The GeoJSON text of the campaign (refused, before anything is written, for a
+    campaign that is not geo-referenced)."""
+    import json
+
+    from ..campaign.gis import campaign_geojson
 
     try:
-        check_netcdf_target(args.netcdf, args.out)  # before reading: a bad target fails at once
+        return json.dumps(campaign_geojson(args.out), allow_nan=False) + "\n"
+    except SqpTanError as exc:
+        raise _InputError(str(exc)) from exc
+
+
+def _write_export(target, text: str) -> None:
+    from .._io import _describe_os_error, atomic_write
+
+    try:
+        path = atomic_write(Path(target), lambda fh: fh.write(text), binary=False,
+                            suffix=".geojson")
+    except OSError as exc:
+        raise _InputError(f"cannot write {str(target)!r}: {_describe_os_error(exc)}; "
+                          "an existing file there is left as it was") from exc
+    logging.getLogger("sqp_tan").info("wrote %s", path)
+
+
+def _export_netcdf(args) -> None:
+    from .._io import _describe_os_error
+    from ..campaign.analysis import open_campaign, write_netcdf
+
+    try:
         ds = open_campaign(args.out)
     except (ImportError, SqpTanError) as exc:
         raise _InputError(str(exc)) from exc
@@ -268,6 +317,5 @@ def _cmd_export(args) -> int:
                           "an existing file there is left as it was") from exc
     logging.getLogger("sqp_tan").info("wrote %s (%s)", path, ", ".join(
         f"{d} {n}" for d, n in ds.sizes.items()))
-    return 0
 
 #: a value that starts with "-" but is a number or a list of numbers ("-5e3", "-50000,700")

@@ -372,7 +372,8 @@ def load_run_files(paths) -> list[RunResult]:
     """The run records of ``paths`` that can be read; each one that cannot is skipped
     with one :class:`~sqp_tan.errors.SqpTanWarning` naming the file and why.
 
-    The verdict every reader of a campaign's run files shares (``open_campaign``,
+    A :class:`RunResult` among ``paths`` is taken as it is. The verdict every reader
+    of a campaign's run files shares (``open_campaign``,
     ``sqp-tan export``, ``sqp-tan infomap --campaign``, the figures); a campaign run
     itself recomputes such a file instead (``unreadable or incomplete``).
     """
@@ -382,6 +383,9 @@ def load_run_files(paths) -> list[RunResult]:
 
     out, skipped = [], []
     for p in paths:
+        if isinstance(p, RunResult):   # already read (e.g. a Dataset's records)
+            out.append(p)
+            continue
         try:
             out.append(RunResult.load(p))
         except (RunFileError, OSError) as exc:

@@ -55,6 +55,7 @@ __all__ = [
     "flight_window",
     "terrain_window",
     "georef_record",
+    "scenario_frame",
     "is_raster_file",
     "RASTER_SUFFIXES",
 ]
@@ -259,6 +260,26 @@ def georef_record(terrain) -> dict:
     """
     georef = getattr(terrain, "georef", None)
     return {} if georef is None else {"terrain_georef": georef.to_dict()}
+
+
+def scenario_frame(scenario) -> LocalFrame | None:
+    """The local frame a run's scenario dict records (its ``terrain_georef``), or
+    ``None`` for a terrain that is not geo-referenced.
+
+    Parameters
+    ----------
+    scenario : dict
+        A run record's ``scenario`` (or ``summary.json``'s).
+
+    Returns
+    -------
+    LocalFrame or None
+    """
+    georef = scenario.get("terrain_georef") if isinstance(scenario, dict) else None
+    frame = georef.get("frame") if isinstance(georef, dict) else None
+    if not isinstance(frame, dict):
+        return None
+    return LocalFrame(lon0=frame["lon0"], lat0=frame["lat0"])
 
 
 def frame_of_file(lon: float, lat: float, path) -> LocalFrame:
