@@ -22,8 +22,9 @@ import re
 import socket
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import IO, Any
 
 from .errors import OutputDirError, OutputLockedError
 
@@ -42,20 +43,22 @@ def temp_prefix() -> str:
     return f".tmp_{os.getpid()}_{_HOST}_"
 
 
-def atomic_write(path, write: Callable, *, binary: bool, suffix: str) -> Path:
+def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[Any]], object], *,
+                 binary: bool, suffix: str) -> Path:
     """Write ``path`` through ``write(fh)`` into a temporary file in the same
     directory, flush and fsync it, :func:`os.replace` it onto ``path``, then fsync
     the directory so the rename itself is durable. On any error (including
     ``KeyboardInterrupt``) the temporary file is removed and nothing appears under
     ``path``."""
-    def save(tmp):
+    def save(tmp: str) -> None:
         with open(tmp, "wb" if binary else "w") as fh:
             write(fh)
 
     return atomic_save(path, save, suffix=suffix)
 
 
-def atomic_save(path, save: Callable, *, suffix: str | None = None) -> Path:
+def atomic_save(path: str | os.PathLike[str], save: Callable[[str], object], *,
+                suffix: str | None = None) -> Path:
     """Like :func:`atomic_write` for a writer that needs a file name: ``save(tmp)``
     writes the temporary file ``tmp`` (same folder, same suffix as ``path`` unless
     ``suffix`` is given), which is then renamed onto ``path``. On any error the
@@ -96,7 +99,7 @@ def _umask() -> int:
     return 0o022
 
 
-def _fsync_dir(d) -> None:
+def _fsync_dir(d: str | os.PathLike[str]) -> None:
     """Make a rename in directory ``d`` durable (POSIX; a no-op where unsupported)."""
     try:
         fd = os.open(d, os.O_RDONLY)
@@ -123,7 +126,7 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def clean_stale_temps(d) -> list[Path]:
+def clean_stale_temps(d: str | os.PathLike[str]) -> list[Path]:
     """Remove the temporary files of dead writers in folder ``d``; return them.
 
     Only a file named exactly as the package names its temporaries
@@ -134,7 +137,7 @@ def clean_stale_temps(d) -> list[Path]:
     ``.tmp_notes.txt``, the pid-less names of versions before 0.2) are left alone.
     Call this only while holding the folder's :class:`OutputLock`.
     """
-    removed = []
+    removed: list[Path] = []
     d = Path(d)
     if not d.is_dir():
         return removed
@@ -142,6 +145,7 @@ def clean_stale_temps(d) -> list[Path]:
         if not is_own_temp(p.name) or p.is_symlink() or not p.is_file():
             continue
         m = _TMP_RE.match(p.name)
+        assert m is not None  # is_own_temp matched the same pattern
         pid, host = int(m.group(1)), m.group(2)
         if host != _HOST:
             continue
@@ -177,7 +181,7 @@ def _describe_os_error(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
-def check_output_dir(out, subdirs=("runs",)) -> Path:
+def check_output_dir(out: str | os.PathLike[str], subdirs: Iterable[str] = ("runs",)) -> Path:
     """Create ``out`` (and ``out/<subdir>``) and prove each writable; return ``out``.
 
     Raises
@@ -239,7 +243,7 @@ class OutputLock:
         its pid, host, start time and command.
     """
 
-    def __init__(self, out, what: str = "") -> None:
+    def __init__(self, out: str | os.PathLike[str], what: str = "") -> None:
         self.path = Path(out) / LOCK_NAME
         self.what = what
         self._fd: int | None = None
@@ -265,7 +269,7 @@ class OutputLock:
         self._fd = fd
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         if self._fd is not None:
             try:
                 os.ftruncate(self._fd, 0)
@@ -309,11 +313,11 @@ except ImportError:  # pragma: no cover - Windows
     def _try_lock(fd: int) -> bool:
         try:
             os.lseek(fd, 0, os.SEEK_SET)
-            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)  # type: ignore[attr-defined,unused-ignore]
         except OSError:
             return False
         return True
 
     def _unlock(fd: int) -> None:
         os.lseek(fd, 0, os.SEEK_SET)
-        msvcrt.locking(fd, msvcrt.LK_UNLCK, 1)
+        msvcrt.locking(fd, msvcrt.LK_UNLCK, 1)  # type: ignore[attr-defined,unused-ignore]

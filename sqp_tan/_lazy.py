@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
 
 def lazy_attributes(package: str, names: Mapping[str, Iterable[str]],
                     modules: Iterable[str], public: Iterable[str],
-                    namespace: dict) -> tuple[Callable, Callable]:
+                    namespace: dict[str, Any]) -> tuple[Callable[[str], Any],
+                                                        Callable[[], list[str]]]:
     """The ``__getattr__`` and ``__dir__`` of a package whose names load on first use.
 
     Parameters
@@ -36,7 +38,7 @@ def lazy_attributes(package: str, names: Mapping[str, Iterable[str]],
     mods = dict(modules) if isinstance(modules, Mapping) else {m: m for m in modules}
     public = tuple(public)
 
-    def __getattr__(name: str):
+    def __getattr__(name: str) -> Any:
         if name in home:
             value = getattr(importlib.import_module(f".{home[name]}", package), name)
         elif name in mods:

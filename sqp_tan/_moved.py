@@ -21,6 +21,9 @@ import importlib
 import importlib.abc
 import importlib.util
 import sys
+from collections.abc import Sequence
+from importlib.machinery import ModuleSpec
+from types import ModuleType
 
 __all__ = ["MOVED", "install", "published_name"]
 
@@ -57,22 +60,23 @@ _OLD_OF = {new: old for old, new in MOVED.items()}
 class _OldPathFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """Resolves ``sqp_tan.<old>`` to the module ``sqp_tan.<new>`` (the same object)."""
 
-    def find_spec(self, fullname, path=None, target=None):
+    def find_spec(self, fullname: str, path: Sequence[str] | None = None,
+                  target: ModuleType | None = None) -> ModuleSpec | None:
         head, _, old = fullname.partition(".")
         if head != "sqp_tan" or old not in MOVED:
             return None
         return importlib.util.spec_from_loader(fullname, self)
 
     def __init__(self) -> None:
-        self._specs: dict[str, object] = {}
+        self._specs: dict[str, ModuleSpec | None] = {}
 
-    def create_module(self, spec):
+    def create_module(self, spec: ModuleSpec) -> ModuleType:
         module = importlib.import_module(f"sqp_tan.{MOVED[spec.name.partition('.')[2]]}")
         # the import system sets __spec__ on what this returns: keep the real one
         self._specs.setdefault(module.__name__, module.__spec__)
         return module
 
-    def exec_module(self, module) -> None:
+    def exec_module(self, module: ModuleType) -> None:
         module.__spec__ = self._specs[module.__name__]
 
 

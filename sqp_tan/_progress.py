@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import logging
 import sys
+from typing import Any
 
 
-def progress_bar(total: int, enabled=None, desc: str = "runs", unit: str = "run"):
+def progress_bar(total: int, enabled: bool | None = None, desc: str = "runs",
+                 unit: str = "run") -> Any:
     """A tqdm bar on stderr counting ``total`` items, or ``None``.
 
     Parameters
@@ -36,7 +38,7 @@ def progress_bar(total: int, enabled=None, desc: str = "runs", unit: str = "run"
                 postfix=f"{total} left")
 
 
-def advance(bar, n: int = 1) -> None:
+def advance(bar: Any, n: int = 1) -> None:
     """Count ``n`` more items done on ``bar`` (a :func:`progress_bar`; ``None`` is ignored)."""
     if bar is None:
         return

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from .errors import ParameterError, ShapeError
 
@@ -24,7 +26,7 @@ CLI_GEOREF_HINT = ("(keywords of sqp_tan.load_terrain in Python; sqp-tan has no 
                    "-a_ullr ULX ULY LRX LRY in.tif out.tif, or add a .prj / world file)")
 
 
-def short(value, limit: int = MAX_REPR) -> str:
+def short(value: object, limit: int = MAX_REPR) -> str:
     """``repr(value)`` cut to ``limit`` characters (a huge value must not make a huge
     message); arrays are summarised by shape and dtype."""
     if isinstance(value, np.ndarray) and value.size > 8:
@@ -38,7 +40,7 @@ def short(value, limit: int = MAX_REPR) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def compact_repr(obj, fields: Sequence[str] | None = None, *, width: int = 96) -> str:
+def compact_repr(obj: Any, fields: Sequence[str] | None = None, *, width: int = 96) -> str:
     """A few lines that describe a result object: its class and its fields, each value
     cut by :func:`short` (arrays by shape and dtype), wrapped at ``width``.
 
@@ -49,7 +51,8 @@ def compact_repr(obj, fields: Sequence[str] | None = None, *, width: int = 96) -
     if fields is None:
         fields = [f.name for f in dataclasses.fields(obj) if f.repr]
     parts = [f"{name}={short(getattr(obj, name, None), 48)}" for name in fields]
-    lines, line = [], f"{type(obj).__name__}("
+    lines: list[str] = []
+    line = f"{type(obj).__name__}("
     for i, part in enumerate(parts):
         piece = part + (", " if i < len(parts) - 1 else ")")
         if len(line) + len(piece) > width and line.strip():
@@ -60,13 +63,13 @@ def compact_repr(obj, fields: Sequence[str] | None = None, *, width: int = 96) -
     return "\n".join(lines)
 
 
-def _is_bool(value) -> bool:
+def _is_bool(value: object) -> bool:
     return isinstance(value, (bool, np.bool_)) or (
         isinstance(value, np.ndarray) and value.dtype == np.bool_)
 
 
-def as_array(name: str, value, shape: Sequence[int | None] | None = None, *,
-             finite: bool = True) -> np.ndarray:
+def as_array(name: str, value: Any, shape: Sequence[int | None] | None = None, *,
+             finite: bool = True) -> npt.NDArray[np.float64]:
     """Return ``value`` as a new float64 array, checking its shape and finiteness.
 
     ``shape`` entries of ``None`` accept any length on that axis.
@@ -89,7 +92,7 @@ def as_array(name: str, value, shape: Sequence[int | None] | None = None, *,
     return arr
 
 
-def positive(name: str, value, *, allow_zero: bool = False) -> float:
+def positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     """Check a positive (or non-negative) finite scalar and return it as float."""
     v = number(name, value)
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
@@ -98,7 +101,7 @@ def positive(name: str, value, *, allow_zero: bool = False) -> float:
     return v
 
 
-def number(name: str, value) -> float:
+def number(name: str, value: Any) -> float:
     """``float(value)`` for a real number; a bool, a string or an array is refused."""
     if _is_bool(value):
         raise ParameterError(f"{name} must be a number, not true/false; got {value!r}")
@@ -110,7 +113,7 @@ def number(name: str, value) -> float:
         raise ParameterError(f"{name} must be a number; got {short(value)}") from exc
 
 
-def in_range(name: str, value, lo: float, hi: float, unit: str = "") -> float:
+def in_range(name: str, value: Any, lo: float, hi: float, unit: str = "") -> float:
     """A finite number in ``[lo, hi]`` (physically plausible), as float.
 
     The message names the parameter, the range with its unit and the value.
@@ -122,7 +125,7 @@ def in_range(name: str, value, lo: float, hi: float, unit: str = "") -> float:
     return v
 
 
-def positive_int(name: str, value, *, minimum: int = 1) -> int:
+def positive_int(name: str, value: Any, *, minimum: int = 1) -> int:
     """Check an integer >= ``minimum`` and return it."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and value.is_integer():
@@ -135,7 +138,8 @@ def positive_int(name: str, value, *, minimum: int = 1) -> int:
     return int(value)
 
 
-def covariance(name: str, value, n: int, *, allow_singular: bool = True) -> np.ndarray:
+def covariance(name: str, value: Any, n: int, *,
+               allow_singular: bool = True) -> npt.NDArray[np.float64]:
     """Check a symmetric positive (semi-)definite ``n x n`` matrix."""
     arr = as_array(name, value, (n, n))
     if not np.allclose(arr, arr.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(arr).max())):
@@ -156,7 +160,7 @@ def covariance(name: str, value, n: int, *, allow_singular: bool = True) -> np.n
     return arr
 
 
-def as_generator(rng) -> np.random.Generator:
+def as_generator(rng: object) -> np.random.Generator:
     """Accept a :class:`numpy.random.Generator` or an int seed; refuse ``None``.
 
     The global random state is never used: pass a generator or a seed explicitly.
@@ -174,7 +178,7 @@ def as_generator(rng) -> np.random.Generator:
 # --------------------------------------------------------------------- option parts
 # Helpers of the frozen, validated parts of a scenario (WorldModel, Costs, Campaign).
 
-def frozen_array(a) -> np.ndarray:
+def frozen_array(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """A read-only float64 copy of ``a``."""
     a = np.array(a, dtype=np.float64)
     a.flags.writeable = False
@@ -199,7 +203,7 @@ def available_memory() -> int | None:
         return None
 
 
-def check_memory(need: float, what: str, fix: str, available=None) -> None:
+def check_memory(need: float, what: str, fix: str, available: float | None = None) -> None:
     """Refuse, before the work, ``what`` when its ``need`` (bytes) exceeds the memory
     available: the one up-front check of every size (particles, grids, kernels).
 
@@ -214,7 +218,7 @@ def check_memory(need: float, what: str, fix: str, available=None) -> None:
                              f"the {avail / 1e9:.3g} GB available; {fix}")
 
 
-def limited(name: str, value, limits: dict[str, tuple[float, float, str]]) -> float:
+def limited(name: str, value: Any, limits: dict[str, tuple[float, float, str]]) -> float:
     """``value`` checked against ``limits[name] = (low, high, unit)`` (positive, and
     zero allowed when ``low`` is 0)."""
     lo, hi, unit = limits[name]
@@ -222,7 +226,7 @@ def limited(name: str, value, limits: dict[str, tuple[float, float, str]]) -> fl
     return in_range(name, v, lo, hi, unit)
 
 
-def state_vector(name: str, value) -> np.ndarray:
+def state_vector(name: str, value: Any) -> npt.NDArray[np.float64]:
     """A 6-state (position m, velocity m/s) of plausible magnitude."""
     x = as_array(name, value, (6,))
     if np.any(np.abs(x[:3]) > MAX_POSITION) or np.any(np.abs(x[3:]) > MAX_SPEED):
@@ -232,16 +236,16 @@ def state_vector(name: str, value) -> np.ndarray:
     return x
 
 
-def position_xy(name: str, value) -> tuple[float, float]:
+def position_xy(name: str, value: Any) -> tuple[float, float]:
     """A horizontal position ``(x, y)`` (m) of plausible magnitude."""
     xy = as_array(name, value, (2,))
     if np.any(np.abs(xy) > MAX_POSITION):
         raise ParameterError(f"{name} must be within {MAX_POSITION:g} m of the origin in x "
                              f"and y; got {short(xy.tolist())}")
-    return tuple(float(c) for c in xy)
+    return float(xy[0]), float(xy[1])
 
 
-def state_cov(name: str, value, *, allow_singular: bool = True) -> np.ndarray:
+def state_cov(name: str, value: Any, *, allow_singular: bool = True) -> npt.NDArray[np.float64]:
     """A 6x6 covariance with entries of plausible magnitude."""
     P = as_array(name, value, (6, 6))
     if np.abs(P).max() > MAX_STD ** 2:
@@ -251,14 +255,14 @@ def state_cov(name: str, value, *, allow_singular: bool = True) -> np.ndarray:
     return covariance(name, P, 6, allow_singular=allow_singular)
 
 
-def flag(name: str, value) -> bool:
+def flag(name: str, value: object) -> bool:
     """A true/false value (a bool or numpy bool)."""
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     raise ParameterError(f"{name} must be true or false; got {short(value)}")
 
 
-def one_of(name: str, value, allowed) -> str:
+def one_of(name: str, value: object, allowed: Collection[str]) -> str:
     """``value`` if it is one of the names ``allowed``."""
     from .errors import UnknownNameError
 
@@ -268,7 +272,7 @@ def one_of(name: str, value, allowed) -> str:
     return value
 
 
-def fields_equal(a, b) -> bool:
+def fields_equal(a: Any, b: Any) -> bool:
     """Whether two dataclass instances of one type hold equal fields (arrays compared
     by value), for the ``__eq__`` of frozen parts holding arrays."""
     import dataclasses

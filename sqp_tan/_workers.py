@@ -13,6 +13,7 @@ import contextlib
 import os
 import threading
 import time
+from collections.abc import Iterator
 
 PARENT_ENV = "SQP_TAN_CAMPAIGN_PID"
 #: how often a worker looks for its parent (s); an orphan ends within about this
@@ -23,7 +24,7 @@ _lock = threading.Lock()
 
 
 @contextlib.contextmanager
-def parent_marked():
+def parent_marked() -> Iterator[None]:
     """While in the block, processes spawned by this one know it as their campaign."""
     old = os.environ.get(PARENT_ENV)
     os.environ[PARENT_ENV] = str(os.getpid())
