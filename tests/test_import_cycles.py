@@ -159,6 +159,7 @@ def test_deferred_import_cycles():
 LAYERS = ("world", "estimation", "planning", "loop", "campaign", "compare", "cli")
 #: the base modules every stage may use (and which import no stage)
 BASE = {"sqp_tan", "sqp_tan._lazy", "sqp_tan._moved", "sqp_tan._version", "sqp_tan.errors",
+        "sqp_tan._typing",
         "sqp_tan.registry", "sqp_tan._validation", "sqp_tan._io", "sqp_tan._progress",
         "sqp_tan._workers",
         "sqp_tan.__main__"}

@@ -20,8 +20,12 @@ reference, up to rounding (``info.dJ`` is ``None``: the tangents are not kept).
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._typing import FloatArray
 from ..errors import ParameterError
 from ..estimation.fisher import (
     FisherInformation,
@@ -48,7 +52,7 @@ def numba_available() -> bool:
     return _NUMBA[0]
 
 
-def resolve_backend(ocp, backend: str) -> str:
+def resolve_backend(ocp: Any, backend: str) -> str:
     """The evaluation path ``backend`` stands for on ``ocp`` (see the module docstring)."""
     if backend not in BACKENDS:
         raise ParameterError(f"backend must be one of {list(BACKENDS)}; got {backend!r}")
@@ -67,7 +71,7 @@ def resolve_backend(ocp, backend: str) -> str:
     return backend
 
 
-def numpy_fisher_hessian(ocp, info) -> np.ndarray:
+def numpy_fisher_hessian(ocp: Any, info: FisherInformation) -> np.ndarray:
     """The Fisher term's exact Hessian in ``u.ravel()`` by the NumPy recursion
     (:func:`~sqp_tan.estimation.fisher.fisher_hessian`) from ``ocp``'s Fisher
     information ``info``, zero-padded from the Fisher steps to ``(3n, 3n)``."""
@@ -80,14 +84,14 @@ def numpy_fisher_hessian(ocp, info) -> np.ndarray:
     return H
 
 
-def _c(a) -> np.ndarray:
+def _c(a: ArrayLike) -> FloatArray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
 class LinearEvaluator:
     """Evaluates one :class:`~sqp_tan.planning.problem.ParticleOCP` with linear dynamics."""
 
-    def __init__(self, ocp, backend: str) -> None:
+    def __init__(self, ocp: Any, backend: str) -> None:
         self.ocp, self.backend = ocp, backend
         dyn = ocp.dynamics
         self.F, self.B, self.Q = _c(dyn.F), _c(dyn.B), _c(dyn.Q)
@@ -99,7 +103,8 @@ class LinearEvaluator:
         self.sel = np.flatnonzero(ocp.fisher_weights > 0).astype(np.int64)
         self._last: tuple | None = None
 
-    def _terrain(self, u: np.ndarray, X: np.ndarray, derivatives: bool):
+    def _terrain(self, u: np.ndarray, X: np.ndarray,
+                 derivatives: bool) -> tuple[np.ndarray, Any]:
         """Terrain gradients (and Hessians) at the particles of steps 1..m; those of the
         last call are reused at the same ``u`` (a trial point then its fused Hessian)."""
         ocp = self.ocp
@@ -117,7 +122,8 @@ class LinearEvaluator:
         self._last = (key, g, hess)
         return g, (hess if derivatives else np.zeros((mk, ns, 2, 2)))
 
-    def __call__(self, u: np.ndarray, derivatives: bool, hessian: bool = False):
+    def __call__(self, u: np.ndarray, derivatives: bool,
+                 hessian: bool = False) -> tuple[dict[str, Any], np.ndarray | None]:
         """``(fields, H_fisher (3n, 3n) or None)`` at ``u (n, 3)``: the keyword
         arguments of :class:`~sqp_tan.planning.problem.OCPEvaluation` and the Hessian."""
         ocp = self.ocp
@@ -160,7 +166,9 @@ class LinearEvaluator:
                       info=info)
         return fields, H
 
-    def _kernel(self, args, wR, g, hess, C, u, X, res, derivatives, hessian):
+    def _kernel(self, args: tuple[np.ndarray, ...], wR: np.ndarray, g: np.ndarray,
+                hess: np.ndarray, C: np.ndarray, u: np.ndarray, X: np.ndarray,
+                res: np.ndarray, derivatives: bool, hessian: bool) -> tuple[Any, ...] | None:
         """The compiled call; ``None`` when it met a matrix that is not positive definite."""
         from . import _ocp_kernel as kernel
 
@@ -173,28 +181,31 @@ class LinearEvaluator:
         if hessian:
             T3 = (_c(ocp.measurement.terrain.third_derivatives(X[1:g.shape[0] + 1, :, :2]))
                   if g.shape[0] else np.zeros((0, X.shape[1], 2, 2, 2)))
-            st, s, fisher, control, terminal, grad, ds, H, _, J = kernel.linear_ocp_hessian(
+            st, s, fisher, control, terminal, grad, ds, H, _, J = kernel.linear_ocp_hessian(  # type: ignore[call-arg]
                 *head, T3, C, *tail)
         else:
-            st, s, fisher, control, terminal, grad, ds, J = kernel.linear_ocp_kernel(
+            st, s, fisher, control, terminal, grad, ds, J = kernel.linear_ocp_kernel(  # type: ignore[call-arg]
                 *head, C, *tail, derivatives, derivatives)
         if st != 0:
             return None
         return (s, fisher, control, terminal, grad if derivatives else None,
                 ds if derivatives else None, J, H if hessian else None)
 
-    def _numpy(self, args, wR, g, hess, C, u, res, derivatives):
+    def _numpy(self, args: Any, wR: np.ndarray, g: np.ndarray,
+               hess: np.ndarray | None, C: np.ndarray, u: np.ndarray, res: np.ndarray,
+               derivatives: bool) -> tuple[Any, ...]:
         from ._ocp_adjoint import linear_ocp_numpy
 
         ocp = self.ocp
-        return linear_ocp_numpy(*args, ocp.fisher_cost, float(ocp.beta), wR, g, hess, C,
+        return linear_ocp_numpy(*args, ocp.fisher_cost, float(ocp.beta), wR, g, hess, C,  # type: ignore[call-arg]
                                 u.ravel(), float(ocp.alpha), float(ocp.gamma), ocp.weights,
                                 res, self.Sn, derivatives, derivatives)
 
-    def _numpy_hessian(self, info) -> np.ndarray:
+    def _numpy_hessian(self, info: FisherInformation) -> np.ndarray:
         return numpy_fisher_hessian(self.ocp, info)
 
-    def _info(self, J, X, ds, g, hess) -> FisherInformation:
+    def _info(self, J: np.ndarray, X: np.ndarray, ds: np.ndarray | None, g: np.ndarray,
+              hess: np.ndarray | None) -> FisherInformation:
         ocp = self.ocp
         m = ocp.fisher_steps
         trace = np.einsum("kaa,a->k", J, ocp.fisher_weights)

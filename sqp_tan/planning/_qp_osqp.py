@@ -25,6 +25,7 @@ SCP iterates agree with the CVXPY path to solver tolerance.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -35,7 +36,7 @@ _STATUS = {1: "optimal", 2: "optimal_inaccurate"}
 OSQP_SIGINT = 10  # osqp.SolverStatus.OSQP_SIGINT (OSQP >= 1.0): a Ctrl-C during the solve
 
 
-def raise_if_interrupted(status_val) -> None:
+def raise_if_interrupted(status_val: Any) -> None:
     """Raise ``KeyboardInterrupt`` when OSQP reports that a SIGINT arrived during its solve.
 
     OSQP (built with its interrupt listener, as the PyPI wheels are) replaces the
@@ -67,10 +68,11 @@ class RawOSQPSubproblem:
         # column-major (CSC) order of the upper triangle
         order = np.lexsort((iu[0], iu[1]))
         self._rows, self._cols = iu[0][order], iu[1][order]
-        self._solver = None
-        self._Px = None
-        self._Ax = None
-        self._x = self._y = None
+        self._solver: Any = None
+        self._Px: np.ndarray | None = None
+        self._Ax: np.ndarray | None = None
+        self._x: np.ndarray | None = None
+        self._y: np.ndarray | None = None
         # (P, q, c, H, g, Px) of the last solve: the same P, q, c objects (the SCP's
         # model after a rejected step, never modified in place) reuse H, g and Px
         self._model: tuple | None = None
@@ -87,7 +89,7 @@ class RawOSQPSubproblem:
         return sp.csc_matrix((H[self._rows, self._cols], (self._rows, self._cols)),
                              shape=(self.p, self.p))
 
-    def _constraint_values(self, Gpos) -> np.ndarray:
+    def _constraint_values(self, Gpos: np.ndarray | None) -> np.ndarray:
         """The CSC values of ``[I; Gpos]`` (dense ``Gpos`` block): per column, the
         identity's entry then the rows of ``Gpos``."""
         return np.column_stack([np.ones(self.p), np.asarray(Gpos, float).T]).ravel()
@@ -100,7 +102,8 @@ class RawOSQPSubproblem:
         A.data = Ax.copy()
         return A
 
-    def solve(self, values: dict, solver: str, options: dict):
+    def solve(self, values: dict[str, Any], solver: str, options: dict[str, Any]
+              ) -> tuple[np.ndarray | None, str, float, float]:
         """Solve for ``values`` (``P, q, c, lo, hi``, and ``Gpos, rpos`` with ``n_pos``);
         returns ``(d, status, setup_s, solve_s)``.
 
@@ -133,9 +136,9 @@ class RawOSQPSubproblem:
                                **opts)
         else:
             kw = dict(q=g, l=lo, u=hi)
-            if not np.array_equal(Px, self._Px):
+            if not np.array_equal(Px, self._Px):  # type: ignore[arg-type]
                 kw["Px"] = Px
-            if Ax is not None and not np.array_equal(Ax, self._Ax):
+            if Ax is not None and not np.array_equal(Ax, self._Ax):  # type: ignore[arg-type]
                 kw["Ax"] = Ax
             self._solver.update(**kw)
             if self._x is not None:
@@ -151,8 +154,9 @@ class RawOSQPSubproblem:
         if res.x is None or not np.all(np.isfinite(res.x)) or status not in _STATUS.values():
             self._x = self._y = None
             return None, status, overhead, solve_s
-        self._x, self._y = np.array(res.x), np.array(res.y)
+        self._x = np.array(res.x)
+        self._y = y = np.array(res.y)
         # y > 0: upper bound active, y < 0: lower bound active (OSQP convention); the
         # first p rows are the box, the rest the position trust region
-        self.last_duals = (np.maximum(-self._y, 0.0), np.maximum(self._y, 0.0))
+        self.last_duals = (np.maximum(-y, 0.0), np.maximum(y, 0.0))
         return np.array(res.x, dtype=float), status, overhead, solve_s

@@ -37,10 +37,19 @@ True
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
+from .._typing import FloatArray
 from ..errors import ParameterError
 from ..registry import Registry
+
+if TYPE_CHECKING:
+    from .problem import OCPEvaluation, ParticleOCP
+
+    #: a point of the SCP: the controls and the evaluation there
+    Point = tuple[FloatArray, OCPEvaluation]
 
 __all__ = [
     "ConvexModel",
@@ -76,7 +85,7 @@ class ConvexModel:
         The true cost, its terms and derivatives at the nominal point.
     """
 
-    def __init__(self, ocp, ev) -> None:
+    def __init__(self, ocp: ParticleOCP, ev: OCPEvaluation) -> None:
         sig = ocp.u_max
         c0 = max(abs(ev.cost), 1e-12)
         self.c0, self.sig = c0, sig
@@ -89,12 +98,13 @@ class ConvexModel:
             qs.append(np.sqrt(ocp.gamma / c0) * r)
         else:
             sw = np.sqrt(ocp.gamma * ocp.weights / c0)
-            rows.append((sw[:, None, None] * sig * ev.terminal_jac).reshape(-1, p))
+            rows.append((sw[:, None, None] * sig * ev.terminal_jac).reshape(-1, p))  # type: ignore[operator]
             qs.append((sw[:, None] * ev.terminal_residual).ravel())
         self._rows, self._qs = rows, qs
         self.c = np.zeros(p)
         self.a = self.G = None
-        self._P = self._q = None
+        self._P: np.ndarray | None = None
+        self._q: np.ndarray | None = None
 
     # -- pieces a Fisher model adds
     def add_linear(self, beta: float, v: np.ndarray) -> None:
@@ -171,7 +181,7 @@ def psd_factor(B: np.ndarray, floor: float | None = None,
     return (V * np.sqrt(np.clip(lam, floor, None))).T
 
 
-def sr1_update(B, s, y):
+def sr1_update(B: FloatArray, s: FloatArray, y: FloatArray) -> FloatArray:
     """Symmetric rank-one update (Nocedal & Wright eq. 6.24), skipped when unstable (6.26)."""
     r = y - B @ s
     den = float(r @ s)
@@ -180,7 +190,7 @@ def sr1_update(B, s, y):
     return B + np.outer(r, r) / den
 
 
-def bfgs_update(B, s, y):
+def bfgs_update(B: FloatArray, s: FloatArray, y: FloatArray) -> FloatArray:
     """Damped BFGS update (Powell 1978; Nocedal & Wright, Procedure 18.2)."""
     Bs = B @ s
     sBs = float(s @ Bs)
@@ -197,16 +207,16 @@ def bfgs_update(B, s, y):
     return 0.5 * (B + B.T)
 
 
-def gauss_newton_matrix(ocp, ev) -> np.ndarray:
+def gauss_newton_matrix(ocp: ParticleOCP, ev: OCPEvaluation) -> FloatArray:
     """The Gauss-Newton (convex) part of the Fisher Hessian, ``ds^T beta psi'' ds``,
     slightly regularised."""
     w2 = np.clip(ocp.beta * ocp.fisher_cost.d2psi(ev.s), 0.0, None)
-    B = (ev.ds.T * w2) @ ev.ds
+    B = (ev.ds.T * w2) @ ev.ds  # type: ignore[union-attr]
     scale = max(np.trace(B) / B.shape[0], 1e-12 * ocp.alpha)
     return B + 1e-8 * scale * np.eye(B.shape[0])
 
 
-def fisher_gradient(ocp, ev) -> np.ndarray:
+def fisher_gradient(ocp: ParticleOCP, ev: OCPEvaluation) -> FloatArray:
     """Gradient of the Fisher term in ``u.ravel()``."""
     return ocp.beta * (ocp.fisher_cost.dpsi(ev.s) @ ev.ds)
 
@@ -225,16 +235,17 @@ class FisherModel:
     name = ""
     socp = False
 
-    def start(self, ocp, u, ev):
+    def start(self, ocp: ParticleOCP, u: FloatArray, ev: OCPEvaluation) -> Any:
         """The model's state at the first nominal point (``None``: stateless)."""
         return None
 
-    def after_trial(self, state, ocp, old, new, accepted: bool):
+    def after_trial(self, state: Any, ocp: ParticleOCP, old: Point, new: Point,
+                    accepted: bool) -> Any:
         """The state after a trial point with a finite cost; ``old`` and ``new`` are
         ``(u, ev)`` pairs (nominal and trial)."""
         return state
 
-    def build(self, ocp, ev, state) -> ConvexModel:
+    def build(self, ocp: ParticleOCP, ev: OCPEvaluation, state: Any) -> ConvexModel:
         """The convex model at the nominal point ``ev``."""
         raise NotImplementedError
 
@@ -256,7 +267,7 @@ def get_fisher_model(name: str) -> FisherModel:
     return FISHER_MODELS.get(name)
 
 
-def resolve_fisher_model(name: str, ocp) -> FisherModel:
+def resolve_fisher_model(name: str, ocp: ParticleOCP) -> FisherModel:
     """The model that ``name`` stands for on ``ocp``.
 
     A model with a ``resolve(ocp)`` method (``auto``) chooses another registered
@@ -289,7 +300,7 @@ class Linear(FisherModel):
 
     name = "linear"
 
-    def build(self, ocp, ev, state):
+    def build(self, ocp: ParticleOCP, ev: OCPEvaluation, state: Any) -> ConvexModel:
         m = ConvexModel(ocp, ev)
         if ocp.beta > 0:
             m.add_linear(ocp.beta, ocp.fisher_cost.dpsi(ev.s) @ ev.ds)
@@ -302,7 +313,7 @@ class GaussNewton(Linear):
 
     name = "gauss-newton"
 
-    def build(self, ocp, ev, state):
+    def build(self, ocp: ParticleOCP, ev: OCPEvaluation, state: Any) -> ConvexModel:
         m = super().build(ocp, ev, state)
         if ocp.beta > 0:
             w2 = np.clip(ocp.beta * ocp.fisher_cost.d2psi(ev.s), 0.0, None)
@@ -317,17 +328,18 @@ class Hessian(FisherModel):
     name = "hessian"
     absolute = False   # flip (True) or clip (False) the negative eigenvalues
 
-    def start(self, ocp, u, ev):
+    def start(self, ocp: ParticleOCP, u: FloatArray, ev: OCPEvaluation) -> Any:
         return gauss_newton_matrix(ocp, ev)
 
-    def after_trial(self, state, ocp, old, new, accepted):
+    def after_trial(self, state: Any, ocp: ParticleOCP, old: Point, new: Point,
+                    accepted: bool) -> Any:
         (u, ev), (u_new, ev_new) = old, new
         return sr1_update(state, u_new.ravel() - u.ravel(),
                           fisher_gradient(ocp, ev_new) - fisher_gradient(ocp, ev))
 
-    def build(self, ocp, ev, state):
+    def build(self, ocp: ParticleOCP, ev: OCPEvaluation, state: Any) -> ConvexModel:
         m = ConvexModel(ocp, ev)
-        m.use_total_hessian(state, ev.grad, absolute=self.absolute)
+        m.use_total_hessian(state, ev.grad, absolute=self.absolute)  # type: ignore[arg-type]
         return m
 
 
@@ -337,10 +349,11 @@ class Exact(Hessian):
 
     name = "exact"
 
-    def start(self, ocp, u, ev):
+    def start(self, ocp: ParticleOCP, u: FloatArray, ev: OCPEvaluation) -> Any:
         return ocp.fisher_hessian(u)
 
-    def after_trial(self, state, ocp, old, new, accepted):
+    def after_trial(self, state: Any, ocp: ParticleOCP, old: Point, new: Point,
+                    accepted: bool) -> Any:
         return ocp.fisher_hessian(new[0]) if accepted else state
 
 
@@ -360,21 +373,22 @@ class Auto(FisherModel):
 
     name = "auto"
 
-    def resolve(self, ocp) -> FisherModel:
+    def resolve(self, ocp: ParticleOCP) -> FisherModel:
         """The model used on ``ocp``: ``exact-abs`` or ``hessian``."""
         exact = bool(getattr(ocp, "supports_exact_hessian", False))
         return get_fisher_model("exact-abs" if exact else "hessian")
 
-    def start(self, ocp, u, ev):
+    def start(self, ocp: ParticleOCP, u: FloatArray, ev: OCPEvaluation) -> Any:
         model = self.resolve(ocp)
         return model, model.start(ocp, u, ev)
 
-    def after_trial(self, state, ocp, old, new, accepted):
+    def after_trial(self, state: Any, ocp: ParticleOCP, old: Point, new: Point,
+                    accepted: bool) -> Any:
         model, inner = state
         new_inner = model.after_trial(inner, ocp, old, new, accepted)
         return state if new_inner is inner else (model, new_inner)
 
-    def build(self, ocp, ev, state):
+    def build(self, ocp: ParticleOCP, ev: OCPEvaluation, state: Any) -> ConvexModel:
         model, inner = state
         return model.build(ocp, ev, inner)
 
@@ -385,17 +399,18 @@ class BFGS(FisherModel):
 
     name = "bfgs"
 
-    def start(self, ocp, u, ev):
+    def start(self, ocp: ParticleOCP, u: FloatArray, ev: OCPEvaluation) -> Any:
         return gauss_newton_matrix(ocp, ev)
 
-    def after_trial(self, state, ocp, old, new, accepted):
+    def after_trial(self, state: Any, ocp: ParticleOCP, old: Point, new: Point,
+                    accepted: bool) -> Any:
         if not accepted:
             return state
         (u, ev), (u_new, ev_new) = old, new
         return bfgs_update(state, u_new.ravel() - u.ravel(),
                            fisher_gradient(ocp, ev_new) - fisher_gradient(ocp, ev))
 
-    def build(self, ocp, ev, state):
+    def build(self, ocp: ParticleOCP, ev: OCPEvaluation, state: Any) -> ConvexModel:
         m = ConvexModel(ocp, ev)
         m.add_linear(ocp.beta, ocp.fisher_cost.dpsi(ev.s) @ ev.ds)
         m.append_rows(psd_factor(state) * m.sig / np.sqrt(2 * m.c0))
@@ -409,10 +424,10 @@ class InvPos(FisherModel):
     name = "inv-pos"
     socp = True
 
-    def build(self, ocp, ev, state):
+    def build(self, ocp: ParticleOCP, ev: OCPEvaluation, state: Any) -> ConvexModel:
         if not ocp.fisher_cost.inv_pos:
             raise ParameterError(f"fisher_model 'inv-pos' needs psi(s) = 1/s; cost "
                                  f"{ocp.fisher_cost.name!r} is not")
         m = ConvexModel(ocp, ev)
-        m.set_inv_pos(ev.s, ev.ds, ocp.beta)
+        m.set_inv_pos(ev.s, ev.ds, ocp.beta)  # type: ignore[arg-type]
         return m

@@ -165,7 +165,7 @@ def _solver_option_names(solver: str) -> frozenset | None:
     return frozenset(names)
 
 
-def _check_solver_options(solver: str, options) -> None:
+def _check_solver_options(solver: str, options: object) -> None:
     if not isinstance(options, dict):
         raise ParameterError(f"solver_options must be a dict; got {short(options)}")
     if not options:  # nothing to check: the solver's module need not be imported
@@ -180,7 +180,7 @@ def _check_solver_options(solver: str, options) -> None:
             f"valid names: {', '.join(sorted(valid))}")
 
 
-def _check_polish(polish) -> None:
+def _check_polish(polish: str | None) -> None:
     if polish is None:
         return
     if polish not in POLISH_METHODS:

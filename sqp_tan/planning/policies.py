@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -24,6 +24,11 @@ from ..errors import ParameterError
 from ..registry import Registry
 from ..world.measurement import Altimeter
 from .status import SOLVER_INACCURATE, solution_usable
+
+if TYPE_CHECKING:
+    from ..world.dynamics import Dynamics
+    from .options import SCPOptions
+    from .problem import Costs
 
 __all__ = ["PlanRequest", "Plan", "Planner", "SCPPlanner", "register_policy",
            "policy_names", "make_planner"]
@@ -135,7 +140,8 @@ class SCPPlanner:
         Whether this policy uses seeded starts at all (pointless for ``beta = 0``).
     """
 
-    def __init__(self, costs, scp=None, *, dynamics=None, measurement=None,
+    def __init__(self, costs: Costs | Any, scp: SCPOptions | None = None, *,
+                 dynamics: Dynamics | None = None, measurement: Altimeter | None = None,
                  fisher_steps: Callable[[int], int | None] | None = None,
                  beta: float | None = None, name: str = "fisher",
                  seeding: bool = True) -> None:
@@ -191,7 +197,7 @@ def _all_steps(step: int) -> None:
     return None
 
 
-def _solver_events(history) -> dict:
+def _solver_events(history: Any) -> dict[str, int]:
     """Count failed, inaccurate and non-finite subproblem solves in an SCP history.
 
     A solve "failed" when it gave no solution (its record has a NaN predicted
@@ -215,7 +221,8 @@ def _solver_events(history) -> dict:
 POLICIES = Registry("policy")
 
 
-def register_policy(name: str):
+def register_policy(name: str) -> Callable[[Callable[[Any], Planner]],
+                                            Callable[[Any], Planner]]:
     """Decorator registering ``factory(scenario) -> Planner`` under a policy ``name``.
 
     >>> @register_policy("my-policy")
@@ -234,16 +241,17 @@ def policy_names() -> list[str]:
     return POLICIES.names()
 
 
-def make_planner(name: str, sc) -> Planner:
-    """The planner of policy ``name`` for scenario ``sc``; unknown names list the valid ones."""
+def make_planner(name: str, sc: Any) -> Planner:
+    """The planner of policy ``name`` for scenario ``sc`` (a
+    :class:`~sqp_tan.campaign.scenario.Scenario`); unknown names list the valid ones."""
     return POLICIES.get(name)(sc)
 
 
 @register_policy("fisher")
-def _fisher(sc) -> Planner:
+def _fisher(sc: Any) -> Planner:
     return SCPPlanner(sc, name="fisher", seeding=True)
 
 
 @register_policy("straight")
-def _straight(sc) -> Planner:
+def _straight(sc: Any) -> Planner:
     return SCPPlanner(sc, beta=0.0, name="straight", seeding=False)

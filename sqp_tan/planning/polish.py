@@ -15,10 +15,14 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import CasadiUnavailable
+
+if TYPE_CHECKING:
+    from .problem import ParticleOCP
 
 __all__ = ["POLISH_METHODS", "POLISHERS", "check_polish_available", "polish_answer"]
 
@@ -39,7 +43,8 @@ def check_polish_available(method: str) -> None:
             "(`pip install sqp_tan[compare]`, or `pip install casadi`)")
 
 
-def polish_answer(ocp, u: np.ndarray, f: float, method: str) -> tuple[np.ndarray, float, dict]:
+def polish_answer(ocp: ParticleOCP, u: np.ndarray, f: float,
+                  method: str) -> tuple[np.ndarray, float, dict[str, Any]]:
     """Finish ``(u, f)`` with ``method``; returns the better answer, its cost and a record.
 
     Parameters

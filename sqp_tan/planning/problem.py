@@ -32,10 +32,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from .._typing import FloatArray, IntArray
 from .._validation import (
     MAX_POSITION,
     MAX_SPEED,
@@ -60,6 +62,9 @@ from ..estimation.fisher import (
 from ..registry import Registry
 from ..world.measurement import Altimeter
 from ._ocp_linear import LinearEvaluator, numpy_fisher_hessian, resolve_backend
+
+if TYPE_CHECKING:
+    from ..world.dynamics import Dynamics
 
 __all__ = [
     "Costs",
@@ -122,34 +127,34 @@ def get_fisher_cost(name: str) -> FisherCost:
     return FISHER_COSTS.get(name)
 
 
-def _trace(J, w):
+def _trace(J: FloatArray, w: FloatArray) -> FloatArray:
     return np.einsum("...aa,a->...", J, w)
 
 
-def _trace_grad(J, w):
+def _trace_grad(J: FloatArray, w: FloatArray) -> FloatArray:
     return np.broadcast_to(np.diag(w), J.shape)
 
 
-def _sel(w):
+def _sel(w: FloatArray) -> IntArray:
     return np.flatnonzero(w > 0)
 
 
-def _inv_trace(J, w):
-    return _trace(np.linalg.inv(J), w)
+def _inv_trace(J: FloatArray, w: FloatArray) -> FloatArray:
+    return _trace(np.linalg.inv(J), w)  # type: ignore[arg-type]
 
 
-def _inv_trace_grad(J, w):
+def _inv_trace_grad(J: FloatArray, w: FloatArray) -> FloatArray:
     P = np.linalg.inv(J)
     return -P @ np.diag(w) @ P
 
 
-def _logdet(J, w):
+def _logdet(J: FloatArray, w: FloatArray) -> FloatArray:
     idx = _sel(w)
     P = np.linalg.inv(J)[..., idx[:, None], idx]
     return np.linalg.slogdet(P)[1]
 
 
-def _logdet_grad(J, w):
+def _logdet_grad(J: FloatArray, w: FloatArray) -> FloatArray:
     idx = _sel(w)
     P = np.linalg.inv(J)
     C = P[..., idx[:, None], idx]
@@ -207,7 +212,7 @@ class OCPEvaluation:
     grad: np.ndarray | None
     terminal_residual: np.ndarray
     terminal_jac: np.ndarray | None
-    info: FisherInformation
+    info: FisherInformation | None
 
     def __repr__(self) -> str:
         return compact_repr(self, ["cost", "control", "terminal", "fisher", "u"])
@@ -283,10 +288,10 @@ class Costs:
         s(self, "fisher_weights", frozen_array(w))
         one_of("fisher_cost", self.fisher_cost, sorted(FISHER_COSTS))
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         return fields_equal(self, other)
 
-    __hash__ = None  # type: ignore[assignment] - holds arrays
+    __hash__ = None  # type: ignore[assignment]  # holds arrays
 
 
 class ParticleOCP:
@@ -323,8 +328,9 @@ class ParticleOCP:
         (:mod:`sqp_tan.planning._ocp_linear`); resolved name in :attr:`backend`.
     """
 
-    def __init__(self, costs, particles, weights, noise, P_l, *, dynamics=None,
-                 measurement=None, beta: float | None = None,
+    def __init__(self, costs: Costs | Any, particles: ArrayLike, weights: ArrayLike,
+                 noise: ArrayLike, P_l: ArrayLike, *, dynamics: Dynamics | None = None,
+                 measurement: Altimeter | None = None, beta: float | None = None,
                  fisher_steps: int | None = None, backend: str = "auto") -> None:
         self.scenario = None
         if not isinstance(costs, Costs) and isinstance(getattr(costs, "costs", None), Costs):
@@ -388,15 +394,15 @@ class ParticleOCP:
         """Shape ``(n, 3)`` of a control sequence."""
         return (self.n, 3)
 
-    def check_u(self, u) -> np.ndarray:
+    def check_u(self, u: ArrayLike) -> FloatArray:
         """Validate a control sequence of shape ``(n, 3)``."""
         return as_array("u", u, (self.n, 3))
 
-    def clip(self, u) -> np.ndarray:
+    def clip(self, u: ArrayLike) -> FloatArray:
         """Project ``u`` onto the control bounds."""
         return np.clip(np.asarray(u, dtype=float), -self.u_max, self.u_max)
 
-    def evaluate(self, u, derivatives: bool = True) -> OCPEvaluation:
+    def evaluate(self, u: ArrayLike, derivatives: bool = True) -> OCPEvaluation:
         """True cost, its terms and (optionally) its gradient at ``u`` (cached)."""
         u = self.check_u(u)
         key = u.tobytes()
@@ -438,10 +444,10 @@ class ParticleOCP:
             ds = np.zeros((m, 3 * self.n))
             if info is not None:
                 if fc.weighted_trace:
-                    ds[:, :3 * m] = info.trace_jac[1:].reshape(m, -1)
+                    ds[:, :3 * m] = info.trace_jac[1:].reshape(m, -1)  # type: ignore[index]
                 else:
                     Gs = fc.scalar_grad(Jk, w6)
-                    ds[:, :3 * m] = np.einsum("kab,kpab->kp", Gs, info.dJ[1:])
+                    ds[:, :3 * m] = np.einsum("kab,kpab->kp", Gs, info.dJ[1:])  # type: ignore[index]
             if S is None:
                 _, S = propagate_particles(self.dynamics, self.particles, self.noise, u)
             Sn = S[-1]
@@ -458,13 +464,13 @@ class ParticleOCP:
         self._cache = (key, derivatives, ev)
         return ev
 
-    def cost(self, u) -> float:
+    def cost(self, u: ArrayLike) -> float:
         """True cost ``C(u)`` of a control sequence ``u (n, 3)`` (docs/contracts.md)."""
         return self.evaluate(u, derivatives=False).cost
 
-    def gradient(self, u) -> np.ndarray:
+    def gradient(self, u: ArrayLike) -> FloatArray:
         """Gradient of :meth:`cost` in ``u``, shape ``(n, 3)``."""
-        return self.evaluate(u, derivatives=True).grad.reshape(self.n, 3)
+        return self.evaluate(u, derivatives=True).grad.reshape(self.n, 3)  # type: ignore[union-attr]
 
     @property
     def supports_exact_hessian(self) -> bool:
@@ -473,7 +479,7 @@ class ParticleOCP:
         return (self.linear and self.fisher_cost.weighted_trace
                 and getattr(self.measurement.terrain, "has_third_derivatives", False))
 
-    def fisher_hessian(self, u) -> np.ndarray:
+    def fisher_hessian(self, u: ArrayLike) -> FloatArray:
         """Exact Hessian of the Fisher term in ``u.ravel()``, shape ``(3n, 3n)``.
 
         See :func:`sqp_tan.estimation.fisher.fisher_hessian`; raises
@@ -487,7 +493,7 @@ class ParticleOCP:
                 "them); use fisher_model 'hessian' instead")
         if self._fast is not None:
             return self._fused_hessian(self.check_u(u))
-        return numpy_fisher_hessian(self, self.evaluate(u, derivatives=True).info)
+        return numpy_fisher_hessian(self, self.evaluate(u, derivatives=True).info)  # type: ignore[arg-type]
 
     def _fused_hessian(self, u: np.ndarray) -> np.ndarray:
         """The exact Fisher Hessian (read-only) from one fused call that also
@@ -498,14 +504,15 @@ class ParticleOCP:
         cached = self._cache is not None and self._cache[0] == key and self._cache[1]
         if not cached:
             self.n_evaluations += 1
-        fields, H = self._fast(u, True, hessian=True)
+        fields, H = self._fast(u, True, hessian=True)  # type: ignore[misc]
+        assert H is not None  # hessian=True computes it
         if not cached:
             self._cache = (key, True, OCPEvaluation(**fields))
         H.flags.writeable = False
         self._hess = (key, H)
         return H
 
-    def position_jacobian(self, u) -> np.ndarray:
+    def position_jacobian(self, u: ArrayLike) -> FloatArray:
         """Sensitivity of the planned horizontal positions to the controls, ``(2n, 3n)``.
 
         Row ``2 (k - 1) + a`` is ``d E_w[x_k^(i)]_a / d u.ravel()`` for step

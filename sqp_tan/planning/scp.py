@@ -61,9 +61,12 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from .._typing import FloatArray
 from .._validation import as_array, compact_repr
 from ..errors import ParameterError, SolverFailure, SolverWarning
 from .fisher_models import resolve_fisher_model
@@ -78,6 +81,10 @@ from .trust_region import (
     stopping_reason,
     update_radius,
 )
+
+if TYPE_CHECKING:
+    from .fisher_models import ConvexModel, FisherModel
+    from .problem import OCPEvaluation, ParticleOCP
 
 __all__ = [
     "IterationRecord",
@@ -190,8 +197,10 @@ class SCPResult:
             self, ["status", "message", "cost", "nit", "start", "fisher_model", "u"])
 
 
-def _failed_step(history, failures, radius, it, cost, status, step, hit, cvxpy_s, solver_s,
-                 tr, opts):
+def _failed_step(history: list[IterationRecord], failures: int, radius: float, it: int,
+                 cost: float, status: str, step: float, hit: bool, cvxpy_s: float,
+                 solver_s: float, tr: TrustRegionOptions,
+                 opts: SCPOptions) -> tuple[int, float, StopReason | None]:
     """Record a step that produced no usable model solution: shrink the radius, count
     the consecutive failure, and say whether to stop. Returns (failures, radius, reason)."""
     failures += 1
@@ -206,12 +215,14 @@ def _failed_step(history, failures, radius, it, cost, status, step, hit, cvxpy_s
     return failures, radius, reason
 
 
-def _solve_model(m, u, radius, Gpos, sig, p, opts, solver_opts):
+def _solve_model(m: ConvexModel, u: FloatArray, radius: float, Gpos: FloatArray | None,
+                 sig: float, p: int, opts: SCPOptions, solver_opts: dict[str, Any]
+                 ) -> tuple[Any, str, float, float, FloatArray, FloatArray]:
     """The convex subproblem of model ``m`` at the nominal ``u`` within ``radius``;
     returns ``(d, status, cvxpy_s, solver_s, lo, hi)`` (``d`` in scaled units)."""
     position = Gpos is not None
     sub = get_subproblem(p, m.P.shape[0], 0 if m.a is None else m.a.size, opts.solver,
-                         Gpos.shape[0] if position else 0)
+                         Gpos.shape[0] if position else 0)  # type: ignore[union-attr]
     ubar = u.ravel()
     box = np.inf if position else radius
     lo = np.minimum(np.maximum(-sig - ubar, -box) / sig, 0.0)
@@ -220,7 +231,7 @@ def _solve_model(m, u, radius, Gpos, sig, p, opts, solver_opts):
     if m.a is not None:
         vals.update(a=m.a, G=m.G)
     if position:
-        vals.update(Gpos=Gpos, rpos=np.full(Gpos.shape[0], radius))
+        vals.update(Gpos=Gpos, rpos=np.full(Gpos.shape[0], radius))  # type: ignore[union-attr,arg-type]
     d, status, cv_s, so_s = sub.solve(vals, opts.solver, solver_opts)
     return d, status, cv_s, so_s, lo, hi
 
@@ -260,10 +271,11 @@ class SCPIntermediate:
 class _Notifier:
     """Hands each new iteration record of one start to the user's ``callback``."""
 
-    def __init__(self, callback, start: str, history: list) -> None:
+    def __init__(self, callback: Callable[[SCPIntermediate], None] | None, start: str,
+                 history: list[IterationRecord]) -> None:
         self.callback, self.start, self.history, self.seen = callback, start, history, 0
 
-    def __call__(self, it: int, u, ev, radius: float) -> bool:
+    def __call__(self, it: int, u: FloatArray, ev: OCPEvaluation, radius: float) -> bool:
         """Report the last iteration, if new; True when the callback asks to stop."""
         if self.callback is None or len(self.history) == self.seen:
             return False
@@ -276,7 +288,7 @@ class _Notifier:
         return False
 
 
-def _setup(ocp, opts: SCPOptions):
+def _setup(ocp: ParticleOCP, opts: SCPOptions) -> tuple[Any, ...]:
     """The trust region, its units and radii, the solver's options and the Fisher model."""
     tr = opts.trust_region
     sig = ocp.u_max
@@ -289,7 +301,9 @@ def _setup(ocp, opts: SCPOptions):
             tr.initial_radius(sig, sigma_h), solver_opts, model)
 
 
-def _trial(ocp, model, state, u, ev, du, pred: float, rho0: float):
+def _trial(ocp: ParticleOCP, model: FisherModel, state: Any, u: FloatArray,
+           ev: OCPEvaluation, du: FloatArray, pred: float, rho0: float
+           ) -> tuple[FloatArray, OCPEvaluation, float, bool, Any, float]:
     """Evaluate the trial point ``u + du`` and its ratio test; returns
     ``(u_new, ev_new, rho, accepted, state, linearize_s)``."""
     u_new = ocp.clip(u + du.reshape(u.shape))
@@ -304,7 +318,9 @@ def _trial(ocp, model, state, u, ev, du, pred: float, rho0: float):
     return u_new, ev_new, rho, accepted, state, time.perf_counter() - t1
 
 
-def _run(ocp, u0, opts: SCPOptions, callback=None, start: str = "given"):
+def _run(ocp: ParticleOCP, u0: FloatArray, opts: SCPOptions,
+         callback: Callable[[SCPIntermediate], None] | None = None,
+         start: str = "given") -> tuple[Any, ...]:
     """One SCP from one start. Returns (u, cost, reason, history, times)."""
     tr, sig, position, unit, radius_max, radius, solver_opts, model = _setup(ocp, opts)
     u = ocp.clip(u0)
@@ -312,18 +328,18 @@ def _run(ocp, u0, opts: SCPOptions, callback=None, start: str = "given"):
     ev = ocp.evaluate(u, derivatives=True)
     state = model.start(ocp, u, ev)
     times = dict(linearize_s=time.perf_counter() - t0, cvxpy_s=0.0, solver_s=0.0)
-    history = []
+    history: list[IterationRecord] = []
     failures = 0
     p = 3 * ocp.n
     it = 0
 
-    def gtol(ev):
+    def gtol(ev: OCPEvaluation) -> float:
         return opts.tol_grad * max(1.0, abs(ev.cost)) / sig
 
-    def pgrad(u, ev):
-        return float(np.max(np.abs(projected_gradient(u, ev.grad, sig))))
+    def pgrad(u: FloatArray, ev: OCPEvaluation) -> float:
+        return float(np.max(np.abs(projected_gradient(u, ev.grad, sig))))  # type: ignore[arg-type]
 
-    def position_rows(u):
+    def position_rows(u: FloatArray) -> FloatArray | None:
         # metres of planned position per unit of the scaled step d (at the nominal u)
         return ocp.position_jacobian(u) * sig if position else None
 
@@ -418,14 +434,16 @@ def _options(options: SCPOptions | None, fields: dict) -> SCPOptions:
     return options
 
 
-def solve_scp(ocp, u0=None, *, options: SCPOptions | None = None,
+def solve_scp(ocp: ParticleOCP, u0: ArrayLike | None = None, *,
+              options: SCPOptions | None = None,
               callback: Callable[[SCPIntermediate], None] | None = None,
               solver: str = _D.solver, fisher_model: str = _D.fisher_model,
               max_iter: int = _D.max_iter, tol_grad: float = _D.tol_grad,
               tol_pred: float = _D.tol_pred, tol_step: float = _D.tol_step,
-              seeded_starts: bool = _D.seeded_starts, starts: Sequence = _D.starts,
+              seeded_starts: bool = _D.seeded_starts,
+              starts: Sequence[ArrayLike] = _D.starts,
               trust_region: TrustRegionOptions = _D.trust_region,
-              solver_options: dict | None = None,
+              solver_options: dict[str, Any] | None = None,
               max_solver_retries: int = _D.max_solver_retries,
               raise_on_failure: bool = _D.raise_on_failure,
               polish: str | None = _D.polish) -> SCPResult:
@@ -469,22 +487,22 @@ trust_region, solver_options, max_solver_retries, raise_on_failure, polish
     if u0 is None:
         u0 = ocp.straight_guidance()
     u0 = ocp.check_u(u0)
-    starts = {"given": u0}
+    points = {"given": u0}
     if opts.seeded_starts and ocp.beta > 0:
-        starts["detour+"] = ocp.lateral_detour(+1)
-        starts["detour-"] = ocp.lateral_detour(-1)
+        points["detour+"] = ocp.lateral_detour(+1)
+        points["detour-"] = ocp.lateral_detour(-1)
     for i, s in enumerate(opts.starts):
-        starts[f"extra{i}"] = as_array(f"starts[{i}]", s, ocp.shape)
+        points[f"extra{i}"] = as_array(f"starts[{i}]", s, ocp.shape)
     initial_cost = ocp.cost(ocp.clip(u0))
     results = {}
     tot = dict(linearize_s=0.0, cvxpy_s=0.0, solver_s=0.0)
-    for name, s in starts.items():
+    for name, s in points.items():
         u, f, reason, hist, times = _run(ocp, s, opts, callback, name)
         for k in tot:
             tot[k] += times[k]
         results[name] = (u, f, reason, hist)
 
-    def rank(item):
+    def rank(item: tuple[str, tuple[Any, ...]]) -> tuple[bool, float]:
         _, (u, f, reason, _) = item
         return (reason.status is SCPStatus.SOLVER_FAILED, f)
 
@@ -502,10 +520,10 @@ trust_region, solver_options, max_solver_retries, raise_on_failure, polish
     if not np.all(np.isfinite(u)):  # pragma: no cover - defensive, never expected
         reason = StopReason.NON_FINITE
         u, f, status = ocp.clip(u0), initial_cost, reason.status
-    polish = None
+    record = None
     if opts.polish is not None:
-        u, f, polish = polish_answer(ocp, u, f, opts.polish)
-        tot["polish_s"] = polish["time_s"]
+        u, f, record = polish_answer(ocp, u, f, opts.polish)
+        tot["polish_s"] = record["time_s"]
         tot["total_s"] = time.perf_counter() - t0
     return SCPResult(u=u, cost=float(f), success=status is SCPStatus.CONVERGED, status=status,
                      message=reason, nit=len(hist), history=hist, start=best_name,
@@ -513,4 +531,4 @@ trust_region, solver_options, max_solver_retries, raise_on_failure, polish
                      initial_cost=float(initial_cost), solver_statuses=statuses,
                      fisher_model=resolve_fisher_model(
                          opts.fisher_model if ocp.beta > 0 else "linear", ocp).name,
-                     polish=polish)
+                     polish=record)

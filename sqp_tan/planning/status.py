@@ -31,7 +31,7 @@ class TextEnum(str, enum.Enum):
     """An enum whose members are their text: ``str()``, format, hash and ``==`` as ``str``."""
 
     __str__ = str.__str__
-    __format__ = str.__format__
+    __format__ = str.__format__  # type: ignore[assignment]
     __hash__ = str.__hash__
 
     def __repr__(self) -> str:

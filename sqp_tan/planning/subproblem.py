@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
@@ -66,8 +67,8 @@ class ConvexSubproblem:
             self.constraints += [self.Gpos @ self.d >= -self.rpos,
                                  self.Gpos @ self.d <= self.rpos]
         self.problem = cp.Problem(cp.Minimize(obj), self.constraints)
-        self._last = None
-        if not self.problem.is_dcp(dpp=True):  # pragma: no cover - guarded by a test
+        self._last: dict[str, np.ndarray] | None = None
+        if not self.problem.is_dcp(dpp=True):  # type: ignore[call-arg]  # pragma: no cover
             raise RuntimeError("SCP subproblem is not DPP")
 
     def reset(self) -> None:
@@ -77,7 +78,8 @@ class ConvexSubproblem:
         self.problem._solver_cache.clear()
         self._last = None
 
-    def solve(self, values: dict, solver: str, options: dict):
+    def solve(self, values: dict[str, Any], solver: str, options: dict[str, Any]
+              ) -> tuple[np.ndarray | None, str, float, float]:
         """Set parameter values and solve; returns ``(d or None, status, cvxpy_s, solver_s)``."""
         # CVXPY's OSQP interface, on a warm start where only the bound vector ``u``
         # changed (a rejected step: only the trust region shrinks), hands OSQP 1.x an

@@ -140,7 +140,7 @@ def update_radius(rho: float, radius: float, hit_boundary: bool,
     """
     if not np.isfinite(rho) or rho < options.rho1:
         ok_step = step is not None and np.isfinite(step) and step > 0
-        new = (min(radius, step) if ok_step else radius) * options.shrink
+        new = (min(radius, step) if ok_step and step is not None else radius) * options.shrink
         # a zero or subnormal step must not zero the radius
         return new if new > 0 else radius * options.shrink
     if rho > options.rho2 and hit_boundary:
