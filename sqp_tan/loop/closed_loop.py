@@ -69,11 +69,13 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._typing import FloatArray
 from .._validation import as_generator
 from ..errors import ParameterError, SolverWarning
 from ..estimation.estimators import estimator_record, planning_set_rule
@@ -90,7 +92,16 @@ from .provenance import (
     scenario_terrain,
 )
 from .record import RunResult
-from .streams import Truth, draw_truth, run_streams
+from .streams import SeedLike, Truth, draw_truth, run_streams
+
+if TYPE_CHECKING:
+    from ..estimation.estimators import Estimator
+    from ..planning.policies import Planner
+    from ..world.dynamics import Dynamics
+    from ..world.terrain import Terrain
+
+    #: ``factory(dynamics, measurement, rng) -> Estimator`` (the filter of a run)
+    FilterFactory = Callable[[Dynamics, Altimeter, np.random.Generator], Estimator]
 
 # ClosedLoopOptions, Truth, draw_truth, run_streams, scenario_hash, run_provenance and
 # scenario_terrain, which this module used to define, live in .options, .streams and
@@ -107,7 +118,8 @@ def _shift(prev: np.ndarray | None, n: int) -> np.ndarray | None:
     return np.vstack([u, np.repeat(u[-1:], n - u.shape[0], axis=0)])
 
 
-def _rms_slope(dynamics, terrain, particles, weights, noise, u) -> float:
+def _rms_slope(dynamics: Dynamics, terrain: Terrain, particles: FloatArray,
+               weights: FloatArray, noise: FloatArray, u: FloatArray) -> float:
     """Weighted RMS terrain slope along the particles' trajectories under ``u``."""
     from ..estimation.fisher import propagate_particles
 
@@ -117,7 +129,7 @@ def _rms_slope(dynamics, terrain, particles, weights, noise, u) -> float:
     return float(np.sqrt(s2))
 
 
-def _default_filter_factory(sc):
+def _default_filter_factory(sc: Any) -> FilterFactory:
     """``make(dynamics, measurement, rng)``: the scenario's estimator, from the registry."""
     from ..estimation.estimators import estimator_factory
 
@@ -181,9 +193,11 @@ class ClosedLoop:
         As :func:`run_closed_loop`.
     """
 
-    def __init__(self, sc, policy="fisher", rng=None, *, truth: Truth | None = None,
-                 filter_rng=None, controller_rng=None, run_index: int = 0,
-                 options: ClosedLoopOptions | None = None, filter_factory=None) -> None:
+    def __init__(self, sc: Any, policy: str | Planner = "fisher", rng: SeedLike = None, *,
+                 truth: Truth | None = None, filter_rng: np.random.Generator | int | None = None,
+                 controller_rng: np.random.Generator | int | None = None, run_index: int = 0,
+                 options: ClosedLoopOptions | None = None,
+                 filter_factory: FilterFactory | None = None) -> None:
         from ..estimation.pcrb import PCRBTracker
 
         self._t_run = time.perf_counter()
@@ -265,7 +279,7 @@ class ClosedLoop:
                         x_true=self._world.x[l + 1].copy(), mean=rec.x_est[l + 1].copy(),
                         cov=rec.P[l + 1].copy(), measured=bool(rec.measured[l + 1]))
 
-    def __iter__(self):
+    def __iter__(self) -> ClosedLoop:
         return self
 
     def __next__(self) -> LoopStep:
@@ -289,10 +303,12 @@ class ClosedLoop:
             estimator=estimator_record(self.estimator, sc))
 
 
-def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None,
-                    filter_rng=None, controller_rng=None, run_index: int = 0,
-                    options: ClosedLoopOptions | None = None,
-                    filter_factory=None) -> RunResult:
+def run_closed_loop(sc: Any, policy: str | Planner = "fisher", *, rng: SeedLike = None,
+                    truth: Truth | None = None,
+                    filter_rng: np.random.Generator | int | None = None,
+                    controller_rng: np.random.Generator | int | None = None,
+                    run_index: int = 0, options: ClosedLoopOptions | None = None,
+                    filter_factory: FilterFactory | None = None) -> RunResult:
     """Fly one closed-loop run (the paper's Algorithm 1).
 
     Parameters
@@ -331,7 +347,10 @@ def run_closed_loop(sc, policy="fisher", *, rng=None, truth: Truth | None = None
     return loop.result()
 
 
-def _streams(sc, rng, truth, filter_rng, controller_rng):
+def _streams(sc: Any, rng: SeedLike, truth: Truth | None,
+             filter_rng: np.random.Generator | int | None,
+             controller_rng: np.random.Generator | int | None
+             ) -> tuple[Truth, np.random.Generator, np.random.Generator]:
     """The run's truth and its filter and controller generators."""
     if rng is not None or truth is None or filter_rng is None or controller_rng is None:
         t_rng, f_rng, c_rng = run_streams(rng)  # None: fresh entropy
@@ -341,17 +360,19 @@ def _streams(sc, rng, truth, filter_rng, controller_rng):
     return truth, as_generator(filter_rng), as_generator(controller_rng)
 
 
-def _planning_particles(est, ns: int, rng, rule: str) -> tuple[np.ndarray, np.ndarray]:
+def _planning_particles(est: Estimator, ns: int, rng: np.random.Generator,
+                        rule: str) -> tuple[np.ndarray, np.ndarray]:
     """The planner's particles and renormalised weights (:mod:`sqp_tan.planning_set`)."""
     if hasattr(est, "planning_set"):
         ps, ws = est.planning_set(ns, rng, rule)
     else:                                   # a minimal estimator: its own most likely
-        ps, ws = est.most_likely(ns)
+        ps, ws = est.most_likely(ns)  # type: ignore[attr-defined]
     ws = np.asarray(ws, dtype=float)
     return np.asarray(ps, dtype=float), ws / ws.sum()
 
 
-def _want_seed(options, l, warm, dyn, ter, ps, ws, noise) -> bool:
+def _want_seed(options: ClosedLoopOptions, l: int, warm: FloatArray | None, dyn: Dynamics,
+               ter: Terrain, ps: FloatArray, ws: FloatArray, noise: FloatArray) -> bool:
     """Whether this step's solve gets seeded starts (:attr:`ClosedLoopOptions.seeding`)."""
     if options.seeding == "always" or l == 0 or warm is None:
         return True
@@ -360,7 +381,8 @@ def _want_seed(options, l, warm, dyn, ter, ps, ws, noise) -> bool:
     return _rms_slope(dyn, ter, ps, ws, noise, warm) < options.flat_slope
 
 
-def _ask(planner, request, n: int, name: str, events: dict) -> Plan:
+def _ask(planner: Planner, request: PlanRequest, n: int, name: str,
+         events: dict[str, int]) -> Plan:
     """The planner's answer; an exception becomes a failed, non-finite plan."""
     try:
         return planner(request)

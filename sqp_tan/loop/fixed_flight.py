@@ -31,8 +31,10 @@ import dataclasses
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, as_generator, check_memory, compact_repr
 from ..errors import ParameterError, ShapeError
@@ -41,6 +43,9 @@ from ..estimation.options import FilterOptions
 from ..world.measurement import Altimeter
 from .closed_loop import ClosedLoopOptions, run_streams
 from .parts import MeasurementGate, Recorder
+
+if TYPE_CHECKING:
+    from .record import RunResult
 
 __all__ = ["EstimateResult", "estimate", "reference_estimate", "resolve_filter_options",
            "ESTIMATE_EVENTS", "converged_stream", "converged_errors", "CONVERGED_STREAM",
@@ -106,9 +111,12 @@ MAX_ACCELERATION = 1e4
 PARTICLE_BYTES = 1000.0
 
 
-def estimate(scenario, controls, measurements, *, estimator: str | None = None,
-             n_particles: int | None = None, rng, z0: float | None = None,
-             options=None, filter_options=None) -> EstimateResult:
+def estimate(scenario: Any, controls: ArrayLike, measurements: ArrayLike, *,
+             estimator: str | None = None, n_particles: int | None = None,
+             rng: np.random.Generator | np.random.SeedSequence | int, z0: float | None = None,
+             options: ClosedLoopOptions | None = None,
+             filter_options: FilterOptions | Mapping[str, Any] | None = None
+             ) -> EstimateResult:
     """Run an estimator on a fixed flight: given controls and altimeter readings.
 
     The same per-step code as the closed loop: the estimator from the registry
@@ -202,7 +210,7 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
     gate = MeasurementGate(est, meas, options, scenario.P0, rec.events)
     times = np.empty(T + 1)
 
-    def step(k, z):
+    def step(k: int, z: float | None) -> None:
         info = gate.assimilate(z) if z is not None else None
         rec.measurement(k, np.nan if z is None else z, info, est)
 
@@ -223,7 +231,8 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
                           filter_options=fopts.to_dict())
 
 
-def resolve_filter_options(scenario, filter_options=None) -> FilterOptions:
+def resolve_filter_options(scenario: Any, filter_options: FilterOptions | Mapping[str, Any]
+                           | None = None) -> FilterOptions:
     """The filter options of :func:`estimate`: ``scenario.filter``, replaced by
     ``filter_options`` (a :class:`~sqp_tan.estimation.options.FilterOptions`, or a
     mapping of some of its fields).
@@ -274,9 +283,10 @@ def resolve_filter_options(scenario, filter_options=None) -> FilterOptions:
 REFERENCE_N = 100_000
 
 
-def reference_estimate(scenario, controls, measurements, *, rng,
+def reference_estimate(scenario: Any, controls: ArrayLike, measurements: ArrayLike, *,
+                       rng: np.random.Generator | np.random.SeedSequence | int,
                        n_particles: int = REFERENCE_N, z0: float | None = None,
-                       options=None) -> EstimateResult:
+                       options: ClosedLoopOptions | None = None) -> EstimateResult:
     """The exact reference on a fixed flight: the unregularised marginalised filter.
 
     ``estimate(scenario, controls, measurements, estimator="mpf",
@@ -343,7 +353,8 @@ def converged_stream(seed: int, run_index: int) -> np.random.Generator:
     return np.random.default_rng(ss)
 
 
-def converged_errors(scenario, run, n_particles: int, *, options=None) -> np.ndarray:
+def converged_errors(scenario: Any, run: RunResult, n_particles: int, *,
+                     options: ClosedLoopOptions | None = None) -> np.ndarray:
     """Error of the converged filter re-run on one closed-loop run's flight.
 
     :func:`estimate` with ``n_particles`` particles of the scenario's estimator on

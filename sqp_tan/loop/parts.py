@@ -28,11 +28,22 @@ from __future__ import annotations
 
 import enum
 import warnings
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import FilterCollapseError, MeasurementWarning
 from ..planning.status import SCPStatus
+
+if TYPE_CHECKING:
+    from ..estimation.estimators import Estimator
+    from ..estimation.filter import UpdateInfo
+    from ..planning.policies import Plan
+    from ..world.dynamics import Dynamics
+    from ..world.measurement import Altimeter
+    from .options import ClosedLoopOptions
+    from .record import RunResult
+    from .streams import Truth
 
 __all__ = ["EVENT_NAMES", "Fallback", "choose_control", "plan_is_finite", "World",
            "MeasurementGate", "Recorder"]
@@ -83,16 +94,16 @@ class Fallback(enum.IntEnum):
             int(self))
 
 
-def _finite(a, n: int) -> bool:
+def _finite(a: np.ndarray | None, n: int) -> bool:
     return a is not None and a.shape == (n, 3) and bool(np.all(np.isfinite(a)))
 
 
-def plan_is_finite(plan, n: int) -> bool:
+def plan_is_finite(plan: Plan, n: int) -> bool:
     """Whether ``plan.u`` is a finite ``(n, 3)`` sequence."""
     return _finite(np.asarray(plan.u, dtype=float), n)
 
 
-def choose_control(plan, warm, n: int, *, accept_unconverged: bool
+def choose_control(plan: Plan, warm: np.ndarray | None, n: int, *, accept_unconverged: bool
                    ) -> tuple[np.ndarray, Fallback]:
     """The control sequence to apply given the planner's answer (a pure rule).
 
@@ -122,10 +133,10 @@ def choose_control(plan, warm, n: int, *, accept_unconverged: bool
     usable = plan.success or (accept_unconverged and plan.status in UNCONVERGED_OK)
     if usable and _finite(u, n):
         return u, Fallback.PLANNED
-    if _finite(warm, n):
+    if warm is not None and _finite(warm, n):
         return warm, Fallback.PREVIOUS
     nominal = None if plan.nominal is None else np.asarray(plan.nominal, float)
-    if _finite(nominal, n):
+    if nominal is not None and _finite(nominal, n):
         return nominal, Fallback.STRAIGHT
     return np.zeros((n, 3)), Fallback.ZERO
 
@@ -142,14 +153,15 @@ class World:
     T : int
     """
 
-    def __init__(self, truth, dynamics, measurement, T: int) -> None:
+    def __init__(self, truth: Truth, dynamics: Dynamics, measurement: Altimeter,
+                 T: int) -> None:
         self.truth = truth
         self.dynamics = dynamics
         self.measurement = measurement
         self.x = np.empty((T + 1, 6))
         self.x[0] = truth.x0
 
-    def move(self, l: int, u) -> None:
+    def move(self, l: int, u: np.ndarray) -> None:
         """Apply ``u`` over step ``l`` with the true process noise."""
         self.x[l + 1] = self.dynamics.step(self.x[l], u, noise=self.truth.process_noise[l])
 
@@ -178,7 +190,8 @@ class MeasurementGate:
         The recorder's event counts (updated in place).
     """
 
-    def __init__(self, estimator, measurement, options, P0, events: dict) -> None:
+    def __init__(self, estimator: Estimator, measurement: Altimeter,
+                 options: ClosedLoopOptions, P0: np.ndarray, events: dict[str, int]) -> None:
         self.est = estimator
         self.measurement = measurement
         self.options = options
@@ -206,7 +219,7 @@ class MeasurementGate:
             self.events["filter_reinitialized"] += 1
             self.rejected = 0
 
-    def assimilate(self, z: float):
+    def assimilate(self, z: float) -> UpdateInfo | None:
         """Update the estimator with ``z``; the :class:`~sqp_tan.filter.UpdateInfo`,
         or ``None`` when the reading was rejected."""
         if self._is_outlier(z):
@@ -239,7 +252,11 @@ class Recorder:
     _PLAN_TIMES = {"total_s": "scp_time", "solver_s": "solver_time", "cvxpy_s": "cvxpy_time",
                    "linearize_s": "linearize_time"}
 
-    def __init__(self, T: int, N: int, options) -> None:
+    if TYPE_CHECKING:
+        # the per-step arrays, set from the run record's schema (RUN_FIELDS)
+        def __getattr__(self, name: str) -> np.ndarray: ...
+
+    def __init__(self, T: int, N: int, options: ClosedLoopOptions) -> None:
         from .record import RUN_ARRAYS, RUN_FIELDS
 
         self.T = T
@@ -254,7 +271,8 @@ class Recorder:
         for name in self._fields:
             setattr(self, name, RUN_FIELDS[name].allocate(T, S, M))
 
-    def measurement(self, k: int, z: float, info, estimator) -> None:
+    def measurement(self, k: int, z: float, info: UpdateInfo | None,
+                    estimator: Estimator) -> None:
         """Record step ``k``'s reading, the update (``None``: rejected) and the estimate:
         the update's mean and covariance before resampling, else the estimator's."""
         self.z[k] = z
@@ -282,11 +300,12 @@ class Recorder:
             self.snapshot_particles[hit[0]] = estimator.particles[self.snap_idx]
             self.snapshot_weights[hit[0]] = estimator.weights[self.snap_idx]
 
-    def consistency(self, k: int, x_true) -> None:
+    def consistency(self, k: int, x_true: np.ndarray) -> None:
         """The horizontal NEES of step ``k`` against the true state."""
         self.nees[k] = _nees_horizontal(self.x_est[k] - x_true, self.P[k])
 
-    def plan(self, l: int, plan, used_fallback: Fallback, seeded: bool, finite: bool) -> None:
+    def plan(self, l: int, plan: Plan, used_fallback: Fallback, seeded: bool,
+             finite: bool) -> None:
         """Record the planner's answer at step ``l`` and the fallback taken."""
         ev = self.events
         self.scp_nit[l] = int(plan.nit)
@@ -308,7 +327,7 @@ class Recorder:
         if used_fallback.event:
             ev[used_fallback.event] += 1
 
-    def result(self, **kw):
+    def result(self, **kw: Any) -> RunResult:
         """The :class:`~sqp_tan.loop.record.RunResult`; ``kw`` gives the identity
         fields (policy, run_index, scenario_hash, wall_time, x_true, truth, target,
         scenario, provenance, estimator)."""

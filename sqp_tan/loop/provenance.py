@@ -13,13 +13,16 @@ import dataclasses
 import functools
 import hashlib
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .._moved import published_name
 from ..estimation.estimators import planning_set_rule
 from .options import ClosedLoopOptions
+
+if TYPE_CHECKING:
+    from ..world.terrain import Terrain
 
 __all__ = ["scenario_hash", "run_provenance", "terrain_digest", "scenario_terrain",
            "record_dict", "dependency_versions", "NUMERIC_DEPENDENCIES", "version_changes"]
@@ -28,7 +31,7 @@ __all__ = ["scenario_hash", "run_provenance", "terrain_digest", "scenario_terrai
 NUMERIC_DEPENDENCIES = ("numpy", "scipy", "cvxpy", "osqp", "clarabel", "numba")
 
 
-def scenario_terrain(sc):
+def scenario_terrain(sc: Any) -> Terrain:
     """The scenario's terrain model, ``sc.terrain_model()`` (loaded once, cached).
 
     Parameters
@@ -42,13 +45,13 @@ def scenario_terrain(sc):
     return sc.terrain_model()
 
 
-def record_dict(sc) -> dict:
+def record_dict(sc: Any) -> dict[str, Any]:
     """``sc.to_dict()`` with ``planning_set`` resolved (``"auto"``: the estimator's rule),
     as hashed and recorded: a resolved rule and its ``"auto"`` spelling fly the same run."""
     return {**sc.to_dict(), "planning_set": planning_set_rule(sc)}
 
 
-def terrain_digest(terrain) -> str:
+def terrain_digest(terrain: Terrain) -> str:
     """A hash of what a terrain model computes from: its class and its public data.
 
     Grid maps are hashed by their arrays (``x``, ``y``, ``z``: the heights read
@@ -82,7 +85,7 @@ def terrain_digest(terrain) -> str:
 _DIGESTS: dict[int, tuple[Any, str]] = {}
 
 
-def _feed(h, v, depth: int) -> None:
+def _feed(h: hashlib._Hash, v: object, depth: int) -> None:
     """Feed a plain value, array or container into hash ``h`` (type-tagged)."""
     if isinstance(v, np.ndarray):
         h.update(f"<a {v.dtype.str} {v.shape}>".encode())
@@ -105,7 +108,7 @@ def _feed(h, v, depth: int) -> None:
         h.update(f"<{type(v).__qualname__}>".encode())
 
 
-def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, str]:
+def run_provenance(sc: Any, options: ClosedLoopOptions | None = None) -> dict[str, str]:
     """Digests of everything that determines run ``r`` of a scenario.
 
     Parameters
@@ -135,7 +138,7 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
     opts = {"closed_loop": dataclasses.asdict(options or ClosedLoopOptions()),
             **_option_defaults()}
 
-    def sha(obj) -> str:
+    def sha(obj: object) -> str:
         text = json.dumps(obj, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -147,8 +150,8 @@ def run_provenance(sc, options: ClosedLoopOptions | None = None) -> dict[str, st
 #: defaults (they are hashed with the scenario itself): the defaults the hash was
 #: defined with, so the hash of a run does not change with the defaults of those
 #: fields and finished runs resume
-_SCENARIO_SET_SCP = dict(solver="osqp", fisher_model="hessian", max_iter=30,
-                         seeded_starts=False)
+_SCENARIO_SET_SCP: dict[str, Any] = dict(solver="osqp", fisher_model="hessian", max_iter=30,
+                                         seeded_starts=False)
 
 
 @functools.cache
@@ -169,10 +172,10 @@ _ADDED_NOOP = {"polish": None, "metric": "control"}
 _ADDED_FILTER_NOOP = {"bandwidth": "global", "local_k": 64, "move": "jitter", "mh_steps": 1}
 
 
-def _repr_without(options, noop: dict) -> str:
+def _repr_without(options: Any, noop: dict[str, Any]) -> str:
     """The dataclass ``repr`` of ``options`` without the fields at their no-op value
     (nested option dataclasses likewise)."""
-    def text(v):
+    def text(v: object) -> str:
         return _repr_without(v, noop) if dataclasses.is_dataclass(v) else repr(v)
 
     parts = [f"{f.name}={text(getattr(options, f.name))}" for f in dataclasses.fields(options)
@@ -180,7 +183,7 @@ def _repr_without(options, noop: dict) -> str:
     return f"{type(options).__name__}({', '.join(parts)})"
 
 
-def scenario_hash(sc, options: ClosedLoopOptions | None = None) -> str:
+def scenario_hash(sc: Any, options: ClosedLoopOptions | None = None) -> str:
     """A short hash of everything that determines a single run's result.
 
     The hash of :func:`run_provenance`: the scenario (except ``runs``), the

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,7 @@ class RecordField:
         """``"k"`` for arrays over the filter's steps, ``"l"`` over the receding
         steps, else None."""
         head = self.shape[0] if self.shape else None
-        return {"T+1": "k", "T": "l"}.get(head)
+        return {"T+1": "k", "T": "l"}.get(head)  # type: ignore[arg-type]
 
     def allocate(self, T: int, S: int = 0, M: int = 0) -> np.ndarray:
         """A new array of this field for ``T`` steps (``S`` snapshots of ``M``)."""
@@ -292,7 +293,7 @@ class RunResult:
         return float(np.linalg.norm(self.x_true[-1, :2] - self.target[:2]))
 
     # -------------------------------------------------------------- I/O
-    def save(self, path) -> str:
+    def save(self, path: str | os.PathLike[str]) -> str:
         """Write to ``path`` (``.npz``) atomically: a temporary file in the same
         directory, flushed and fsynced, then :func:`os.replace`. A reader never
         sees a half-written file under the final name."""
@@ -308,11 +309,11 @@ class RunResult:
         arrays["versions_json"] = np.array(json.dumps(self.versions, sort_keys=True))
         arrays["estimator_json"] = np.array(json.dumps(self.estimator, sort_keys=True))
         arrays["complete"] = np.array(True)
-        atomic_write(path, lambda fh: np.savez(fh, **arrays), binary=True, suffix=".npz")
+        atomic_write(path, lambda fh: np.savez(fh, **arrays), binary=True, suffix=".npz")  # type: ignore[arg-type]
         return path
 
     @classmethod
-    def load(cls, path) -> RunResult:
+    def load(cls, path: str | os.PathLike[str]) -> RunResult:
         """Read a run written by :meth:`save`.
 
         Raises
@@ -338,7 +339,7 @@ class RunResult:
                                ) from exc
 
     @classmethod
-    def _load(cls, path) -> RunResult:
+    def _load(cls, path: str | os.PathLike[str]) -> RunResult:
         from ..errors import RunFileError
 
         with np.load(os.fspath(path), allow_pickle=False) as f:
@@ -368,7 +369,7 @@ class RunResult:
             self, ["policy", "run_index", "scenario_hash", "wall_time", "u", "x_est"])
 
 
-def load_run_files(paths) -> list[RunResult]:
+def load_run_files(paths: Iterable[str | os.PathLike[str]]) -> list[RunResult]:
     """The run records of ``paths`` that can be read; each one that cannot is skipped
     with one :class:`~sqp_tan.errors.SqpTanWarning` naming the file and why.
 

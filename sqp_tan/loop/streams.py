@@ -8,6 +8,7 @@ compared on the same worlds (paired runs).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -15,6 +16,9 @@ from .._validation import as_generator
 from ..errors import ParameterError
 
 __all__ = ["Truth", "draw_truth", "run_streams"]
+
+#: what a run's ``rng=`` accepts (:func:`run_streams`): None draws fresh entropy
+SeedLike = int | np.random.SeedSequence | np.random.Generator | None
 
 
 @dataclass(frozen=True)
@@ -38,7 +42,7 @@ class Truth:
     measurement_noise: np.ndarray
 
 
-def draw_truth(sc, rng) -> Truth:
+def draw_truth(sc: Any, rng: np.random.Generator | int) -> Truth:
     """Draw a run's true initial state and noise sequences (in a fixed order).
 
     Parameters
@@ -58,7 +62,8 @@ def draw_truth(sc, rng) -> Truth:
     return Truth(x0=x0, process_noise=xi, measurement_noise=eta)
 
 
-def run_streams(seed) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+def run_streams(seed: SeedLike
+                ) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
     """The three independent generators of a run: truth, filter, controller.
 
     ``seed`` is an int, a :class:`numpy.random.SeedSequence`, a
