@@ -37,11 +37,21 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._typing import PathLike
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    from types import ModuleType
+
+    import xarray
+
+    from ..loop.record import RunResult
 
 __all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "STATE_NAMES",
            "CONTROL_NAMES"]
@@ -62,7 +72,7 @@ _L_NAMES = ("u", "scp_nit", "scp_success", "scp_status", "scp_cost", "scp_time",
             "solver_time", "step_time", "seeded", "fallback")
 
 
-def _variables(names) -> dict:
+def _variables(names: Iterable[str]) -> dict[str, tuple[tuple[Any, ...], str, str]]:
     """``field -> (dims after (policy, run), meaning, unit)`` from the run-record schema."""
     from ..loop.record import RUN_FIELDS
 
@@ -74,7 +84,7 @@ def _variables(names) -> dict:
     return out
 
 
-def _xarray():
+def _xarray() -> ModuleType:
     try:
         import xarray as xr
     except ImportError as exc:
@@ -84,7 +94,7 @@ def _xarray():
     return xr
 
 
-def _fill(dtype: np.dtype):
+def _fill(dtype: np.dtype) -> float | int | bool | str:
     if dtype.kind == "f":
         return np.nan
     if dtype.kind in "iu":
@@ -94,7 +104,8 @@ def _fill(dtype: np.dtype):
     return ""
 
 
-def _grid(values: dict, policies, runs, shape_dtype):
+def _grid(values: dict[tuple[str, int], np.ndarray], policies: list[str], runs: list[int],
+          shape_dtype: tuple[tuple[int, ...], np.dtype]) -> np.ndarray:
     """A ``(policy, run, ...)`` array from ``{(p, r): array}`` (missing pairs filled)."""
     shape, dtype = shape_dtype
     if dtype.kind in "US":
@@ -107,7 +118,7 @@ def _grid(values: dict, policies, runs, shape_dtype):
     return out
 
 
-def _one_campaign(records, runs_dir) -> list[str]:
+def _one_campaign(records: Sequence[RunResult], runs_dir: PathLike) -> list[str]:
     """The scenario hash of the records, refused when there are several (naming what
     differs: the scenario, the terrain, the options or the package version)."""
     hashes = sorted({r.scenario_hash for r in records})
@@ -125,7 +136,7 @@ def _one_campaign(records, runs_dir) -> list[str]:
     return hashes
 
 
-def open_campaign(out_dir):
+def open_campaign(out_dir: PathLike) -> xarray.Dataset:
     """The run files of a campaign as one ``xarray.Dataset``.
 
     Parameters
@@ -169,7 +180,8 @@ def open_campaign(out_dir):
         raise ParameterError(f"{runs_dir}: runs of different lengths T")
     by_key = {(r.policy, r.run_index): r for r in records}
 
-    def var(get, dims, attrs):
+    def var(get: Callable[[RunResult], Any], dims: tuple[str, ...], attrs: dict[str, Any]
+            ) -> tuple[tuple[str, ...], np.ndarray, dict[str, Any]]:
         vals = {key: np.asarray(get(rec)) for key, rec in by_key.items()}
         first = next(iter(vals.values()))
         data = _grid(vals, policies, runs, (first.shape, first.dtype))
@@ -177,7 +189,7 @@ def open_campaign(out_dir):
 
     data_vars = {}
     for name, (dims, desc, units) in {**_variables(_K_NAMES), **_variables(_L_NAMES)}.items():
-        data_vars[name] = var(lambda rec, n=name: getattr(rec, n), dims,
+        data_vars[name] = var(lambda rec, n=name: getattr(rec, n), dims,  # type: ignore[misc]
                               {"long_name": desc, "units": units})
     data_vars["error"] = var(lambda rec: rec.error, ("k", "state"),
                              {"long_name": "estimation error x_est - x_true",
@@ -243,7 +255,7 @@ def _inside(path: Path, folder: Path) -> bool:
     return True
 
 
-def check_netcdf_target(path, campaign=None) -> Path:
+def check_netcdf_target(path: PathLike, campaign: PathLike | None = None) -> Path:
     """Refuse a netCDF target that cannot be written or would replace a file that is
     not an earlier netCDF export; create its folder; return the path.
 
@@ -288,7 +300,7 @@ def check_netcdf_target(path, campaign=None) -> Path:
     return p
 
 
-def write_netcdf(ds, path, engine: str | None = None) -> Path:
+def write_netcdf(ds: xarray.Dataset, path: PathLike, engine: str | None = None) -> Path:
     """Write a Dataset of :func:`open_campaign` to a netCDF file.
 
     Parameters
@@ -331,4 +343,4 @@ def write_netcdf(ds, path, engine: str | None = None) -> Path:
     from .._io import atomic_save
 
     # a temporary file, then a rename: a failed write leaves an existing file as it was
-    return atomic_save(Path(path), lambda tmp: ds.to_netcdf(tmp, engine=engine), suffix=".nc")
+    return atomic_save(Path(path), lambda tmp: ds.to_netcdf(tmp, engine=engine), suffix=".nc")  # type: ignore[call-overload]

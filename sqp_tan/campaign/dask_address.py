@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+from typing import Any
 
 from .._validation import available_memory, check_memory
 from ..errors import ParameterError
@@ -35,7 +36,7 @@ def _is_local(address: str) -> bool:
     return address.strip().lower().split(":")[0] == "local"
 
 
-def local_workers(address, run_memory: float | None = None, *,
+def local_workers(address: object, run_memory: float | None = None, *,
                   available: float | None = None) -> int | None:
     """The worker count of a ``"local"`` / ``"local:N"`` address, else ``None``.
 
@@ -72,7 +73,7 @@ def local_workers(address, run_memory: float | None = None, *,
     return n
 
 
-def check_dask_address(address, run_memory: float | None = None) -> None:
+def check_dask_address(address: object, run_memory: float | None = None) -> None:
     """Refuse a ``dask_address`` that is neither local, a scheduler address nor a
     ``distributed.Client`` (``"localhost"``, a host without its port), before any work."""
     if address is None or local_workers(address, run_memory) is not None:
@@ -93,7 +94,7 @@ def check_dask_address(address, run_memory: float | None = None) -> None:
             "'local' / 'local:N' to start a local cluster")
 
 
-def local_cluster(distributed, address):
+def local_cluster(distributed: Any, address: object) -> Any:
     """A process ``LocalCluster`` for ``address = "local"`` or ``"local:N"``, else ``None``."""
     n = local_workers(address)  # bounded by the cores (and, up front, the memory)
     if n is None:
@@ -103,7 +104,7 @@ def local_cluster(distributed, address):
                                     dashboard_address=None)
 
 
-def connect(distributed, cluster, address):
+def connect(distributed: Any, cluster: Any, address: object) -> Any:
     """A Dask client of ``cluster`` or of the scheduler at ``address``; an unreachable
     scheduler is a :class:`~sqp_tan.errors.ParameterError` that says so (not a disk
     error: the connection failure is an ``OSError`` too)."""

@@ -25,8 +25,17 @@ True
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from ..loop.record import RunResult
+
+#: ``statistic(*samples, axis=-1)``: a scalar per resample of the runs
+Statistic = Callable[..., Any]
 
 __all__ = [
     "CONFIDENCE_LEVEL", "N_RESAMPLES", "SEED", "METHOD",
@@ -47,40 +56,41 @@ METHOD = "paired bootstrap over runs (scipy.stats.bootstrap, paired=True, BCa)"
 
 
 # ----------------------------------------------------------------------------- statistics
-def time_avg_rmse(sq, axis=-1):
+def time_avg_rmse(sq: np.ndarray, axis: int = -1) -> Any:
     """Time average of the RMSE over runs, ``mean_k sqrt(mean_r sq[k, ..., r])``.
 
     ``sq`` holds squared errors, steps on axis 0 and runs on ``axis`` (the last)."""
     return np.mean(np.sqrt(np.mean(sq, axis=axis)), axis=0)
 
 
-def final_rmse(sq, axis=-1):
+def final_rmse(sq: np.ndarray, axis: int = -1) -> Any:
     """RMSE over runs at the last step, ``sqrt(mean_r sq[-1, ..., r])``."""
     return np.sqrt(np.mean(sq[-1], axis=axis))
 
 
-def ratio_of_time_avg_rmse(sq_a, sq_b, axis=-1):
+def ratio_of_time_avg_rmse(sq_a: np.ndarray, sq_b: np.ndarray, axis: int = -1) -> Any:
     """``time_avg_rmse(a) / time_avg_rmse(b)`` (the fisher/straight ratio)."""
     return time_avg_rmse(sq_a, axis) / time_avg_rmse(sq_b, axis)
 
 
-def ratio_of_final_rmse(sq_a, sq_b, axis=-1):
+def ratio_of_final_rmse(sq_a: np.ndarray, sq_b: np.ndarray, axis: int = -1) -> Any:
     """``final_rmse(a) / final_rmse(b)``."""
     return final_rmse(sq_a, axis) / final_rmse(sq_b, axis)
 
 
-def ratio_of_means(a, b, axis=-1):
+def ratio_of_means(a: np.ndarray, b: np.ndarray, axis: int = -1) -> Any:
     """``mean_r a / mean_r b`` of per-run scalars (e.g. the target-miss ratio)."""
     return np.mean(a, axis=axis) / np.mean(b, axis=axis)
 
 
-def pooled_mean(a, axis=-1):
+def pooled_mean(a: np.ndarray, axis: int = -1) -> Any:
     """Mean over runs and steps of per-run, per-step values (steps on axis 0)."""
     return np.mean(np.mean(a, axis=axis), axis=0)
 
 
 # ----------------------------------------------------------------------------- intervals
-def _bootstrap(statistic, data, n_resamples, seed, confidence_level):
+def _bootstrap(statistic: Statistic, data: Sequence[np.ndarray], n_resamples: int, seed: int,
+               confidence_level: float) -> Any:
     from scipy.stats import bootstrap
 
     kw = dict(paired=True, vectorized=True, axis=-1, method="BCa",
@@ -96,7 +106,8 @@ def _bootstrap(statistic, data, n_resamples, seed, confidence_level):
     return res.confidence_interval
 
 
-def paired_interval(statistic, samples, *, n_resamples: int = N_RESAMPLES, seed: int = SEED,
+def paired_interval(statistic: Statistic, samples: Sequence[ArrayLike], *,
+                    n_resamples: int = N_RESAMPLES, seed: int = SEED,
                     confidence_level: float = CONFIDENCE_LEVEL) -> tuple[float, float]:
     """The paired bootstrap interval of a scalar ``statistic`` of per-run samples.
 
@@ -124,8 +135,8 @@ def paired_interval(statistic, samples, *, n_resamples: int = N_RESAMPLES, seed:
     return float(ci.low), float(ci.high)
 
 
-def paired_band(samples_sq, *, n_resamples: int = N_RESAMPLES, seed: int = SEED,
-                confidence_level: float = CONFIDENCE_LEVEL):
+def paired_band(samples_sq: ArrayLike, *, n_resamples: int = N_RESAMPLES, seed: int = SEED,
+                confidence_level: float = CONFIDENCE_LEVEL) -> tuple[np.ndarray, np.ndarray]:
     """Per-step bootstrap band of the RMSE over runs, ``sqrt(mean_r sq[r, k])``.
 
     Parameters
@@ -142,26 +153,27 @@ def paired_band(samples_sq, *, n_resamples: int = N_RESAMPLES, seed: int = SEED,
     if K < 3:
         return np.full(n, np.nan), np.full(n, np.nan)
 
-    def stat(x, axis=-1):
+    def stat(x: np.ndarray, axis: int = -1) -> Any:
         return np.sqrt(np.mean(x, axis=axis))                   # steps first, resamples after
 
     ci = _bootstrap(stat, (sq.T,), n_resamples, seed, confidence_level)
     return np.asarray(ci.low, float), np.asarray(ci.high, float)
 
 
-def interval_record(lo_hi) -> list | None:
+def interval_record(lo_hi: tuple[float, float]) -> list[float] | None:
     """``[low, high]`` for summary.json (None when not finite)."""
     lo, hi = (float(v) for v in lo_hi)
     return [lo, hi] if np.isfinite(lo) and np.isfinite(hi) else None
 
 
 # ----------------------------------------------------------------------------- summary blocks
-def _sq_horizontal(runs) -> np.ndarray:
+def _sq_horizontal(runs: Sequence[RunResult]) -> np.ndarray:
     E = np.stack([r.error for r in runs])                          # (K, T+1, 6)
     return E[..., 0] ** 2 + E[..., 1] ** 2                         # (K, T+1)
 
 
-def policy_intervals(runs, pcrb_h=None, **kw) -> dict:
+def policy_intervals(runs: Sequence[RunResult], pcrb_h: ArrayLike | None = None,
+                     **kw: Any) -> dict[str, Any]:
     """The ``intervals`` block of one policy in summary.json.
 
     Parameters
@@ -199,7 +211,8 @@ def policy_intervals(runs, pcrb_h=None, **kw) -> dict:
     return out
 
 
-def comparison_intervals(runs_a, runs_b, **kw) -> dict:
+def comparison_intervals(runs_a: Sequence[RunResult], runs_b: Sequence[RunResult],
+                         **kw: Any) -> dict[str, Any]:
     """The intervals of the ``a / b`` ratios over the run indices both policies flew."""
     common = sorted({r.run_index for r in runs_a} & {r.run_index for r in runs_b})
     a = [r for r in runs_a if r.run_index in common]

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.colors import LightSource, Normalize
@@ -29,6 +30,11 @@ from matplotlib.figure import Figure
 
 from ..errors import ParameterError
 from ..world.style import POLICY_COLORS, finish_figure
+
+if TYPE_CHECKING:
+    from .._typing import PathLike
+    from ..loop.record import RunResult
+    from ..world.terrain import Terrain
 
 __all__ = [
     "plot_trajectories",
@@ -46,7 +52,8 @@ def _color(policy: str, i: int) -> str:
     return POLICY_COLORS.get(policy, f"C{(i + 2) % 10}")
 
 
-def _axes(ax, n: int, figsize, what: str, **subplots) -> tuple:
+def _axes(ax: Any, n: int, figsize: tuple[float, float], what: str,
+          **subplots: Any) -> tuple[Any, list[Any]]:
     """``(figure, [n axes])``: a new figure, or the user's ``ax`` (one or ``n`` Axes)."""
     if ax is None:
         fig = Figure(figsize=figsize, layout="constrained")
@@ -59,7 +66,8 @@ def _axes(ax, n: int, figsize, what: str, **subplots) -> tuple:
     return axes[0].figure, axes
 
 
-def _bbox(runs: Sequence, terrain, margin: float = 0.08):
+def _bbox(runs: Sequence[RunResult], terrain: Terrain,
+          margin: float = 0.08) -> tuple[float, float, float, float]:
     pts = []
     for r in runs:
         pts.append(r.x_true[:, :2])
@@ -83,8 +91,9 @@ def _bbox(runs: Sequence, terrain, margin: float = 0.08):
     return x0, x1, y0, y1
 
 
-def plot_trajectories(runs: Mapping, terrain, path=None, *, resolution: int = 300,
-                      title: str | None = None, ax=None) -> Figure:
+def plot_trajectories(runs: Mapping[str, RunResult], terrain: Terrain,
+                      path: PathLike | None = None, *, resolution: int = 300,
+                      title: str | None = None, ax: Any = None) -> Figure:
     """Terrain with true and estimated paths and particle clouds, one panel per policy.
 
     Parameters
@@ -162,7 +171,7 @@ def plot_trajectories(runs: Mapping, terrain, path=None, *, resolution: int = 30
     return finish_figure(fig, path)
 
 
-def frame_caption(terrain) -> str:
+def frame_caption(terrain: Terrain) -> str:
     """Caption naming the local frame of a geo-referenced terrain (``""`` otherwise).
 
     Parameters
@@ -189,7 +198,8 @@ def _time_axis(summary: Mapping, n: int) -> np.ndarray:
     return np.arange(n) * dt
 
 
-def plot_rmse(summary: Mapping, path=None, *, log: bool = True, ax=None) -> Figure:
+def plot_rmse(summary: Mapping[str, Any], path: PathLike | None = None, *, log: bool = True,
+              ax: Any = None) -> Figure:
     """RMSE of ``x1`` and ``x2`` over runs against time, each policy with its PCRB.
 
     The shaded band is the RMSE's paired bootstrap 95% interval over the worlds
@@ -251,7 +261,8 @@ def plot_rmse(summary: Mapping, path=None, *, log: bool = True, ax=None) -> Figu
     return finish_figure(fig, path)
 
 
-def plot_scp(runs: Mapping, path=None, *, ax=None) -> Figure:
+def plot_scp(runs: Mapping[str, Sequence[RunResult]], path: PathLike | None = None, *,
+             ax: Any = None) -> Figure:
     """Per-step SCP iterations and solve time (median over runs, min-max band).
 
     Parameters
@@ -291,7 +302,8 @@ def plot_scp(runs: Mapping, path=None, *, ax=None) -> Figure:
     return finish_figure(fig, path)
 
 
-def plot_nees(summary: Mapping, path=None, *, ax=None) -> Figure:
+def plot_nees(summary: Mapping[str, Any], path: PathLike | None = None, *,
+              ax: Any = None) -> Figure:
     """Horizontal NEES/2 against time, per policy: the mean over runs (compare
     with 1) and the median over runs (compare with ln 2, the median of chi^2_2 / 2).
 
@@ -330,7 +342,8 @@ def plot_nees(summary: Mapping, path=None, *, ax=None) -> Figure:
     return finish_figure(fig, path)
 
 
-def save_campaign_figures(out, summary: Mapping, runs: Mapping, terrain, *,
+def save_campaign_figures(out: PathLike, summary: Mapping[str, Any],
+                          runs: Mapping[str, Sequence[RunResult]], terrain: Terrain, *,
                           run_index: int | None = None) -> list[Path]:
     """Write ``trajectories.png``, ``rmse.png``, ``scp.png`` and ``nees.png`` into ``out``.
 

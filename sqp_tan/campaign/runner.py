@@ -37,10 +37,10 @@ import os
 import shutil
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -57,6 +57,12 @@ from ..planning.status import TextEnum
 from .dask_address import check_dask_address, connect, local_cluster
 from .summary import HEALTH_THRESHOLD, rmse_over_runs, summarize, write_json_atomic
 from .terrain_paths import TERRAIN_PATHS_KEY, terrain_paths
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+    from .._typing import PathLike
+    from .scenario import Scenario
 
 __all__ = [
     "CampaignResult",
@@ -82,7 +88,7 @@ def run_file_name(policy: str, r: int) -> str:
     return f"{policy}_{int(r):04d}.npz"
 
 
-def run_seed(sc, r: int) -> np.random.SeedSequence:
+def run_seed(sc: Scenario, r: int) -> np.random.SeedSequence:
     """Root seed of run ``r``: ``SeedSequence(sc.seed, spawn_key=(r,))``.
 
     Equal to ``SeedSequence(sc.seed).spawn(K)[r]`` for every ``K > r``.
@@ -90,7 +96,8 @@ def run_seed(sc, r: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(int(sc.seed), spawn_key=(int(r),))
 
 
-def _run_one(sc, policy: str, r: int, options) -> RunResult:
+def _run_one(sc: Scenario, policy: str, r: int, options: ClosedLoopOptions | None
+             ) -> RunResult:
     """One run (a module-level function so that joblib/Dask can pickle it)."""
     watch_parent()  # a local worker ends with its campaign (kill -9 leaves no orphans)
     return run_closed_loop(sc, policy, rng=run_seed(sc, r), run_index=r, options=options)
@@ -187,7 +194,8 @@ def _stale_reasons(path: Path, h: str, prov: dict, policy: str, r: int,
     return diff or (RunFileVerdict.SCENARIO_CHANGED,)
 
 
-def _results(tasks: list, jobs: int, dask_address):
+def _results(tasks: list[tuple[Any, ...]], jobs: int, dask_address: str | Client | None
+             ) -> Iterator[RunResult]:
     """Yield finished :class:`RunResult` s in completion order."""
     from joblib import Parallel, delayed
 
@@ -210,7 +218,7 @@ def _results(tasks: list, jobs: int, dask_address):
                     yield from Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
             finally:
                 if own:
-                    client.close()
+                    client.close()  # type: ignore[union-attr]
         finally:
             if cluster is not None:
                 cluster.close()
@@ -218,7 +226,7 @@ def _results(tasks: list, jobs: int, dask_address):
     yield from _local_results(calls, jobs)
 
 
-def _local_results(calls: list, jobs: int):
+def _local_results(calls: list[Any], jobs: int) -> Iterator[Any]:
     """Results of joblib ``delayed`` calls in completion order: in this process for
     ``jobs == 1`` (or a single call), else over ``jobs`` local processes."""
     from joblib import Parallel
@@ -232,7 +240,7 @@ def _local_results(calls: list, jobs: int):
 
 
 # ----------------------------------------------------------------------------- resources
-def estimate_run_memory(sc) -> int:
+def estimate_run_memory(sc: Scenario) -> int:
     """A rough upper estimate of one run's peak memory (bytes).
 
     The filter's particles and their working copies (``N``), the per-step
@@ -251,7 +259,7 @@ def estimate_run_memory(sc) -> int:
     return int(50e6 + 1000 * N + 2000 * (T + 1) + 200 * Ns * T * (T + 1) + 1000 * T * T)
 
 
-def estimate_run_file_size(sc, options=None) -> int:
+def estimate_run_file_size(sc: Scenario, options: ClosedLoopOptions | None = None) -> int:
     """A rough upper estimate of one run file's size (bytes).
 
     Parameters
@@ -274,7 +282,8 @@ def _gb(n: float) -> str:
     return f"{n / 1e9:.3g} GB"
 
 
-def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -> None:
+def check_resources(sc: Scenario, n_runs: int, runs_dir: PathLike, *, jobs: int = 1,
+                    options: ClosedLoopOptions | None = None) -> None:
     """Refuse, before any work, a campaign that cannot fit in memory or on disk.
 
     Parameters
@@ -319,7 +328,7 @@ def check_resources(sc, n_runs: int, runs_dir, *, jobs: int = 1, options=None) -
             f"than the {_gb(free)} free in {str(runs_dir)!r}; lower runs or T")
 
 
-def check_fisher_beta(policies, sc) -> None:
+def check_fisher_beta(policies: Sequence[str], sc: Scenario) -> None:
     """Refuse the ``fisher`` policy with ``beta = 0``: it would fly the straight policy
     under the name ``fisher`` (and a paired comparison would compare it with itself)."""
     if isinstance(policies, str):
@@ -331,8 +340,10 @@ def check_fisher_beta(policies, sc) -> None:
             "only the policy 'straight' (--policy straight)")
 
 
-def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_tan_out", *,
-                 jobs: int = 1, dask_address=None, resume: bool = True, progress=None,
+def run_campaign(sc: Scenario, policies: str | Sequence[str] = DEFAULT_POLICIES,
+                 out: PathLike = "sqp_tan_out", *, jobs: int = 1,
+                 dask_address: str | Client | None = None, resume: bool = True,
+                 progress: bool | None = None,
                  options: ClosedLoopOptions | None = None,
                  accept_versions: bool = False) -> CampaignResult:
     """Run (or resume) a paired Monte Carlo campaign and write ``summary.json``.
@@ -423,8 +434,10 @@ def run_campaign(sc, policies: str | Sequence[str] = DEFAULT_POLICIES, out="sqp_
                                 options, accept_versions)
 
 
-def _campaign_locked(sc, policies, out: Path, K: int, jobs, dask_address, resume, progress,
-                     options, accept_versions=False) -> CampaignResult:
+def _campaign_locked(sc: Scenario, policies: Sequence[str], out: Path, K: int, jobs: int,
+                     dask_address: str | Client | None, resume: bool, progress: bool | None,
+                     options: ClosedLoopOptions | None,
+                     accept_versions: bool = False) -> CampaignResult:
     runs_dir = out / "runs"
     prov = run_provenance(sc, options)
     h = scenario_hash(sc, options)
@@ -509,7 +522,8 @@ def describe_recomputed(recomputed: dict) -> str:
 
 
 # ----------------------------------------------------------------------------- summary
-def _converged_one(sc, path, n: int, options):
+def _converged_one(sc: Scenario, path: PathLike, n: int, options: ClosedLoopOptions | None
+                   ) -> tuple[str, int, np.ndarray]:
     """One run's converged re-run (module level: joblib pickles it)."""
     from ..loop.fixed_flight import converged_errors
 
@@ -517,7 +531,8 @@ def _converged_one(sc, path, n: int, options):
     return run.policy, run.run_index, converged_errors(sc, run, n, options=options)
 
 
-def converged_summary(sc, run_files: dict, n_particles: int, *, jobs: int = 1,
+def converged_summary(sc: Scenario, run_files: dict[str, list[Path]], n_particles: int, *,
+                      jobs: int = 1,
                       options: ClosedLoopOptions | None = None) -> dict[str, Any]:
     """The converged-filter yardstick of a campaign, per policy.
 

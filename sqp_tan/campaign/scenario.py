@@ -41,7 +41,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -53,6 +53,11 @@ from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
 from ..world.model import WORLD_LIMITS, WorldModel, implausible_speed
 from .config import HORIZONS, Campaign
 from .toml_file import read_toml
+
+if TYPE_CHECKING:
+    from .._typing import PathLike
+    from ..world.dynamics import Dynamics
+    from ..world.terrain import Terrain
 
 __all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS", "KEYS", "RECORDED_KEYS"]
 
@@ -144,9 +149,10 @@ class Scenario:
     def __init__(self, *, world: WorldModel | None = None, costs: Costs | None = None,
                  filter: FilterOptions | None = None,  # noqa: A002 - the part's name
                  scp: SCPOptions | None = None, campaign: Campaign | None = None,
-                 **keys) -> None:
-        given = {"world": world, "costs": costs, "filter": filter, "scp": scp,
-                 "campaign": campaign}
+                 **keys: Any) -> None:
+        given: dict[str, Any] = {"world": world, "costs": costs, "filter": filter, "scp": scp,
+                                 "campaign": campaign}
+        part: Any
         unknown = [k for k in keys if k not in KEYS]
         if unknown:
             raise TypeError(f"Scenario() got unexpected keyword argument(s) "
@@ -164,7 +170,7 @@ class Scenario:
                 raise ParameterError(
                     f"{name} must be a {cls.__name__}; got {type(part).__name__}")
             elif by_part[name]:
-                part = dataclasses.replace(part, **by_part[name])
+                part = dataclasses.replace(part, **by_part[name])  # type: ignore[type-var]
             _only_keyed_fields(name, part)
             object.__setattr__(self, name, part)
         self._join()
@@ -182,7 +188,7 @@ class Scenario:
                 f"estimator 'mpf' needs linear dynamics; dynamics {w.dynamics!r} is not "
                 "linear: use estimator 'pf'")
 
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str) -> Any:
         # the flat keys: sc.beta is sc.costs.beta (called only for names not found)
         try:
             part, field_name = KEYS[name]
@@ -191,7 +197,7 @@ class Scenario:
                 f"'Scenario' object has no attribute {name!r}") from None
         return getattr(object.__getattribute__(self, part), field_name)
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         if not isinstance(other, Scenario):
             return NotImplemented
         return all(getattr(self, n) == getattr(other, n) for n in PARTS)
@@ -217,18 +223,18 @@ class Scenario:
 
     # ------------------------------------------------------------------ presets
     @classmethod
-    def default(cls, **overrides) -> Scenario:
+    def default(cls, **overrides: Any) -> Scenario:
         """The embedded default: analytic hilly map, a few quick runs (``sqp-tan run``)."""
         return cls(**overrides)
 
     @classmethod
-    def paper(cls, **overrides) -> Scenario:
+    def paper(cls, **overrides: Any) -> Scenario:
         """The paper's size: T=20, dt=10 s, N=10^4, N_s=100, 50 runs."""
-        kw = dict(T=20, dt=10.0, N=10_000, Ns=100, runs=50)
+        kw: dict[str, Any] = dict(T=20, dt=10.0, N=10_000, Ns=100, runs=50)
         kw.update(overrides)
         return cls(**kw)
 
-    def replace(self, **changes) -> Scenario:
+    def replace(self, **changes: Any) -> Scenario:
         """A copy with some keys (or whole parts) changed, validated again.
 
         Parameters
@@ -244,12 +250,12 @@ class Scenario:
         return Scenario(**parts, **changes)
 
     # ------------------------------------------------------------------ models
-    def dynamics_model(self):
+    def dynamics_model(self) -> Dynamics:
         """The :class:`~sqp_tan.dynamics.Dynamics` of this scenario: ``self.world.dynamics_model()``
         (the factory registered under ``dynamics`` gets the world)."""
         return self.world.dynamics_model()
 
-    def terrain_model(self):
+    def terrain_model(self) -> Terrain:
         """The :class:`~sqp_tan.terrain.Terrain` of this scenario (loaded once, cached).
 
         A raster file read with rasterio is read only over the window the flight
@@ -292,7 +298,7 @@ class Scenario:
             out[key] = v
         return out
 
-    def to_toml(self, path=None) -> str:
+    def to_toml(self, path: PathLike | None = None) -> str:
         """TOML text of this scenario; written to ``path`` when given.
 
         The file holds the parameters a user sets, so that editing one means what
@@ -331,7 +337,7 @@ class Scenario:
             atomic_write(path, lambda fh: fh.write(text), binary=False, suffix=".toml")
         return text
 
-    def check_on_map(self, terrain=None) -> Scenario:
+    def check_on_map(self, terrain: Terrain | None = None) -> Scenario:
         """Refuse a start or a target off a gridded map; return ``self``.
 
         Parameters
@@ -387,7 +393,7 @@ class Scenario:
         """
         return implausible_speed(self.m0, self.target, self.T, self.dt)
 
-    def placed_on(self, terrain) -> Scenario:
+    def placed_on(self, terrain: Terrain) -> Scenario:
         """Start and target placed from a map's extent (unless given explicitly).
 
         Start 10% of the width in from the west edge, target 10% in from the east
@@ -413,7 +419,7 @@ class Scenario:
 _DEFAULT_PARTS: dict[str, Any] = {}
 
 
-def _only_keyed_fields(name: str, part) -> None:
+def _only_keyed_fields(name: str, part: Any) -> None:
     """Refuse a part whose fields without a scenario key differ from their defaults
     (the scenario's files, ``to_dict`` and hash would silently lose them)."""
     keyed = {f for p, f in KEYS.values() if p == name}
@@ -432,7 +438,7 @@ def _only_keyed_fields(name: str, part) -> None:
             f"pass such options to the {type(part).__name__} users directly")
 
 
-def _same(a, b) -> bool:
+def _same(a: object, b: object) -> bool:
     try:
         return bool(a == b)
     except ValueError:  # arrays inside
@@ -445,7 +451,7 @@ _OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
 
 
 
-def _toml_value(v) -> str:
+def _toml_value(v: object) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (int, np.integer)):
@@ -464,7 +470,7 @@ def _toml_value(v) -> str:
 _FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy", "start_lonlat", "target_lonlat")
 
 
-def _terrain_for_toml(terrain: str, path) -> str:
+def _terrain_for_toml(terrain: str, path: PathLike | None) -> str:
     """``terrain`` as a TOML at ``path`` should name it (see :func:`load_scenario`)."""
     from ..world import terrain_io  # noqa: F401 - registers the file-based named maps
     from ..world.terrain import terrain_names
@@ -492,7 +498,7 @@ def _resolve_relative_paths(data: dict, folder: Path) -> None:
             data["terrain"] = str(folder / tp)
 
 
-def load_scenario(path=None, **overrides) -> Scenario:
+def load_scenario(path: PathLike | None = None, **overrides: Any) -> Scenario:
     """Read a TOML scenario; keyword arguments override its values.
 
     Parameters
@@ -569,7 +575,7 @@ def load_scenario(path=None, **overrides) -> Scenario:
                 and {"target", "target_xy", "target_lonlat"} & given):
             placed = sc.placed_on(sc.terrain_model())
             # keep whatever was given explicitly
-            keep = {}
+            keep: dict[str, Any] = {}
             if {"m0", "start", "start_lonlat"} & given:
                 keep.update(m0=sc.m0, start=sc.start)
             if {"target", "target_xy", "target_lonlat"} & given:

@@ -19,8 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._io import atomic_write
+from .._typing import PathLike
 from ..loop.record import RunResult
 from .intervals import (
     CONFIDENCE_LEVEL,
@@ -48,7 +50,7 @@ def load_runs(run_files: Iterable) -> dict[str, list[RunResult]]:
     return groups
 
 
-def _clean(v):
+def _clean(v: Any) -> Any:
     """JSON-safe plain Python (non-finite floats become null)."""
     if isinstance(v, dict):
         return {str(k): _clean(x) for k, x in v.items()}
@@ -66,7 +68,7 @@ def _clean(v):
     return v
 
 
-def _flight_models(scen: dict):
+def _flight_models(scen: dict[str, Any]) -> tuple[Any, Any, np.ndarray] | None:
     """``(dynamics, altimeter, P0)`` of a run's scenario dict, or ``None`` when it
     cannot be rebuilt here (e.g. a user's dynamics not registered, a moved map)."""
     from ..world.measurement import Altimeter
@@ -82,7 +84,8 @@ def _flight_models(scen: dict):
         return None
 
 
-def _mc_pcrb(runs: list[RunResult], models) -> dict[str, Any] | None:
+def _mc_pcrb(runs: list[RunResult], models: tuple[Any, Any, np.ndarray] | None
+             ) -> dict[str, Any] | None:
     """``sqrt(diag J^-1)`` of the Monte Carlo PCRB over the runs' true states."""
     if models is None:
         return None
@@ -105,7 +108,7 @@ _PCRB_DEFINITIONS = {
 }
 
 
-def rmse_over_runs(errors) -> dict[str, np.ndarray]:
+def rmse_over_runs(errors: ArrayLike) -> dict[str, np.ndarray]:
     """Per-step RMSE over runs of the position errors: the campaign's one definition.
 
     Parameters
@@ -125,7 +128,8 @@ def rmse_over_runs(errors) -> dict[str, np.ndarray]:
             "horizontal": np.sqrt(np.mean(E[..., 0] ** 2 + E[..., 1] ** 2, axis=0))}
 
 
-def _policy_summary(runs: list[RunResult], models=None) -> dict[str, Any]:
+def _policy_summary(runs: list[RunResult], models: tuple[Any, Any, np.ndarray] | None = None
+                    ) -> dict[str, Any]:
     E = np.stack([r.error for r in runs])                         # (K, T+1, 6)
     rmse = rmse_over_runs(E)
     rmse_x1, rmse_x2, rmse_h = rmse["x1"], rmse["x2"], rmse["horizontal"]
@@ -317,7 +321,7 @@ def summarize(run_files: Iterable, scenario: dict | None = None, *,
     if "fisher" in policies and "straight" in policies:
         f, s = policies["fisher"], policies["straight"]
 
-        def ratio(a, b):
+        def ratio(a: float, b: float) -> float:
             return float(a) / float(b) if float(b) != 0 else float("nan")
 
         summary["comparison"] = {
@@ -344,7 +348,7 @@ def summarize(run_files: Iterable, scenario: dict | None = None, *,
     return _clean(summary)
 
 
-def write_json_atomic(path, data) -> Path:
+def write_json_atomic(path: PathLike, data: Any) -> Path:
     """Write ``data`` as indented JSON to ``path`` atomically (temp file + os.replace)."""
     text = json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n"
     return atomic_write(path, lambda fh: fh.write(text), binary=False, suffix=".json")

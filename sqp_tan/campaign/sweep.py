@@ -33,12 +33,23 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .._io import atomic_write
 from .._progress import advance, progress_bar
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    import xarray
+    from distributed import Client
+    from matplotlib.figure import Figure
+
+    from .._typing import PathLike
+    from ..loop.options import ClosedLoopOptions
+    from .runner import CampaignResult
+    from .scenario import Scenario
 
 __all__ = ["parse_grid", "check_grid", "sweep_table", "grid_points", "point_folder", "run_sweep",
            "SweepResult", "open_sweep", "plot_sweep", "UNSWEEPABLE"]
@@ -51,7 +62,7 @@ _SAFE = re.compile(r"[^A-Za-z0-9.+\-=_]")
 
 
 # ----------------------------------------------------------------------------- the grid
-def _value(text: str):
+def _value(text: str) -> Any:
     """``"1e-3"`` -> 0.001, ``"49"`` -> 49, ``"true"`` -> True, else the text."""
     from .toml_file import tomllib
 
@@ -93,7 +104,7 @@ def parse_grid(specs: Sequence[str]) -> dict[str, list]:
     return grid
 
 
-def check_grid(sc, grid: Mapping[str, Sequence]) -> list[dict]:
+def check_grid(sc: Scenario, grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     """Check a grid against a scenario and return its points (before any work).
 
     Parameters
@@ -143,7 +154,7 @@ def check_grid(sc, grid: Mapping[str, Sequence]) -> list[dict]:
     return points
 
 
-def sweep_table(path) -> dict | None:
+def sweep_table(path: PathLike) -> dict[str, list[Any]] | None:
     """The ``[sweep]`` table of a scenario TOML file as a grid (None when it has none).
 
     A scalar value is a one-value list.
@@ -166,7 +177,7 @@ def grid_points(grid: Mapping[str, Sequence]) -> list[dict]:
 
 def point_folder(point: Mapping) -> str:
     """The subfolder of a point: ``key=value`` pairs joined by ``__`` (file-name safe)."""
-    def text(v):
+    def text(v: object) -> str:
         return repr(v) if isinstance(v, float) else str(v)
 
     return "__".join(_SAFE.sub("-", f"{k}={text(v)}") for k, v in point.items())
@@ -206,7 +217,7 @@ class SweepResult:
                 f"computed={self.computed}, reused={self.reused})")
 
 
-def _point_record(point: dict, folder: str, res) -> dict:
+def _point_record(point: dict[str, Any], folder: str, res: CampaignResult) -> dict[str, Any]:
     summ = res.summary
     pols = {}
     for name, p in summ["policies"].items():
@@ -228,9 +239,12 @@ def _point_record(point: dict, folder: str, res) -> dict:
             "comparison": comparison, "policies": pols}
 
 
-def run_sweep(sc, grid: Mapping[str, Sequence], policies=("fisher", "straight"),
-              out="sqp_tan_sweep", *, jobs: int = 1, dask_address=None, resume: bool = True,
-              progress=None, options=None, accept_versions: bool = False) -> SweepResult:
+def run_sweep(sc: Scenario, grid: Mapping[str, Sequence[Any]],
+              policies: str | Sequence[str] = ("fisher", "straight"),
+              out: PathLike = "sqp_tan_sweep", *, jobs: int = 1,
+              dask_address: str | Client | None = None, resume: bool = True,
+              progress: bool | None = None, options: ClosedLoopOptions | None = None,
+              accept_versions: bool = False) -> SweepResult:
     """Fly the campaign of every point of ``grid`` and write the sweep's tables.
 
     Parameters
@@ -311,7 +325,7 @@ def _csv_text(result: SweepResult) -> str:
     return buf.getvalue()
 
 
-def _write_tables(result: SweepResult, sc) -> None:
+def _write_tables(result: SweepResult, sc: Scenario) -> None:
     from .. import __version__
     from .intervals import CONFIDENCE_LEVEL, METHOD, N_RESAMPLES, SEED
 
@@ -328,7 +342,7 @@ def _write_tables(result: SweepResult, sc) -> None:
                  suffix=".csv")
 
 
-def _json_default(v):
+def _json_default(v: object) -> Any:
     if isinstance(v, np.generic):
         return v.item()
     if isinstance(v, np.ndarray):
@@ -337,14 +351,14 @@ def _json_default(v):
 
 
 # ----------------------------------------------------------------------------- reading
-def _load(out) -> dict:
+def _load(out: PathLike) -> dict[str, Any]:
     path = Path(out) / "sweep.json"
     if not path.is_file():
         raise ParameterError(f"{str(out)!r} holds no sweep.json (not a finished sweep)")
     return json.loads(path.read_text(encoding="utf-8"))
 
 
-def open_sweep(out):
+def open_sweep(out: PathLike) -> xarray.Dataset:
     """A finished sweep as an ``xarray.Dataset`` with one dimension per swept key.
 
     Parameters
@@ -370,7 +384,7 @@ def open_sweep(out):
     shape = tuple(len(grid[k]) for k in keys)
     pols = sorted({p for rec in doc["points"] for p in rec["policies"]})
 
-    def idx(point):
+    def idx(point: Mapping[str, Any]) -> tuple[int, ...]:
         return tuple(grid[k].index(point[k]) for k in keys)
 
     data = {}
@@ -392,7 +406,7 @@ def open_sweep(out):
                 continue
             ivl = q.get("rmse_horizontal_time_avg_interval") or [np.nan, np.nan]
             for a, v in zip(arrs, (q["rmse_horizontal_time_avg"], *ivl), strict=True):
-                a[(j, *idx(rec["point"]))] = np.nan if v is None else v
+                a[(j, *idx(rec["point"]))] = np.nan if v is None else v  # type: ignore[syntax]
     for suffix, a in zip(("", "_low", "_high"), arrs, strict=True):
         data[f"rmse_horizontal_time_avg{suffix}"] = (["policy", *keys], a, {"units": "m"})
     coords = {k: grid[k] for k in keys}
@@ -401,7 +415,7 @@ def open_sweep(out):
                                                   "intervals": json.dumps(doc["intervals"])})
 
 
-def plot_sweep(out, path=None):
+def plot_sweep(out: PathLike, path: PathLike | None = None) -> Figure:
     """The fisher/straight time-averaged ratio against each swept key, with 95% bands.
 
     One panel per swept key; with several keys, one line per combination of the

@@ -10,6 +10,7 @@ file's stat stamp only until the next campaign starts (:func:`forget_file_digest
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from typing import Any
 
 __all__ = ["file_digest", "forget_file_digests", "cached_terrain"]
@@ -31,7 +32,7 @@ def forget_file_digests() -> None:
     _FILE_DIGESTS.clear()
 
 
-def file_digest(path) -> str:
+def file_digest(path: str | os.PathLike[str]) -> str:
     """SHA-256 of a file's bytes (of a file over 256 MiB: its size, first and last
     MiB); memoised by the file's stat stamp until :func:`forget_file_digests`."""
     import hashlib
@@ -54,13 +55,13 @@ def file_digest(path) -> str:
     return _FILE_DIGESTS[stamp]
 
 
-def cached_terrain(key, loader):
+def cached_terrain(key: Any, loader: Callable[[Any], Any]) -> Any:
     """``loader(key)``, cached by the digest of the file's contents
     (:func:`file_digest`), so an edited map is never served stale. ``key`` is a path
     or name, or a ``(path, window)`` pair."""
     path = key[0] if isinstance(key, tuple) else key
     try:
-        stamp = (key, file_digest(path))
+        stamp: tuple[Any, ...] = (key, file_digest(path))
     except (OSError, ValueError, TypeError):
         stamp = (key,)
     if stamp not in _TERRAIN_CACHE:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 from ..errors import ParameterError, TerrainFileError
 
@@ -25,7 +26,8 @@ __all__ = ["terrain_paths", "summary_scenario", "TERRAIN_PATHS_KEY"]
 TERRAIN_PATHS_KEY = "terrain_paths"
 
 
-def terrain_paths(terrain: str, summary_dir, digest: str) -> dict | None:
+def terrain_paths(terrain: str, summary_dir: str | os.PathLike[str],
+                  digest: str) -> dict[str, str | None] | None:
     """The ``terrain_paths`` record of a terrain file (None for a named map).
 
     Parameters
@@ -55,7 +57,7 @@ def terrain_paths(terrain: str, summary_dir, digest: str) -> dict | None:
             "digest": digest}
 
 
-def summary_scenario(path) -> dict:
+def summary_scenario(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The scenario of a ``summary.json`` as ``load_scenario`` keys, its terrain found.
 
     Parameters

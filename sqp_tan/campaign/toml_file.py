@@ -7,19 +7,22 @@ One reader for :func:`~sqp_tan.campaign.scenario.load_scenario` and
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
+from typing import Any
 
 from ..errors import ParameterError
 
-try:  # Python >= 3.11
+if sys.version_info >= (3, 11):
     import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = ["read_toml", "tomllib"]
 
 
-def read_toml(path, what: str = "scenario file") -> dict:
+def read_toml(path: str | os.PathLike[str], what: str = "scenario file") -> dict[str, Any]:
     """The table of the TOML file ``path``.
 
     Parameters
