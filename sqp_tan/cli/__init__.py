@@ -22,6 +22,9 @@ import argparse
 import re
 import sys
 import warnings
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import Any, TextIO
 
 from ..errors import SqpTanError
 from .commands import (
@@ -85,7 +88,7 @@ def _lonlat(text: str) -> tuple[float, float]:
     return lon, lat
 
 
-def _int_type(what: str, ok):
+def _int_type(what: str, ok: Callable[[int], bool]) -> Callable[[str], int]:
     """An argparse type: an integer for which ``ok(v)`` holds, else "expected <what>"."""
 
     def parse(text: str) -> int:
@@ -157,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_run_parser(sub, d) -> None:
+def _add_run_parser(sub: Any, d: Any) -> None:
     """The ``run`` subcommand: a paired Monte Carlo campaign."""
     run = sub.add_parser(
         "run", help="run a paired Monte Carlo campaign (fisher vs straight)",
@@ -176,7 +179,7 @@ def _add_run_parser(sub, d) -> None:
     run.set_defaults(func=_cmd_run)
 
 
-def _add_run_campaign_args(run: argparse.ArgumentParser, d) -> None:
+def _add_run_campaign_args(run: argparse.ArgumentParser, d: Any) -> None:
     """The ``campaign`` group of ``run``: policy, runs, seed, config file."""
     g = run.add_argument_group("campaign")
     from ..planning.policies import policy_names
@@ -193,7 +196,7 @@ def _add_run_campaign_args(run: argparse.ArgumentParser, d) -> None:
                         "command-line options override it")
 
 
-def _add_run_model_args(run: argparse.ArgumentParser, d) -> None:
+def _add_run_model_args(run: argparse.ArgumentParser, d: Any) -> None:
     """The ``model`` group of ``run``: horizon, terrain, start and target, noise."""
     m = run.add_argument_group("model")
     m.add_argument("--T", type=_pos_int, metavar="T",
@@ -219,7 +222,7 @@ def _add_run_model_args(run: argparse.ArgumentParser, d) -> None:
                    help=f"altimeter noise variance (m^2) [{d.R:g}]")
 
 
-def _add_run_controller_args(run: argparse.ArgumentParser, d) -> None:
+def _add_run_controller_args(run: argparse.ArgumentParser, d: Any) -> None:
     """The ``controller and filter`` group of ``run``: particles, estimator, weights, solver."""
     from ..planning.fisher_models import fisher_model_names
 
@@ -264,7 +267,7 @@ _SWEEP_FILES = """files written in OUT:
                         resumes like sqp-tan run"""
 
 
-def _add_sweep_parser(sub, d) -> None:
+def _add_sweep_parser(sub: Any, d: Any) -> None:
     """The ``sweep`` subcommand: one paired campaign per point of a grid."""
     sw = sub.add_parser(
         "sweep", help="run a paired campaign at every point of a grid over scenario keys",
@@ -314,7 +317,7 @@ def _add_run_output_args(run: argparse.ArgumentParser, default_out: str = "sqp_t
                    help="no progress bar and no table, only errors")
 
 
-def _add_export_parser(sub) -> None:
+def _add_export_parser(sub: Any) -> None:
     """The ``export`` subcommand: a campaign as one netCDF file."""
     exp = sub.add_parser(
         "export", help="write a campaign as one netCDF file (needs the analysis extra)",
@@ -334,7 +337,7 @@ def _verbose(p: argparse.ArgumentParser) -> None:
                    help="more messages on stderr (-v progress, -vv debug)")
 
 
-def _add_infomap_parser(sub, d) -> None:
+def _add_infomap_parser(sub: Any, d: Any) -> None:
     im = sub.add_parser(
         "infomap", help="draw the terrain's information map (where readings tell most)",
         description="Draw, per cell, the expected Fisher information of one altimeter reading "
@@ -373,7 +376,7 @@ def _join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> l
     """``["--start", "-50000,700"]`` -> ``["--start=-50000,700"]`` for options that take
     a value, so that negative numbers and coordinates work without ``=`` (argparse
     takes a token like ``-50000,700`` for an unknown option)."""
-    takes_value = set()
+    takes_value: set[str] = set()
     stack = [parser]
     while stack:
         p = stack.pop()
@@ -397,13 +400,14 @@ def _join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> l
     return out
 
 
-def _one_line(exc) -> str:
+def _one_line(exc: BaseException) -> str:
     """The message of ``exc`` on one line, at most 1000 characters."""
     text = " ".join(str(exc).split())
     return text if len(text) <= 1000 else text[:997] + "..."
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: TextIO | None = None, line: str | None = None) -> None:
     """Warnings of the package as one ``sqp-tan: warning:`` line on stderr."""
     from ..errors import SqpTanWarning
 
@@ -420,11 +424,11 @@ class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised where Ctrl-C would be: the same clean-up, exit code 143."""
 
 
-def _on_sigterm(signum, frame) -> None:
+def _on_sigterm(signum: int, frame: FrameType | None) -> None:
     raise _Terminated
 
 
-def _handle_sigterm():
+def _handle_sigterm() -> Any:
     """Install the SIGTERM handler (main thread only); return the previous one."""
     import signal
     import threading
@@ -434,7 +438,7 @@ def _handle_sigterm():
     return signal.signal(signal.SIGTERM, _on_sigterm)
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sqp-tan``; returns the exit code.
 
     Parameters

@@ -7,9 +7,17 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ..errors import SqpTanError
+
+if TYPE_CHECKING:
+    from argparse import Namespace
+
+    from ..campaign.scenario import Scenario
+    from ..world.terrain import Terrain
 
 __all__: list = []
 
@@ -18,7 +26,7 @@ class _InputError(Exception):
     """Bad user input found after parsing (reported with exit code 2)."""
 
 
-def _cmd_infomap(args) -> int:
+def _cmd_infomap(args: Namespace) -> int:
     import json
 
     import numpy as np
@@ -88,7 +96,7 @@ def _cmd_infomap(args) -> int:
 
 
 # ----------------------------------------------------------------------------- run
-def _scenario(args):
+def _scenario(args: Namespace) -> tuple[Scenario, Terrain]:
     from ..campaign.scenario import load_scenario
     from ..loop.provenance import scenario_terrain
 
@@ -105,7 +113,7 @@ def _scenario(args):
     return sc, ter
 
 
-def _fmt(v, spec=".1f") -> str:
+def _fmt(v: float | None, spec: str = ".1f") -> str:
     return "-" if v is None else format(v, spec)
 
 
@@ -144,14 +152,14 @@ def _table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _ci(lo_hi, spec=".1f") -> str:
+def _ci(lo_hi: Sequence[float] | None, spec: str = ".1f") -> str:
     """`` [lo, hi]`` of an interval from summary.json (`` [-]`` when it is null)."""
     if not lo_hi:
         return " [-]"
     return f" [{format(lo_hi[0], spec)}, {format(lo_hi[1], spec)}]"
 
 
-def _cmd_run(args) -> int:
+def _cmd_run(args: Namespace) -> int:
     from .._io import check_output_dir
     from ..campaign.runner import describe_recomputed, run_campaign
     from ..campaign.summary import load_runs
@@ -192,7 +200,7 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _sweep_grid(args) -> dict:
+def _sweep_grid(args: Namespace) -> dict[str, list[Any]]:
     """The grid of ``sqp-tan sweep``: ``--grid``, else the ``[sweep]`` table of ``--config``."""
     from ..campaign.sweep import parse_grid, sweep_table
 
@@ -207,7 +215,7 @@ def _sweep_grid(args) -> dict:
                       "in --config")
 
 
-def _cmd_sweep(args) -> int:
+def _cmd_sweep(args: Namespace) -> int:
     from .._io import check_output_dir
     from ..campaign.sweep import check_grid, plot_sweep, run_sweep
     from ..errors import OutputDirError, ParameterError
@@ -250,7 +258,7 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def _cmd_export(args) -> int:
+def _cmd_export(args: Namespace) -> int:
     from .._io import _describe_os_error
     from ..campaign.analysis import check_netcdf_target, open_campaign, write_netcdf
 
