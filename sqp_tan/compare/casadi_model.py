@@ -5,15 +5,22 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass, field
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import CasadiUnavailable, ParameterError
 from .results import MethodResult
 
+if TYPE_CHECKING:
+    from ..planning.problem import ParticleOCP
+    from ..world.terrain import Terrain
+
 
 # ----------------------------------------------------------------------------- CasADi
-def _casadi():
+def _casadi() -> ModuleType:
     try:
         import casadi
     except ImportError as exc:
@@ -23,7 +30,7 @@ def _casadi():
     return casadi
 
 
-def _terrain_key(terrain) -> tuple:
+def _terrain_key(terrain: Terrain) -> tuple[Any, ...]:
     from ..world.dem import GridTerrain
     from ..world.terrain import DefaultTerrain, PlanarTerrain, QuadraticTerrain
 
@@ -44,7 +51,7 @@ def _terrain_key(terrain) -> tuple:
         "DefaultTerrain, PlanarTerrain, QuadraticTerrain and GridTerrain")
 
 
-def grid_interpolant(terrain):
+def grid_interpolant(terrain: Any) -> Any:
     """The interpolant of a :class:`~sqp_tan.dem.GridTerrain` as a CasADi function.
 
     Built with ``casadi.bspline`` from the terrain's own knots and B-spline
@@ -77,7 +84,7 @@ def grid_interpolant(terrain):
     return ca.Function("grid_terrain", [xy], [h], {"never_inline": True})
 
 
-def casadi_height(terrain, x, y):
+def casadi_height(terrain: Any, x: Any, y: Any) -> Any:
     """The terrain height as a CasADi expression of ``x``, ``y`` (SX or MX scalars).
 
     Written from the formulas of the terrain classes (for the default map, the
@@ -156,16 +163,16 @@ class CasadiProblem:
     hessian: str
     n: int
     ns: int
-    solver: object
-    cost_function: object
+    solver: Any
+    cost_function: Any
     build_s: float
     n_vars: int
     n_constraints: int
     dscale: np.ndarray
     xscale: np.ndarray
-    layout: dict = field(default_factory=dict)
+    layout: dict[str, Any] = field(default_factory=dict)
 
-    def parameters(self, ocp, scale: float = 1.0) -> np.ndarray:
+    def parameters(self, ocp: ParticleOCP, scale: float = 1.0) -> np.ndarray:
         """The parameter vector ``p`` of ``ocp`` (objective multiplied by ``scale``)."""
         if getattr(ocp, "fisher_steps", ocp.n) < ocp.n:
             raise ParameterError("the CasADi formulation counts the Fisher terms of every "
@@ -179,10 +186,10 @@ class CasadiProblem:
                     R=ocp.measurement.R, scale=scale)
         for k, v in vals.items():
             a, b = lay[k]
-            p[a:b] = np.ravel(v)
+            p[a:b] = np.ravel(v)  # type: ignore[call-overload]
         return p
 
-    def initial_guess(self, ocp, u0) -> np.ndarray:
+    def initial_guess(self, ocp: ParticleOCP, u0: np.ndarray) -> np.ndarray:
         """Decision vector for a start ``u0`` (lifted: states and ``J_k`` from ``u0``)."""
         u0 = np.asarray(u0, float).ravel()
         if self.formulation == "condensed":
@@ -198,12 +205,12 @@ class CasadiProblem:
         Jt = (info.J[1:] * dd)[:, iu[0], iu[1]]    # (n, 21)
         return np.concatenate([u0, X.ravel(), Jt.ravel()])
 
-    def cost(self, ocp, u) -> float:
+    def cost(self, ocp: ParticleOCP, u: ArrayLike) -> float:
         """True cost of ``u`` by the symbolic formulation (for the tests)."""
         return float(self.cost_function(np.asarray(u, float).ravel(),
                                         self.parameters(ocp, 1.0)))
 
-    def solve(self, ocp, u0) -> MethodResult:
+    def solve(self, ocp: ParticleOCP, u0: np.ndarray) -> MethodResult:
         """Run IPOPT from ``u0``; returns the answer scored by ``ocp.cost``."""
         c0 = max(abs(ocp.cost(ocp.clip(u0))), 1e-12)
         p = self.parameters(ocp, 1.0 / c0)
@@ -212,7 +219,7 @@ class CasadiProblem:
         lbx = np.full(self.n_vars, -np.inf)
         ubx = np.full(self.n_vars, np.inf)
         lbx[:nu], ubx[:nu] = -ocp.u_max, ocp.u_max
-        kw = dict(x0=x0, p=p, lbx=lbx, ubx=ubx)
+        kw: dict[str, Any] = dict(x0=x0, p=p, lbx=lbx, ubx=ubx)
         if self.n_constraints:
             kw.update(lbg=0.0, ubg=0.0)
         t0 = time.perf_counter()
@@ -226,13 +233,13 @@ class CasadiProblem:
                             message=str(st.get("return_status", "")), build_s=self.build_s)
 
 
-def _scaled_inverse(ca, A, d):
+def _scaled_inverse(ca: Any, A: Any, d: np.ndarray) -> Any:
     """``A^{-1}`` computed as ``D (D A D)^{-1} D`` with ``D = diag(d)`` (better balanced)."""
     dd = ca.DM(np.outer(d, d))
     return ca.inv(A * dd) * dd
 
 
-def _phi(ca, J, F, Q, d):
+def _phi(ca: Any, J: Any, F: Any, Q: Any, d: np.ndarray) -> Any:
     """``Phi(J) = (Q + F J^{-1} F^T)^{-1}``, symmetrised (fisher.py's recursion)."""
     P = _scaled_inverse(ca, J, d)
     A = Q + ca.mtimes([F, P, F.T])
@@ -240,7 +247,7 @@ def _phi(ca, J, F, Q, d):
     return 0.5 * (Phi + Phi.T)
 
 
-def _measurement_info(ca, gfun, pos, wR):
+def _measurement_info(ca: Any, gfun: Any, pos: Any, wR: Any) -> Any:
     """``sum_i w_i H_i^T H_i / R`` with ``H = (-g1, -g2, 1, 0, 0, 0)`` as a 6x6 SX."""
     g = gfun(pos)                     # (2, Ns)
     g1, g2 = g[0, :], g[1, :]
@@ -258,7 +265,7 @@ def _measurement_info(ca, gfun, pos, wR):
     return M
 
 
-def _fisher_scalar(ca, J, w6, d, kind: str):
+def _fisher_scalar(ca: Any, J: Any, w6: Any, d: np.ndarray, kind: str) -> Any:
     if kind == "trace":
         return 1.0 / ca.dot(ca.diag(J), w6)
     if kind == "inv_trace":
@@ -277,38 +284,38 @@ _XSCALE = (1000.0, 1000.0, 1000.0, 10.0, 10.0, 10.0)
 class _Symbols:
     """The symbolic pieces both formulations share: parameters, dynamics, terrain, ``u``."""
 
-    ca: object
-    par: dict
-    F: object
-    B: object
-    gfun: object
-    wR: object
-    u: object
-    ones: object
+    ca: Any
+    par: dict[str, Any]
+    F: Any
+    B: Any
+    gfun: Any
+    wR: Any
+    u: Any
+    ones: Any
     n: int
     ns: int
     dscale: np.ndarray
     fc: str
 
-    def step_x(self, Xk, k):
+    def step_x(self, Xk: Any, k: int) -> Any:
         """The particle states after step ``k`` from states ``Xk`` (6, Ns)."""
         ca, u, ns = self.ca, self.u, self.ns
         return (ca.mtimes(self.F, Xk) + ca.mtimes(ca.mtimes(self.B, u[3 * k:3 * k + 3]),
                                                    self.ones)
                 + self.par["noise"][:, k * ns:(k + 1) * ns])
 
-    def information(self, Jprev, pos):
+    def information(self, Jprev: Any, pos: Any) -> Any:
         """``J_k`` from ``J_{k-1}`` and the particle positions ``pos`` (2, Ns) at step k."""
         ca = self.ca
         return (_phi(ca, Jprev, self.F, self.par["Q"], self.dscale)
                 + _measurement_info(ca, self.gfun, pos, self.wR))
 
-    def fisher_term(self, J):
+    def fisher_term(self, J: Any) -> Any:
         """The Fisher-cost scalar of one step's ``J``."""
         return _fisher_scalar(self.ca, J, self.par["w6"], self.dscale, self.fc)
 
 
-def _check_request(ocp, formulation: str, hessian: str) -> None:
+def _check_request(ocp: ParticleOCP, formulation: str, hessian: str) -> None:
     """Refuse a formulation, Hessian or dynamics that the CasADi model does not cover."""
     if formulation not in ("condensed", "lifted"):
         raise ParameterError(f"formulation must be 'condensed' or 'lifted'; got {formulation!r}")
@@ -318,21 +325,24 @@ def _check_request(ocp, formulation: str, hessian: str) -> None:
         raise CasadiUnavailable("the CasADi formulation covers linear dynamics (F, B) only")
 
 
-def _problem_key(ocp, formulation, hessian, ipopt_options, fc, dscale) -> tuple:
+def _problem_key(ocp: ParticleOCP, formulation: str, hessian: str,
+                 ipopt_options: dict[str, Any] | None, fc: str,
+                 dscale: np.ndarray) -> tuple[Any, ...]:
     """The cache key: everything that the built problem does not take as a parameter."""
     dyn = ocp.dynamics
     opts_key = tuple(sorted((ipopt_options or {}).items()))
     return (formulation, hessian, ocp.n, ocp.particles.shape[0], float(dyn.dt),
             _terrain_key(ocp.measurement.terrain), fc, tuple(dscale), opts_key,
-            tuple(np.asarray(dyn.F).ravel()), tuple(np.asarray(dyn.B).ravel()))
+            tuple(np.asarray(dyn.F).ravel()), tuple(np.asarray(dyn.B).ravel()))  # type: ignore[attr-defined]
 
 
-def _symbols(ca, ocp, lay, fc, dscale):
+def _symbols(ca: Any, ocp: ParticleOCP, lay: dict[str, tuple[int, int]], fc: str,
+             dscale: np.ndarray) -> tuple[Any, _Symbols]:
     """The parameter vector ``p`` (layout ``lay``) and the :class:`_Symbols` built on it."""
     n, ns = ocp.n, ocp.particles.shape[0]
     p = ca.SX.sym("p", lay["_size"][1])
 
-    def par(name, shape=None):
+    def par(name: str, shape: tuple[int, ...] | None = None) -> Any:
         a, b = lay[name]
         v = p[a:b]
         return v if shape is None else ca.reshape(v, *shape)
@@ -342,8 +352,8 @@ def _symbols(ca, ocp, lay, fc, dscale):
     for k in ("alpha", "beta", "gamma", "R", "scale"):
         pars[k] = par(k)
     dyn = ocp.dynamics
-    F = ca.sparsify(ca.DM(np.asarray(dyn.F)))
-    B = ca.sparsify(ca.DM(np.asarray(dyn.B)))
+    F = ca.sparsify(ca.DM(np.asarray(dyn.F)))  # type: ignore[attr-defined]
+    B = ca.sparsify(ca.DM(np.asarray(dyn.B)))  # type: ignore[attr-defined]
     xy = ca.SX.sym("xy", 2)
     h = casadi_height(ocp.measurement.terrain, xy[0], xy[1])
     gfun = ca.Function("terrain_grad", [xy], [ca.gradient(h, xy)]).map(ns)
@@ -353,7 +363,7 @@ def _symbols(ca, ocp, lay, fc, dscale):
                        ones=ca.DM.ones(1, ns), n=n, ns=ns, dscale=dscale, fc=fc)
 
 
-def _condensed(s: _Symbols):
+def _condensed(s: _Symbols) -> tuple[Any, Any, list[Any], list[Any]]:
     """Condensed: states and ``J_k`` are expressions of ``u``.
 
     Returns ``(fisher, X_n, extra variables, constraints)``.
@@ -367,7 +377,7 @@ def _condensed(s: _Symbols):
     return fisher, X, [], []
 
 
-def _lifted(s: _Symbols, xscale: np.ndarray):
+def _lifted(s: _Symbols, xscale: np.ndarray) -> tuple[Any, Any, list[Any], list[Any]]:
     """Lifted: scaled states and ``D J_k D`` (upper triangle) are variables.
 
     Equality constraints tie them to the recursions. Returns
@@ -414,8 +424,9 @@ def _ipopt_settings(hessian: str, ipopt_options: dict | None) -> dict:
     return ip
 
 
-def build_casadi_problem(ocp, formulation: str = "condensed", hessian: str = "exact",
-                         ipopt_options: dict | None = None) -> CasadiProblem:
+def build_casadi_problem(ocp: ParticleOCP, formulation: str = "condensed",
+                         hessian: str = "exact",
+                         ipopt_options: dict[str, Any] | None = None) -> CasadiProblem:
     """The CasADi/IPOPT problem for the shape of ``ocp`` (built once, then cached).
 
     Parameters

@@ -6,13 +6,16 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from .._io import atomic_write, check_output_dir
 from ..errors import ParameterError, SqpTanError
 
 
 # ----------------------------------------------------------------------------- CLI
-def _list(text: str, convert, what: str, ok=lambda v: True) -> list:
+def _list(text: str, convert: Callable[[str], Any], what: str,
+          ok: Callable[[Any], bool] = lambda v: True) -> list[Any]:
     """A non-empty comma-separated list (an empty one would compare nothing)."""
     try:
         values = [convert(t) for t in text.split(",") if t.strip()]
@@ -59,7 +62,7 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
-def add_compare_parser(subparsers) -> argparse.ArgumentParser:
+def add_compare_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``compare`` on an ``argparse`` subparsers object (for ``sqp-tan``)."""
     p = subparsers.add_parser(
         "compare", help="compare SCP, IPOPT and scipy on instances of P_CF^l",
@@ -69,7 +72,7 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def compare_command(args) -> int:
+def compare_command(args: argparse.Namespace) -> int:
     """Run the comparison described by parsed ``args``; returns an exit code."""
     # imported here, not at the top: ``sqp-tan --help`` must not import CVXPY
     from .instances import load_instances, make_instances, save_instances, small_instance
@@ -123,7 +126,7 @@ def compare_command(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``benchmarks/compare_solvers.py``."""
     p = argparse.ArgumentParser(prog="compare_solvers",
                                 description="Solver comparison on instances of P_CF^l.")

@@ -5,15 +5,22 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._typing import PathLike
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    from ..campaign.scenario import Scenario
+    from ..planning.policies import Plan, PlanRequest
+    from ..planning.problem import ParticleOCP
 
 
 # ----------------------------------------------------------------------------- instances
 def small_instance(beta: float = 1e-3, seed: int = 0, *, n: int = 5, ns: int = 10,
-                   n_particles: int = 1000, terrain: str = "default"):
+                   n_particles: int = 1000, terrain: str = "default") -> ParticleOCP:
     """A small instance (``T = 5``, ``Ns = 10``) over the hills of the default map.
 
     The drone starts at ``(2500, 2500)`` flying east at 50 m/s towards
@@ -29,11 +36,11 @@ def small_instance(beta: float = 1e-3, seed: int = 0, *, n: int = 5, ns: int = 1
                           start=(2500.0, 2500.0), target_xy=(2500.0 + 50.0 * 10.0 * n,
                                                              2500.0))
     ocp = _filter_instances(sc, [0], seed)[0]
-    ocp.name = f"small-b{beta:g}" + ("" if terrain == "default" else f"-{terrain}")
+    ocp.name = f"small-b{beta:g}" + ("" if terrain == "default" else f"-{terrain}")  # type: ignore[attr-defined]
     return ocp
 
 
-def _filter_instances(sc, steps: Sequence[int], seed: int) -> list:
+def _filter_instances(sc: Scenario, steps: Sequence[int], seed: int) -> list[ParticleOCP]:
     """Instances from a particle filter flown along straight guidance (no closed loop)."""
     from ..estimation.filter import FilterOptions, ParticleFilter
     from ..planning.problem import ParticleOCP
@@ -56,7 +63,7 @@ def _filter_instances(sc, steps: Sequence[int], seed: int) -> list:
         noise = dyn.sample_noise(rng, (n, sc.Ns))
         ocp = ParticleOCP(sc, ps, ws / ws.sum(), noise, pf.cov())
         if l in steps:
-            ocp.step = l
+            ocp.step = l  # type: ignore[attr-defined]
             out.append(ocp)
         u = ocp.straight_guidance()[0]
         x = dyn.step(x, u, Lq @ rng.standard_normal(6))
@@ -66,7 +73,8 @@ def _filter_instances(sc, steps: Sequence[int], seed: int) -> list:
 
 
 def make_instances(beta: float, seed: int = 0, steps: Sequence[int] = (0, 5, 10, 15), *,
-                   small: bool = True, scenario=None, policy: str = "fisher") -> list:
+                   small: bool = True, scenario: Scenario | None = None,
+                   policy: str = "fisher") -> list[ParticleOCP]:
     """Instances of ``P_CF^l`` from a recorded closed-loop flight, plus a small one.
 
     Parameters
@@ -106,7 +114,7 @@ def make_instances(beta: float, seed: int = 0, steps: Sequence[int] = (0, 5, 10,
     recorded = {}
 
     class _Recorder(SCPPlanner):
-        def __call__(self, request):
+        def __call__(self, request: PlanRequest) -> Plan:
             if request.step in steps:
                 recorded[request.step] = request
             return super().__call__(request)
@@ -119,15 +127,15 @@ def make_instances(beta: float, seed: int = 0, steps: Sequence[int] = (0, 5, 10,
     for l in steps:
         req = recorded[l]
         ocp = ParticleOCP(sc, req.particles, req.weights, req.noise, req.P)
-        ocp.name = f"paper-b{beta:g}-l{l}"
-        ocp.step = l
+        ocp.name = f"paper-b{beta:g}-l{l}"  # type: ignore[attr-defined]
+        ocp.step = l  # type: ignore[attr-defined]
         out.append(ocp)
     if small:
         out.append(small_instance(beta, seed))
     return out
 
 
-def save_instances(path, instances) -> str:
+def save_instances(path: PathLike, instances: Sequence[ParticleOCP]) -> str:
     """Write instances to one ``.npz`` (arrays plus each scenario as TOML text)."""
     arrays = {"count": np.array(len(instances))}
     for i, ocp in enumerate(instances):
@@ -143,18 +151,14 @@ def save_instances(path, instances) -> str:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     from .._io import atomic_write
 
-    atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), binary=True, suffix=".npz")
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), binary=True, suffix=".npz")  # type: ignore[arg-type]
     return path
 
 
-def load_instances(path) -> list:
+def load_instances(path: PathLike) -> list[ParticleOCP]:
     """Read instances written by :func:`save_instances`."""
-    try:  # Python >= 3.11
-        import tomllib
-    except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-        import tomli as tomllib
-
     from ..campaign.scenario import Scenario
+    from ..campaign.toml_file import tomllib
     from ..errors import ParameterError
     from ..planning.problem import ParticleOCP
 
@@ -163,7 +167,7 @@ def load_instances(path) -> list:
         raise ParameterError(f"instances file {path!r} not found (or not a file); write one "
                              "with sqp-tan compare --save-instances FILE")
     out = []
-    i = "count"
+    i: int | str = "count"
     try:
         with np.load(path, allow_pickle=False) as f:
             count = f["count"]
@@ -173,8 +177,8 @@ def load_instances(path) -> list:
                 sc = Scenario(**tomllib.loads(str(f[f"{i}_scenario"])))
                 ocp = ParticleOCP(sc, f[f"{i}_particles"], f[f"{i}_weights"],
                                   f[f"{i}_noise"], f[f"{i}_P_l"], beta=float(f[f"{i}_beta"]))
-                ocp.name = str(f[f"{i}_name"])
-                ocp.step = int(f[f"{i}_step"])
+                ocp.name = str(f[f"{i}_name"])  # type: ignore[attr-defined]
+                ocp.step = int(f[f"{i}_step"])  # type: ignore[attr-defined]
                 out.append(ocp)
     except Exception as exc:  # noqa: BLE001 - zip, numpy, TOML, key and shape errors alike
         where = "" if i == "count" else f" (instance {i})"

@@ -6,11 +6,15 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..registry import Registry
 from .results import MethodResult
+
+if TYPE_CHECKING:
+    from ..planning.problem import ParticleOCP
 
 
 @dataclass(frozen=True)
@@ -68,7 +72,7 @@ def _get_method(name: str) -> Method:
 
 # ----------------------------------------------------------------------------- SCP
 def _scp_method(solver: str, model: str, seeded: bool) -> Callable:
-    def run(ocp, context):
+    def run(ocp: ParticleOCP, context: dict[str, Any]) -> MethodResult:
         from ..planning.options import SCPOptions
         from ..planning.scp import solve_scp
 
@@ -108,7 +112,7 @@ def _register_scp() -> None:
 
 # ----------------------------------------------------------------------------- scipy
 def _scipy_method(kind: str) -> Callable:
-    def run(ocp, context):
+    def run(ocp: ParticleOCP, context: dict[str, Any]) -> MethodResult:
         from scipy.optimize import Bounds, minimize
 
         u0 = context["u0"].ravel()
@@ -117,9 +121,9 @@ def _scipy_method(kind: str) -> Callable:
         # the same scale for every method: f / |f(u0)| keeps the tolerances relative
         c0 = max(abs(ocp.cost(u0.reshape(shape))), 1e-12)
 
-        def fun(x):
+        def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
             ev = ocp.evaluate(x.reshape(shape), derivatives=True)
-            return ev.cost / c0, ev.grad / c0
+            return ev.cost / c0, ev.grad / c0  # type: ignore[operator,return-value]
 
         opts = (dict(maxiter=1000, ftol=1e-12) if kind == "SLSQP"
                 else dict(maxiter=3000, gtol=1e-10, xtol=1e-12))
@@ -145,7 +149,7 @@ def _register_scipy() -> None:
 
 
 def _ipopt_method(formulation: str, hessian: str, start: str | None = None) -> Callable:
-    def run(ocp, context):
+    def run(ocp: ParticleOCP, context: dict[str, Any]) -> MethodResult:
         from .casadi_model import build_casadi_problem
 
         prob = build_casadi_problem(ocp, formulation, hessian)

@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .casadi_model import build_casadi_problem
 
+if TYPE_CHECKING:
+    from ..planning.problem import ParticleOCP
+
 __all__ = ["ipopt_polish"]
 
 
-def ipopt_polish(ocp, u, f) -> tuple[np.ndarray, float, dict]:
+def ipopt_polish(ocp: ParticleOCP, u: np.ndarray, f: float
+                 ) -> tuple[np.ndarray, float, dict[str, Any]]:
     """Solve ``ocp`` with IPOPT (condensed, exact Hessian) from ``u``; keep the better answer.
 
     Parameters

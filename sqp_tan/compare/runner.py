@@ -9,6 +9,7 @@ import logging
 import os
 import platform
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -18,11 +19,15 @@ from ..errors import ParameterError
 from .casadi_model import CasadiUnavailable, _casadi
 from .methods import _get_method, default_methods
 
+if TYPE_CHECKING:
+    from .._typing import PathLike
+    from ..planning.problem import ParticleOCP
+
 logger = logging.getLogger(__name__)
 
 
 # ----------------------------------------------------------------------------- running
-def _instance_name(ocp, i: int) -> str:
+def _instance_name(ocp: ParticleOCP, i: int) -> str:
     return str(getattr(ocp, "name", f"instance{i}"))
 
 
@@ -30,7 +35,7 @@ def _order(methods: Sequence[str]) -> list[str]:
     """Methods in an order where every method comes after the ones it needs."""
     out: list[str] = []
 
-    def add(name):
+    def add(name: str) -> None:
         if name in out:
             return
         for dep in _get_method(name).needs:
@@ -50,8 +55,9 @@ def _casadi_available() -> bool:
     return True
 
 
-def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
-                   progress=None, slow_s: float = 10.0) -> list[dict]:
+def run_comparison(instances: Sequence[ParticleOCP], methods: Sequence[str] | None = None,
+                   repeats: int = 3, out_dir: PathLike | None = None,
+                   progress: bool | None = None, slow_s: float = 10.0) -> list[dict[str, Any]]:
     """Run every method on every instance; one row dict per (instance, method).
 
     Parameters
@@ -106,11 +112,13 @@ def run_comparison(instances, methods=None, repeats: int = 3, out_dir=None,
     return rows
 
 
-def _compare_all(instances, names, repeats, slow_s, have_casadi, rows, bar) -> None:
+def _compare_all(instances: Sequence[ParticleOCP], names: list[str], repeats: int,
+                 slow_s: float, have_casadi: bool, rows: list[dict[str, Any]],
+                 bar: Any) -> None:
     """The loop of :func:`run_comparison`: fills ``rows``."""
     for i, ocp in enumerate(instances):
         iname = _instance_name(ocp, i)
-        context = {"u0": ocp.straight_guidance(), "answers": {}}
+        context: dict[str, Any] = {"u0": ocp.straight_guidance(), "answers": {}}
         inst_rows = []
         for name in names:
             meth = _get_method(name)
@@ -195,7 +203,7 @@ def summarize_goals(rows: list[dict], tol: float = 1e-4, speedup: float = 10.0) 
         dflt = next((r for r in scps if r["method"] == "scp-osqp-hessian"), None)
         t_ip = ipopt["time_s"] if ipopt else np.nan
 
-        def pack(r, t_ip=t_ip):
+        def pack(r: dict[str, Any] | None, t_ip: float = t_ip) -> tuple[Any, float, float, float]:
             if r is None:
                 return None, np.nan, np.nan, np.nan
             return r["method"], r["rel_gap"], r["time_s"], t_ip / r["time_s"]
@@ -212,7 +220,7 @@ def summarize_goals(rows: list[dict], tol: float = 1e-4, speedup: float = 10.0) 
     return out
 
 
-def _fmt(v, spec: str) -> str:
+def _fmt(v: object, spec: str) -> str:
     if isinstance(v, (float, np.floating)):
         return "—" if not np.isfinite(v) else format(v, spec)
     return str(v)
@@ -278,7 +286,7 @@ def pivot_markdown(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def plot_cost_vs_time(rows: list[dict], path) -> str:
+def plot_cost_vs_time(rows: list[dict[str, Any]], path: PathLike) -> str:
     """Relative gap to the best cost against median wall time, one panel per instance."""
     import matplotlib
 
@@ -321,7 +329,8 @@ def plot_cost_vs_time(rows: list[dict], path) -> str:
     return os.fspath(path)
 
 
-def write_outputs(rows: list[dict], out_dir, stem: str = "compare") -> dict:
+def write_outputs(rows: list[dict[str, Any]], out_dir: PathLike,
+                  stem: str = "compare") -> dict[str, str]:
     """Write ``<stem>.csv``, ``<stem>.md``, ``<stem>_goals.json`` and ``<stem>.png``."""
     os.makedirs(out_dir, exist_ok=True)
     paths = {}
@@ -337,20 +346,20 @@ def write_outputs(rows: list[dict], out_dir, stem: str = "compare") -> dict:
                             ("goals", f"{stem}_goals.json", goals)):
         p = os.path.join(out_dir, name)
         # each file whole or not at all (a temporary file, then a rename)
-        atomic_write(p, lambda fh, t=text: fh.write(t.encode()), binary=True,
+        atomic_write(p, lambda fh, t=text: fh.write(t.encode()), binary=True,  # type: ignore[misc]
                      suffix=os.path.splitext(name)[1])
         paths[key] = p
     paths["png"] = plot_cost_vs_time(rows, os.path.join(out_dir, f"{stem}.png"))
     return paths
 
 
-def read_rows(path) -> list[dict]:
+def read_rows(path: PathLike) -> list[dict[str, Any]]:
     """Rows of a CSV written by :func:`write_outputs` (numbers parsed back)."""
     ints = ("step", "n", "Ns", "nit", "repeats")
     out = []
     with open(path, newline="") as fh:
         for r in csv.DictReader(fh):
-            row = {}
+            row: dict[str, Any] = {}
             for k, v in r.items():
                 if k in ints:
                     row[k] = int(v)
@@ -371,7 +380,7 @@ def machine_info() -> str:
     try:
         import casadi
 
-        cas = casadi.__version__
+        cas = casadi.__version__  # type: ignore[attr-defined]
     except ImportError:
         cas = "not installed"
     import scipy

@@ -332,7 +332,7 @@ class ParticleOCP:
                  noise: ArrayLike, P_l: ArrayLike, *, dynamics: Dynamics | None = None,
                  measurement: Altimeter | None = None, beta: float | None = None,
                  fisher_steps: int | None = None, backend: str = "auto") -> None:
-        self.scenario = None
+        self.scenario: Any = None  # the Scenario, when built from one
         if not isinstance(costs, Costs) and isinstance(getattr(costs, "costs", None), Costs):
             sc = self.scenario = costs  # a Scenario: its costs and its models
             costs = sc.costs
