@@ -4,6 +4,8 @@ PSD pseudo-inverse and the tempering stages."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +28,7 @@ def pinv_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
     return (V[:, keep] / lam[keep]) @ V[:, keep].T
 
 
-def check_linear(dynamics) -> tuple[np.ndarray, np.ndarray]:
+def check_linear(dynamics: Any) -> tuple[np.ndarray, np.ndarray]:
     """``(F, B)`` of linear dynamics, or a ParameterError saying why not."""
     name = type(dynamics).__name__
     if not bool(getattr(dynamics, "is_linear", False)):
@@ -62,22 +64,22 @@ class MPFStages(TemperingStages):
     likelihood to the weights and to the linear part (a Kalman update), then
     resamples and jitters the nonlinear part."""
 
-    def __init__(self, mpf, z: float, xn, ml, P, r,
-                 prior_scale) -> None:
+    def __init__(self, mpf: Any, z: float, xn: np.ndarray, ml: np.ndarray, P: np.ndarray,
+                 r: np.ndarray, prior_scale: np.ndarray) -> None:
         self.mpf, self.z, self.prior_scale = mpf, z, prior_scale
         self.xn, self.ml, self.P, self.r = xn, ml, P, r
 
-    def ess_rest(self, lw, remaining):
+    def ess_rest(self, lw: np.ndarray, remaining: float) -> float:
         return _ess_of(lw + self.mpf._loglik(self.r, self.P[0, 0], remaining))
 
-    def ess_search(self, lw):
+    def ess_search(self, lw: np.ndarray) -> Callable[[float], float]:
         r, p00 = self.r, self.P[0, 0]
         return lambda p: _ess_of(lw + self.mpf._loglik(r, p00, p))
 
-    def tempered(self, lw, phi):
+    def tempered(self, lw: np.ndarray, phi: float) -> np.ndarray:
         return lw + self.mpf._loglik(self.r, self.P[0, 0], phi)
 
-    def move(self, phi, lw):
+    def move(self, phi: float, lw: np.ndarray) -> bool:
         mpf = self.mpf
         ml, self.P = mpf._kalman(self.r, self.ml, self.P, phi)
         self.xn, self.ml, flo = mpf._resample_move(self.xn, ml, self.P, lw, self.prior_scale)
@@ -85,7 +87,8 @@ class MPFStages(TemperingStages):
         return flo
 
 
-def mh_resample_move(self, z, xn, ml, P, w):
+def mh_resample_move(self: Any, z: float, xn: np.ndarray, ml: np.ndarray, P: np.ndarray,
+                     w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For the filter ``self``: resample, then ``mh_steps`` Metropolis-Hastings moves of
     each ``xn``.
 
@@ -107,7 +110,7 @@ def mh_resample_move(self, z, xn, ml, P, w):
     S = Pp[0, 0] + self._R
     K = Pp[:, 0] / S
 
-    def log_target(x):
+    def log_target(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ml_pred = b + (x - c) @ G2.T
         r = self._residual(z, x, ml_pred)
         d = x - mu
@@ -127,7 +130,9 @@ def mh_resample_move(self, z, xn, ml, P, w):
         self._diag["mh_proposed"] = self._diag.get("mh_proposed", 0) + n
     return xr, mr
 
-def local_move(self, xn, ml, w, Cn, idx, xr, mr, h, scale):
+def local_move(self: Any, xn: np.ndarray, ml: np.ndarray, w: np.ndarray, Cn: np.ndarray,
+               idx: np.ndarray, xr: np.ndarray, mr: np.ndarray, h: float,
+               scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For the filter ``self``, ``bandwidth="local"``: shrink and jitter each copy's ``xn`` with its
     parent's neighbourhood moments, its ``m`` moved by the local regression
     ``G = C_mn C_n^+`` of that neighbourhood

@@ -4,12 +4,19 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .._validation import as_array, as_generator, positive_int
 from ..errors import FilterWarning, MeasurementWarning, ParameterError, ShapeError
 from .resampling import get_resampler
+
+if TYPE_CHECKING:
+    from ..world.dynamics import Dynamics
+    from ..world.measurement import Altimeter
+    from .options import FilterOptions
 
 
 def logsumexp(a: np.ndarray) -> float:
@@ -38,7 +45,7 @@ def sqrt_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
     return V[:, keep] * np.sqrt(lam[keep])
 
 
-def normalized_log_weights(log_weights, m: int) -> np.ndarray:
+def normalized_log_weights(log_weights: Any, m: int) -> np.ndarray:
     """Checked log-weights ``(m,)`` (default equal) shifted so that ``logsumexp = 0``."""
     if log_weights is None:
         return np.full(m, -math.log(m))
@@ -51,7 +58,7 @@ def normalized_log_weights(log_weights, m: int) -> np.ndarray:
     return lw - s
 
 
-def largest_phi(ess_at, hi: float, target: float) -> float:
+def largest_phi(ess_at: Callable[[float], float], hi: float, target: float) -> float:
     """Largest tempering fraction ``phi`` in ``(0, hi]`` with ``ess_at(phi) >= target``.
 
     Bisection, 20 halvings (``phi`` to 1e-6 relative: plenty for an ESS target),
@@ -80,7 +87,7 @@ class TemperingStages:
         """ESS if the ``remaining`` fraction were applied in one step."""
         raise NotImplementedError
 
-    def ess_search(self, lw: np.ndarray):
+    def ess_search(self, lw: np.ndarray) -> Callable[[float], float]:
         """``phi -> ESS`` after applying ``phi`` (the function :func:`largest_phi` searches)."""
         raise NotImplementedError
 
@@ -93,8 +100,8 @@ class TemperingStages:
         returns whether the jitter floor was applied."""
         raise NotImplementedError
 
-    def run(self, lw: np.ndarray, n: int, options) -> tuple[np.ndarray, float, int, float,
-                                                             bool]:
+    def run(self, lw: np.ndarray, n: int, options: FilterOptions
+            ) -> tuple[np.ndarray, float, int, float, bool]:
         """Apply stages until the rest can be applied in one step (or ``max_stages - 1``
         stages are done); returns ``(lw, remaining, stages, log_evidence, floor_used)``.
 
@@ -162,9 +169,15 @@ class WeightedCloud:
 
     _label = "particle filter"
     _info_type: type
+    options: FilterOptions
+    # the weights (``None`` until the first initialize / set_particles: see _require)
+    _lw: np.ndarray
+    _w: np.ndarray
+    _ess: float | None
 
-    def _init_cloud(self, dynamics, measurement, n_particles: int, rng, options,
-                    options_type: type) -> None:
+    def _init_cloud(self, dynamics: Dynamics, measurement: Altimeter, n_particles: int,
+                    rng: np.random.Generator | int, options: FilterOptions | None,
+                    options_type: type[FilterOptions]) -> None:
         """The constructor's common part: models, size, generator, options, resampler.
 
         ``options`` ``None`` gives ``options_type()``; another type is a TypeError.
@@ -219,7 +232,7 @@ class WeightedCloud:
 
     def _finish_update(self, ess0: float, ess_after: float, ess_full: float, resampled: bool,
                        stages: int, collapse: bool, log_ev: float, floor_used: bool,
-                       mean: np.ndarray, cov: np.ndarray):
+                       mean: np.ndarray, cov: np.ndarray) -> Any:
         """Count a finished update and return (and keep) its record."""
         self._count_update(stages, resampled, floor_used, collapse, ess_after)
         info = self._info_type(ess0, ess_after, bool(resampled), stages, bool(collapse), False,
@@ -237,11 +250,11 @@ class WeightedCloud:
     def _collapse_advice(self) -> str:
         return "consider more particles"
 
-    def _skipped_moments(self):
+    def _skipped_moments(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """``(mean, cov)`` reported by a skipped update (``None``: the caller's own)."""
         return None, None
 
-    def _read_measurement(self, z):
+    def _read_measurement(self, z: object) -> tuple[Any, float, Any]:
         """Start an update: check ``z`` and the ESS before it.
 
         Returns ``(zf, ess0, None)`` for a finite reading, else ``(None, ess0, info)``

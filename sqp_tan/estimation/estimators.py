@@ -28,13 +28,19 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import positive_int
 from ..registry import Registry
 from .filter import FilterOptions, ParticleFilter, UpdateInfo
+
+if TYPE_CHECKING:
+    from ..world.dynamics import Dynamics
+    from ..world.measurement import Altimeter
+    from .mpf import MarginalizedParticleFilter
 
 __all__ = [
     "Estimator",
@@ -58,13 +64,13 @@ class Estimator(Protocol):
     n_particles: int
     last_info: UpdateInfo | None
 
-    def initialize(self, m0, P0) -> None:
+    def initialize(self, m0: ArrayLike, P0: ArrayLike) -> None:
         """Reset to the prior ``N(m0, P0)``."""
 
-    def predict(self, u) -> None:
+    def predict(self, u: ArrayLike) -> None:
         """Time update with the control ``u`` (3,)."""
 
-    def update(self, z) -> UpdateInfo:
+    def update(self, z: float) -> UpdateInfo:
         """Measurement update (a non-finite ``z`` is skipped)."""
 
     def mean(self) -> np.ndarray:
@@ -73,7 +79,7 @@ class Estimator(Protocol):
     def cov(self) -> np.ndarray:
         """Covariance of the estimate, shape ``(6, 6)``."""
 
-    def planning_set(self, ns: int, rng, rule: str = "most_likely"
+    def planning_set(self, ns: int, rng: np.random.Generator | None, rule: str = "most_likely"
                      ) -> tuple[np.ndarray, np.ndarray]:
         """The ``(ns, 6)`` particles and ``(ns,)`` weights the planner optimises over,
         chosen by a planning-set ``rule`` (:mod:`sqp_tan.planning_set`)."""
@@ -102,7 +108,8 @@ EstimatorFactory = Callable[..., Any]
 ESTIMATORS = Registry("estimator")
 
 
-def register_estimator(name: str, *, planning_set: str = "most_likely"):
+def register_estimator(name: str, *, planning_set: str = "most_likely"
+                       ) -> Callable[[EstimatorFactory], EstimatorFactory]:
     """Decorator registering ``factory(dynamics, measurement, n_particles, rng, options)``.
 
     ``options`` is a :class:`~sqp_tan.filter.FilterOptions`. The name can then be
@@ -137,8 +144,8 @@ def register_estimator(name: str, *, planning_set: str = "most_likely"):
 
     get_planning_set(planning_set)  # UnknownNameError listing the valid rules
 
-    def deco(factory):
-        factory.planning_set_rule = planning_set
+    def deco(factory: EstimatorFactory) -> EstimatorFactory:
+        factory.planning_set_rule = planning_set  # type: ignore[attr-defined]
         return ESTIMATORS.register(name, factory)
 
     return deco
@@ -177,12 +184,15 @@ def estimator_names() -> list[str]:
 # between its rare resamplings, so its heaviest particles are a biased sample of
 # the posterior and it plans with a systematic draw (docs/theory.md)
 @register_estimator("pf", planning_set="most_likely")
-def _make_pf(dynamics, measurement, n_particles, rng, options):
+def _make_pf(dynamics: Dynamics, measurement: Altimeter, n_particles: int,
+             rng: np.random.Generator, options: FilterOptions | None) -> ParticleFilter:
     return ParticleFilter(dynamics, measurement, n_particles, rng, options)
 
 
 @register_estimator("mpf", planning_set="systematic")
-def _make_mpf(dynamics, measurement, n_particles, rng, options):
+def _make_mpf(dynamics: Dynamics, measurement: Altimeter, n_particles: int,
+              rng: np.random.Generator, options: FilterOptions | None
+              ) -> MarginalizedParticleFilter:
     from .mpf import MarginalizedParticleFilter
 
     return MarginalizedParticleFilter(dynamics, measurement, n_particles, rng, options)
@@ -192,7 +202,7 @@ def _make_mpf(dynamics, measurement, n_particles, rng, options):
 AUTO_PLANNING_SET = "auto"
 
 
-def planning_set_rule(sc) -> str:
+def planning_set_rule(sc: Any) -> str:
     """The planning-set rule a scenario plans with: ``sc.planning_set``, or for
     ``"auto"`` the rule its estimator declares (``planning_set_rule`` of the
     registered factory: ``"most_likely"`` for ``"pf"``, ``"systematic"`` for
@@ -222,7 +232,7 @@ def planning_set_rule(sc) -> str:
     return getattr(factory, "planning_set_rule", "most_likely")
 
 
-def estimator_record(est, sc) -> dict:
+def estimator_record(est: Estimator, sc: Any) -> dict[str, Any]:
     """What a run file records about its estimator (``RunResult.estimator``).
 
     Parameters
@@ -249,7 +259,8 @@ def estimator_record(est, sc) -> dict:
         "class": type(est).__name__,
         "n_particles": int(est.n_particles),
         "planning_set": planning_set_rule(sc),
-        "options": dataclasses.asdict(opts) if dataclasses.is_dataclass(opts) else {},
+        "options": (dataclasses.asdict(opts)
+                    if dataclasses.is_dataclass(opts) and not isinstance(opts, type) else {}),
         "diagnostics": {k: int(v) for k, v in dict(getattr(est, "diagnostics", {})).items()},
     }
     extra = getattr(est, "extra_diagnostics", None)
@@ -258,7 +269,7 @@ def estimator_record(est, sc) -> dict:
     return out
 
 
-def filter_options(sc) -> FilterOptions:
+def filter_options(sc: Any) -> FilterOptions:
     """The :class:`~sqp_tan.filter.FilterOptions` of a scenario: its ``filter`` part.
 
     Parameters
@@ -272,8 +283,10 @@ def filter_options(sc) -> FilterOptions:
     return sc.filter
 
 
-def make_estimator(sc, dynamics, measurement, rng, *, name: str | None = None,
-                   n_particles: int | None = None, options: FilterOptions | None = None):
+def make_estimator(sc: Any, dynamics: Dynamics, measurement: Altimeter,
+                   rng: np.random.Generator | int, *, name: str | None = None,
+                   n_particles: int | None = None,
+                   options: FilterOptions | None = None) -> Estimator:
     """The scenario's estimator (``sc.estimator``, ``sc.N`` particles, its filter options).
 
     Parameters
@@ -300,7 +313,7 @@ def make_estimator(sc, dynamics, measurement, rng, *, name: str | None = None,
     return get_estimator(name)(dynamics, measurement, n, rng, opts)
 
 
-def estimator_factory(sc) -> Callable[..., Any]:
+def estimator_factory(sc: Any) -> Callable[[Dynamics, Altimeter, np.random.Generator], Estimator]:
     """``make(dynamics, measurement, rng) -> Estimator`` for the closed loop.
 
     Parameters
@@ -313,7 +326,7 @@ def estimator_factory(sc) -> Callable[..., Any]:
     """
     get_estimator(getattr(sc, "estimator", "pf"))  # fail early on an unknown name
 
-    def make(dynamics, measurement, rng):
+    def make(dynamics: Dynamics, measurement: Altimeter, rng: np.random.Generator) -> Estimator:
         return make_estimator(sc, dynamics, measurement, rng)
 
     return make

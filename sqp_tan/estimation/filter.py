@@ -48,8 +48,11 @@ never warns.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, covariance
 from ..errors import (
@@ -62,6 +65,10 @@ from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
 from .options import FilterOptions, UpdateInfo, silverman_bandwidth
+
+if TYPE_CHECKING:
+    from ..world.dynamics import Dynamics
+    from ..world.measurement import Altimeter
 
 # FilterOptions, UpdateInfo and silverman_bandwidth live in .options (shared with the
 # marginalised filter) and stay importable from here
@@ -107,24 +114,24 @@ class ParticleFilter(WeightedCloud):
                 "floored jitter; consider more particles, tempering=True or a larger "
                 "jitter_floor")
 
-    def _skipped_moments(self):
+    def _skipped_moments(self) -> tuple[np.ndarray, np.ndarray]:
         return self._wcov(self._x, self._w)
 
-    def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
-                 options: FilterOptions | None = None) -> None:
+    def __init__(self, dynamics: Dynamics, measurement: Altimeter, n_particles: int,
+                 rng: np.random.Generator | int, options: FilterOptions | None = None) -> None:
         self._init_cloud(dynamics, measurement, n_particles, rng, options, FilterOptions)
         self.nx = int(getattr(dynamics, "nx", 6))
         self.nu = int(getattr(dynamics, "nu", 3))
         Q = covariance("dynamics.Q", dynamics.Q, self.nx)
         self._Lq = _sqrt_psd(Q)  # (nx, rank Q): draw only rank-many normals
-        self._x: np.ndarray | None = None
-        self._lw: np.ndarray | None = None
-        self._w: np.ndarray | None = None
-        self._ess: float | None = None
+        self._x: np.ndarray = None  # type: ignore[assignment]  # until initialize()
+        self._lw = None  # type: ignore[assignment]
+        self._w = None  # type: ignore[assignment]
+        self._ess = None
         self._start_counters()
 
     # ------------------------------------------------------------------ state
-    def initialize(self, m0, P0) -> None:
+    def initialize(self, m0: ArrayLike, P0: ArrayLike) -> None:
         """Draw ``N`` particles from ``N(m0, P0)`` with equal weights.
 
         Parameters
@@ -147,7 +154,7 @@ class ParticleFilter(WeightedCloud):
         x = m0 + self.rng.standard_normal((self.n_particles, L.shape[1])) @ L.T
         self._set(x, np.full(self.n_particles, -math.log(self.n_particles)))
 
-    def set_particles(self, particles, log_weights=None) -> None:
+    def set_particles(self, particles: ArrayLike, log_weights: ArrayLike | None = None) -> None:
         """Replace the particle cloud (the arrays are copied).
 
         Parameters
@@ -267,7 +274,7 @@ class ParticleFilter(WeightedCloud):
         return planning_set(self._x, self._lw, self._check_ns(ns), rng, rule)
 
     # ------------------------------------------------------------- prediction
-    def predict(self, u) -> None:
+    def predict(self, u: ArrayLike) -> None:
         """Propagate the particles: ``x_i <- f(x_i, u) + xi_i``, ``xi_i ~ N(0, Q)``.
 
         The noise is drawn from :attr:`rng` through a precomputed square root of
@@ -297,7 +304,7 @@ class ParticleFilter(WeightedCloud):
         self._x = x  # weights unchanged
 
     # ----------------------------------------------------------------- update
-    def update(self, z) -> UpdateInfo:
+    def update(self, z: float) -> UpdateInfo:
         """Weight the particles by the measurement ``z`` (and resample if needed).
 
         Parameters
@@ -389,7 +396,9 @@ class ParticleFilter(WeightedCloud):
         return np.sqrt(np.clip(w @ (d * d), 0.0, None))
 
     def _resample_move(self, x: np.ndarray, lw: np.ndarray, scale: np.ndarray,
-                       w: np.ndarray | None = None, post=None) -> tuple[np.ndarray, bool]:
+                       w: np.ndarray | None = None,
+                       post: tuple[np.ndarray, np.ndarray] | None = None
+                       ) -> tuple[np.ndarray, bool]:
         """Resample ``x`` by the normalised ``lw``, then jitter (regularise).
 
         ``post`` is the weighted ``(mean, cov)`` of ``x`` if already computed.
@@ -416,7 +425,8 @@ class ParticleFilter(WeightedCloud):
             xr += self.rng.standard_normal((n, L.shape[1])) @ (h * L).T
         return xr, floored
 
-    def _local_move(self, x, w, C, idx, xr, h, scale) -> np.ndarray:
+    def _local_move(self, x: np.ndarray, w: np.ndarray, C: np.ndarray, idx: np.ndarray,
+                    xr: np.ndarray, h: float, scale: np.ndarray) -> np.ndarray:
         """Shrink and jitter each copy with its parent's neighbourhood moments
         (``bandwidth="local"``, :mod:`sqp_tan.estimation._local_kernel`)."""
         opt = self.options
@@ -444,20 +454,21 @@ class _Stages(TemperingStages):
     """The particle filter's tempering stages: the likelihood ``phi * ll`` of the
     cloud ``x``, which each stage resamples and jitters."""
 
-    def __init__(self, pf: ParticleFilter, z: float, x, ll, prior_scale) -> None:
+    def __init__(self, pf: ParticleFilter, z: float, x: np.ndarray, ll: np.ndarray,
+                 prior_scale: np.ndarray) -> None:
         self.pf, self.z, self.x, self.ll, self.prior_scale = pf, z, x, ll, prior_scale
 
-    def ess_rest(self, lw, remaining):
+    def ess_rest(self, lw: np.ndarray, remaining: float) -> float:
         return _ess_of(lw + remaining * self.ll)
 
-    def ess_search(self, lw):
+    def ess_search(self, lw: np.ndarray) -> Callable[[float], float]:
         llc = self.ll - self.ll[np.isfinite(self.ll)].max()  # shift: the weights do not change
         return lambda p: _ess_of(lw + p * llc)
 
-    def tempered(self, lw, phi):
+    def tempered(self, lw: np.ndarray, phi: float) -> np.ndarray:
         return lw + phi * self.ll
 
-    def move(self, phi, lw):
+    def move(self, phi: float, lw: np.ndarray) -> bool:
         self.x, flo = self.pf._resample_move(self.x, lw, self.prior_scale)
         self.ll = self.pf._loglik(self.z, self.x)
         return flo

@@ -35,12 +35,19 @@ over the horizon with ``Phi(J) = (Q + F J^{-1} F^T)^{-1}``::
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, compact_repr, covariance
 from ..errors import ParameterError, ShapeError
+
+if TYPE_CHECKING:
+    from ..world.dynamics import Dynamics
+    from ..world.measurement import Altimeter
 
 __all__ = [
     "FisherInformation",
@@ -52,11 +59,21 @@ __all__ = [
 ]
 
 
-def _sym(A):
+def _sym(A: np.ndarray) -> np.ndarray:
     return 0.5 * (A + np.swapaxes(A, -1, -2))
 
 
-def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = True):
+@overload
+def propagate_particles(dynamics: Dynamics, particles: np.ndarray, noise: np.ndarray,
+                        u: np.ndarray, *, sensitivities: Literal[True] = ...
+                        ) -> tuple[np.ndarray, np.ndarray]: ...
+@overload
+def propagate_particles(dynamics: Dynamics, particles: np.ndarray, noise: np.ndarray,
+                        u: np.ndarray, *, sensitivities: bool
+                        ) -> tuple[np.ndarray, np.ndarray | None]: ...
+def propagate_particles(dynamics: Dynamics, particles: np.ndarray, noise: np.ndarray,
+                        u: np.ndarray, *, sensitivities: bool = True
+                        ) -> tuple[np.ndarray, np.ndarray | None]:
     """Particle trajectories under controls ``u`` with fixed noise, and their sensitivities.
 
     Parameters
@@ -87,7 +104,7 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
     X[0] = particles
     linear = getattr(dynamics, "is_linear", False)
     if linear:
-        F, B = dynamics.F, dynamics.B
+        F, B = dynamics.F, dynamics.B  # type: ignore[attr-defined]
         Bu = u @ B.T
         for k in range(n):
             X[k + 1] = X[k] @ F.T + Bu[k] + noise[k]
@@ -109,7 +126,7 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
     return X, S
 
 
-def linear_sensitivities(F, B, n: int) -> np.ndarray:
+def linear_sensitivities(F: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
     """``S[k] = dx[k] / du`` of linear dynamics (the same for every particle and every
     ``u``); the last few are kept, read-only, since a solve asks for the same one
     at every evaluation.
@@ -151,7 +168,9 @@ _SENS_CACHE_SIZE = 8
 _SENS_LOCK = threading.Lock()
 
 
-def measurement_information(measurement, X, weights, order: int = 1):
+def measurement_information(measurement: Altimeter, X: np.ndarray, weights: np.ndarray,
+                            order: int = 1
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """``E_w[H^T H] / R`` over particle states; with ``order=2`` also the terrain Hessians.
 
     Parameters
@@ -217,8 +236,9 @@ class FisherInformation:
         return compact_repr(self)
 
 
-def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
-                       fisher_weights=(1.0, 1.0, 0.0, 0.0, 0.0, 0.0), *,
+def fisher_information(dynamics: Dynamics, measurement: Altimeter, particles: np.ndarray,
+                       weights: np.ndarray, noise: np.ndarray, u: np.ndarray, J0: ArrayLike,
+                       fisher_weights: ArrayLike = (1.0, 1.0, 0.0, 0.0, 0.0, 0.0), *,
                        derivatives: bool = True, check: bool = True) -> FisherInformation:
     """Fisher information matrices along the horizon and (optionally) their derivatives.
 
@@ -282,9 +302,9 @@ def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
         hess = ter[2]                             # (n, Ns, 2, 2)
         # dM: dH[:, :2] = -hess @ dpos, dpos = S[k+1][:2]
         if linear:
-            D = hess @ S[1:, None, :2]            # (n, Ns, 2, p)
+            D = hess @ S[1:, None, :2]  # type: ignore[index]  # (n, Ns, 2, p)
         else:
-            D = hess @ S[1:, :, :2]
+            D = hess @ S[1:, :, :2]  # type: ignore[index]
         ns_ = X.shape[1]
         Hw = np.swapaxes(H3 * wR[:, None], 1, 2)  # (n, 3, Ns)
         Tm = -(Hw @ D.reshape(n, ns_, 2 * p)).reshape(n, 3, 2, p)
@@ -294,7 +314,7 @@ def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
         dM[:, :, :2, :3] += np.swapaxes(Tm, -1, -2)
     for k in range(n):
         if linear:
-            Fb = dynamics.F
+            Fb = dynamics.F  # type: ignore[attr-defined]
         else:
             A = dynamics.jac_x(X[k], u[k])
             Fb = np.einsum("i,iab->ab", weights, A)
@@ -303,6 +323,7 @@ def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
         J[k + 1] = _sym(Phi + M[k])
         if not derivatives:
             continue
+        assert dJ is not None and S is not None  # allocated with the derivatives
         G = Phi @ Fb @ Jinv
         # G dJ G^T for every control direction at once (only directions p < 3k are nonzero)
         q = 3 * k
@@ -318,14 +339,16 @@ def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
     trace = np.einsum("kaa,a->k", J, w6)
     trace_jac = None
     if derivatives:
-        trace_jac = np.einsum("kpaa,a->kp", dJ, w6).reshape(n + 1, n, 3)
+        trace_jac = np.einsum("kpaa,a->kp", dJ, w6).reshape(n + 1, n, 3)  # type: ignore[arg-type]
     return FisherInformation(J=J, trace=trace, dJ=dJ, trace_jac=trace_jac, X=X, S=S,
                              terrain_hess=ter[2] if derivatives else None,
                              terrain_grad=g)
 
 
-def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fisher_weights,
-                   beta: float, dpsi, d2psi) -> tuple[np.ndarray, np.ndarray]:
+def fisher_hessian(dynamics: Dynamics, measurement: Altimeter, weights: ArrayLike,
+                   info: FisherInformation, fisher_weights: ArrayLike, beta: float,
+                   dpsi: Callable[[np.ndarray], np.ndarray],
+                   d2psi: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Exact Hessian (and gradient) in the controls of ``beta sum_k psi(tr(diag(w) J_k))``.
 
     Forward-over-reverse: the adjoint ``lambda_k = dF/dJ_k`` runs backwards,
@@ -374,9 +397,9 @@ def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fish
     w6 = np.asarray(fisher_weights, dtype=float)
     W = np.diag(w6)
     wR = np.asarray(weights, dtype=float) / measurement.R
-    F, Q = dynamics.F, dynamics.Q
+    F, Q = dynamics.F, dynamics.Q  # type: ignore[attr-defined]
     s_ = info.trace
-    ds = info.trace_jac.reshape(n + 1, p)
+    ds = info.trace_jac.reshape(n + 1, p)  # type: ignore[union-attr]
     # forward quantities G_k, Z_k (k = 0..n-1) relating J_{k+1} to J_k
     K = np.linalg.inv(J[:n])
     Phi = np.linalg.inv(Q + F @ K @ F.T)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, compact_repr, covariance, positive
 
@@ -34,7 +35,9 @@ class KalmanResult:
         return compact_repr(self)
 
 
-def kalman_filter(F, B, Q, H, offset: float, R: float, m0, P0, u, z) -> KalmanResult:
+def kalman_filter(F: ArrayLike, B: ArrayLike, Q: ArrayLike, H: ArrayLike, offset: float,
+                  R: float, m0: ArrayLike, P0: ArrayLike, u: ArrayLike,
+                  z: ArrayLike) -> KalmanResult:
     """Run the Kalman filter with an update at every step k = 0..T.
 
     Model: ``x[k+1] = F x[k] + B u[k] + xi``, ``z[k] = H x[k] + offset + eta``,

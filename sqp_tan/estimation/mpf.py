@@ -87,8 +87,10 @@ linear part from each particle's conditional Gaussian.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, as_generator, covariance
 from ..errors import (
@@ -103,6 +105,9 @@ from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
 from .options import FilterOptions, UpdateInfo, silverman_bandwidth
+
+if TYPE_CHECKING:
+    from ..world.dynamics import Dynamics
 
 __all__ = ["MarginalizedParticleFilter", "NONLINEAR", "LINEAR"]
 
@@ -150,7 +155,7 @@ class MarginalizedParticleFilter(WeightedCloud):
     nu = 3
     _label = "marginalised particle filter"
 
-    def extra_diagnostics(self) -> dict:
+    def extra_diagnostics(self) -> dict[str, Any]:
         """The linear part's record: ``linear_std`` (the standard deviations of
         ``(x3, v1, v2, v3)`` from the shared Riccati covariance ``P``, one 4 x 4
         recursion for every particle) and ``linear_cov`` (``P`` itself), now.
@@ -166,8 +171,8 @@ class MarginalizedParticleFilter(WeightedCloud):
                 "linear_std": np.sqrt(np.clip(np.diag(self._P), 0.0, None)).tolist(),
                 "linear_cov": self._P.tolist()}
 
-    def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
-                 options: FilterOptions | None = None) -> None:
+    def __init__(self, dynamics: Dynamics, measurement: Altimeter, n_particles: int,
+                 rng: np.random.Generator | int, options: FilterOptions | None = None) -> None:
         F, B = check_linear(dynamics)
         if not isinstance(measurement, Altimeter):
             raise ParameterError(
@@ -188,17 +193,18 @@ class MarginalizedParticleFilter(WeightedCloud):
         Qbar = Ql - D @ Qnl
         self._Qbar = 0.5 * (Qbar + Qbar.T)
         self._R = float(measurement.R)
-        self._xn: np.ndarray | None = None
+        # None until initialize() (see _require)
+        self._xn: np.ndarray = None  # type: ignore[assignment]
         self._cov: np.ndarray | None = None
-        self._ml: np.ndarray | None = None
-        self._P: np.ndarray | None = None
-        self._lw: np.ndarray | None = None
-        self._w: np.ndarray | None = None
-        self._ess: float | None = None
+        self._ml: np.ndarray = None  # type: ignore[assignment]
+        self._P: np.ndarray = None  # type: ignore[assignment]
+        self._lw = None  # type: ignore[assignment]
+        self._w = None  # type: ignore[assignment]
+        self._ess = None
         self._start_counters()
 
     # ------------------------------------------------------------------ state
-    def initialize(self, m0, P0) -> None:
+    def initialize(self, m0: ArrayLike, P0: ArrayLike) -> None:
         """Draw ``xn_i ~ N(m0_n, P0_nn)``; set ``m_i``, ``P`` to the conditional prior.
 
         ``m_i = m0_l + P0_ln P0_nn^+ (xn_i - m0_n)``, ``P = P0_ll - P0_ln P0_nn^+ P0_nl``;
@@ -229,7 +235,8 @@ class MarginalizedParticleFilter(WeightedCloud):
         P = P0[np.ix_(_L, _L)] - G @ P0[np.ix_(_N, _L)]
         self._set(xn, ml, 0.5 * (P + P.T), np.full(n, -math.log(n)))
 
-    def set_particles(self, particles, log_weights=None, linear_cov=None) -> None:
+    def set_particles(self, particles: ArrayLike, log_weights: ArrayLike | None = None,
+                      linear_cov: ArrayLike | None = None) -> None:
         """Replace the cloud: ``particles[:, :2]`` are ``xn_i``, ``particles[:, 2:]`` the ``m_i``.
 
         Parameters
@@ -263,7 +270,8 @@ class MarginalizedParticleFilter(WeightedCloud):
         self.n_particles = m
         self._set(x[:, _N].copy(), x[:, _L].copy(), P, lw)
 
-    def _set(self, xn, ml, P, lw, w=None, past=None) -> None:
+    def _set(self, xn: np.ndarray, ml: np.ndarray, P: np.ndarray, lw: np.ndarray,
+             w: np.ndarray | None = None, past: dict[str, np.ndarray] | None = None) -> None:
         self._xn, self._ml, self._P = xn, ml, P
         self._past = past  # the MH move's record of the particles' past (predict)
         self._set_weights(lw, w)
@@ -286,7 +294,8 @@ class MarginalizedParticleFilter(WeightedCloud):
         return self._P.copy()
 
     # -------------------------------------------------------------- estimates
-    def _moments(self, xn, ml, P, w) -> tuple[np.ndarray, np.ndarray]:
+    def _moments(self, xn: np.ndarray, ml: np.ndarray, P: np.ndarray,
+                 w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x = np.empty((xn.shape[0], 6))
         x[:, _N] = xn
         x[:, _L] = ml
@@ -297,7 +306,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         return m, 0.5 * (C + C.T)
 
     @staticmethod
-    def _scale(xn, ml, P, w) -> np.ndarray:
+    def _scale(xn: np.ndarray, ml: np.ndarray, P: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Standard deviations ``(6,)`` of the mixture (the diagonal of its covariance)."""
         var = np.empty(6)
         d = xn - w @ xn
@@ -332,7 +341,8 @@ class MarginalizedParticleFilter(WeightedCloud):
             self._cov = self._moments(self._xn, self._ml, self._P, self._w)[1]
         return self._cov.copy()
 
-    def most_likely(self, ns: int, rng=None) -> tuple[np.ndarray, np.ndarray]:
+    def most_likely(self, ns: int, rng: np.random.Generator | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
         """The ``ns`` pairs ``(xn_i, m_i)`` of largest weight, weights renormalised
         (ties broken at random with ``rng``, :mod:`sqp_tan.estimation.planning_set`):
         ``(particles (ns, 6), weights (ns,))``, copies by decreasing weight; raises
@@ -341,7 +351,7 @@ class MarginalizedParticleFilter(WeightedCloud):
 
         return planning_set(self.particles, self._lw, self._check_ns(ns), rng, "most_likely")
 
-    def planning_set(self, ns: int, rng, rule: str = "most_likely"
+    def planning_set(self, ns: int, rng: np.random.Generator | None, rule: str = "most_likely"
                      ) -> tuple[np.ndarray, np.ndarray]:
         """Full 6-D particles for the planner.
 
@@ -384,7 +394,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         return x, np.asarray(w, dtype=np.float64)
 
     # ------------------------------------------------------------- prediction
-    def predict(self, u) -> None:
+    def predict(self, u: ArrayLike) -> None:
         """Time update: sample ``xn'`` and condition the linear part on the transition.
 
         See step 2 of the module docstring (SGN05, eqs. (22)-(24) with correlated
@@ -455,7 +465,8 @@ class MarginalizedParticleFilter(WeightedCloud):
             ll = const - 0.5 * (r * r / S + _LOG2PI + math.log(S))
         return np.where(np.isfinite(ll), ll, -np.inf)
 
-    def _kalman(self, r, ml, P, phi):
+    def _kalman(self, r: np.ndarray, ml: np.ndarray, P: np.ndarray,
+                phi: float) -> tuple[np.ndarray, np.ndarray]:
         """Kalman update of every ``m_i`` and of ``P`` with noise variance ``R / phi``."""
         ok = np.isfinite(r)  # particles off the map have weight 0; keep their means finite
         S = P[0, 0] + self._R / phi
@@ -464,7 +475,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         P = P - S * np.outer(K, K)
         return ml, 0.5 * (P + P.T)
 
-    def update(self, z) -> UpdateInfo:
+    def update(self, z: float) -> UpdateInfo:
         """Weight the particles by the measurement ``z``, update the Kalman means and ``P``.
 
         Parameters
@@ -546,7 +557,9 @@ class MarginalizedParticleFilter(WeightedCloud):
                                    log_ev, floor_used, post_mean, post_cov)
 
     # --------------------------------------------------------------- helpers
-    def _resample_move(self, xn, ml, P, lw, scale, w=None):
+    def _resample_move(self, xn: np.ndarray, ml: np.ndarray, P: np.ndarray, lw: np.ndarray,
+                       scale: np.ndarray, w: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, bool]:
         """Resample the pairs by the normalised ``lw``, then regularise ``xn``.
 
         The jitter ``delta ~ N(0, h^2 C_n)`` of ``xn`` (after Liu & West
@@ -583,11 +596,14 @@ class MarginalizedParticleFilter(WeightedCloud):
         mr = mr + (new - xr) @ G.T
         return new, mr, floored
 
-    def _resample_mh(self, z, xn, ml, P, w):
+    def _resample_mh(self, z: float, xn: np.ndarray, ml: np.ndarray, P: np.ndarray,
+                     w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Resample, then MH moves of each ``xn`` (:func:`._mpf_parts.mh_resample_move`)."""
         return mh_resample_move(self, z, xn, ml, P, w)
 
-    def _local_move(self, xn, ml, w, Cn, idx, xr, mr, h, scale):
+    def _local_move(self, xn: np.ndarray, ml: np.ndarray, w: np.ndarray, Cn: np.ndarray,
+                    idx: np.ndarray, xr: np.ndarray, mr: np.ndarray, h: float,
+                    scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``bandwidth="local"`` (:func:`._mpf_parts.local_move`)."""
         return local_move(self, xn, ml, w, Cn, idx, xr, mr, h, scale)
 

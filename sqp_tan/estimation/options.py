@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -46,7 +47,8 @@ def silverman_bandwidth(n: int, d: int = 6) -> float:
     return (4.0 / (n * (d + 2))) ** (1.0 / (d + 4))
 
 
-def _fraction(name: str, value, *, low_open: bool = True, allow_zero: bool = False) -> float:
+def _fraction(name: str, value: Any, *, low_open: bool = True,
+              allow_zero: bool = False) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:

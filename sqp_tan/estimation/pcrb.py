@@ -45,16 +45,23 @@ True
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, covariance
 from ..errors import ShapeError
 from .fisher import measurement_information
 
+if TYPE_CHECKING:
+    from ..world.dynamics import Dynamics
+    from ..world.measurement import Altimeter
+
 __all__ = ["PCRBTracker", "monte_carlo_pcrb", "predict_information"]
 
 
-def _sym(A):
+def _sym(A: np.ndarray) -> np.ndarray:
     return 0.5 * (A + np.swapaxes(A, -1, -2))
 
 
@@ -62,7 +69,8 @@ def _invertible(Q: np.ndarray) -> bool:
     return bool(np.linalg.cond(Q) < 1e12)
 
 
-def predict_information(J, Q, F, weights=None) -> np.ndarray:
+def predict_information(J: np.ndarray, Q: np.ndarray, F: np.ndarray,
+                        weights: np.ndarray | None = None) -> np.ndarray:
     """The prediction step ``J_k -> J_{k+1|k}`` of the PCRB recursion.
 
     Parameters
@@ -101,7 +109,9 @@ def predict_information(J, Q, F, weights=None) -> np.ndarray:
     return _sym(np.linalg.inv(Q + F @ np.linalg.solve(J, F.T)))
 
 
-def monte_carlo_pcrb(dynamics, measurement, P0, x_true, u, measured=None) -> np.ndarray:
+def monte_carlo_pcrb(dynamics: Dynamics, measurement: Altimeter, P0: ArrayLike,
+                     x_true: ArrayLike, u: ArrayLike,
+                     measured: ArrayLike | None = None) -> np.ndarray:
     """The posterior CRB of a policy from the true trajectories of its runs.
 
     Parameters
@@ -138,14 +148,14 @@ def monte_carlo_pcrb(dynamics, measurement, P0, x_true, u, measured=None) -> np.
     Q = np.asarray(dynamics.Q, dtype=np.float64)
     linear = bool(getattr(dynamics, "is_linear", False))
 
-    def info(k):
+    def info(k: int) -> np.ndarray:
         M, _, _ = measurement_information(measurement, X[:, k], m[:, k] / runs)
         return M
 
     J = np.empty((T1, 6, 6))
     J[0] = _sym(np.linalg.inv(P0) + info(0))
     for k in range(T1 - 1):
-        F = dynamics.F if linear else dynamics.jac_x(X[:, k], U[:, k])
+        F = dynamics.F if linear else dynamics.jac_x(X[:, k], U[:, k])  # type: ignore[attr-defined]
         J[k + 1] = _sym(predict_information(J[k], Q, F) + info(k + 1))
     return J
 
@@ -169,13 +179,14 @@ class PCRBTracker:
         Prior covariance (positive definite).
     """
 
-    def __init__(self, dynamics, measurement, P0) -> None:
+    def __init__(self, dynamics: Dynamics, measurement: Altimeter, P0: ArrayLike) -> None:
         self.dynamics = dynamics
         self.measurement = measurement
         self.P0 = covariance("P0", P0, 6, allow_singular=False)
-        self.J = None
+        self.J: np.ndarray | None = None
 
-    def initialize(self, particles, weights, measured: bool = True) -> np.ndarray:
+    def initialize(self, particles: ArrayLike, weights: ArrayLike,
+                   measured: bool = True) -> np.ndarray:
         """``J_0`` from the prior and, when ``measured``, the first measurement's
         expected information."""
         J = np.linalg.inv(self.P0)
@@ -183,28 +194,31 @@ class PCRBTracker:
             M, _, _ = measurement_information(self.measurement, np.asarray(particles, float),
                                               np.asarray(weights, float))
             J = J + M
-        self.J = _sym(J)
-        return self.J.copy()
+        self.J = J = _sym(J)
+        return J.copy()
 
-    def step(self, u, prev_particles, prev_weights, particles, weights) -> np.ndarray:
+    def step(self, u: ArrayLike, prev_particles: ArrayLike, prev_weights: ArrayLike,
+             particles: ArrayLike, weights: ArrayLike) -> np.ndarray:
         """Advance one step with control ``u``; particles at ``k`` and ``k+1``."""
         Phi = self._predict(u, prev_particles, prev_weights)
         M, _, _ = measurement_information(self.measurement, np.asarray(particles, float),
                                           np.asarray(weights, float))
-        self.J = _sym(Phi + M)
-        return self.J.copy()
+        self.J = J = _sym(Phi + M)
+        return J.copy()
 
-    def skip_measurement_step(self, u, prev_particles, prev_weights) -> np.ndarray:
+    def skip_measurement_step(self, u: ArrayLike, prev_particles: ArrayLike,
+                              prev_weights: ArrayLike) -> np.ndarray:
         """Advance without a measurement (a missing ``z``): prediction only."""
-        self.J = self._predict(u, prev_particles, prev_weights)
-        return self.J.copy()
+        self.J = J = self._predict(u, prev_particles, prev_weights)
+        return J.copy()
 
-    def _predict(self, u, prev_particles, prev_weights) -> np.ndarray:
+    def _predict(self, u: ArrayLike, prev_particles: ArrayLike,
+                 prev_weights: ArrayLike) -> np.ndarray:
         if self.J is None:
             raise RuntimeError("call initialize() before step()")
         dyn = self.dynamics
         if getattr(dyn, "is_linear", False):
-            F = dyn.F
+            F = dyn.F  # type: ignore[attr-defined]
         else:
             F = dyn.jac_x(np.asarray(prev_particles, float), np.asarray(u, float))
         return predict_information(self.J, dyn.Q, F, np.asarray(prev_weights, float))

@@ -40,6 +40,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import positive_int
 from ..errors import ParameterError
@@ -58,9 +59,12 @@ _PHI = (math.sqrt(5.0) - 1.0) / 2.0  # fractional part of the golden ratio
 
 #: Registry ``name -> rule(log_weights, ns, rng) -> (indices, weights)``.
 PLANNING_SETS = Registry("planning_set")
+#: ``rule(log_weights, ns, rng) -> (indices, weights)``
+PlanningSetRule = Callable[[np.ndarray, int, "np.random.Generator | None"],
+                           tuple[np.ndarray, np.ndarray]]
 
 
-def register_planning_set(name: str):
+def register_planning_set(name: str) -> Callable[[PlanningSetRule], PlanningSetRule]:
     """Decorator registering a planning-set rule under ``name``.
 
     A rule is ``rule(log_weights (N,), ns, rng) -> (indices (ns,), weights (ns,))``
@@ -84,7 +88,7 @@ def _tie_keys(idx: np.ndarray, offset: float) -> np.ndarray:
     return np.modf(idx * _PHI + offset)[0]
 
 
-def most_likely_indices(log_weights, ns: int, rng: np.random.Generator | None = None
+def most_likely_indices(log_weights: ArrayLike, ns: int, rng: np.random.Generator | None = None
                         ) -> np.ndarray:
     """Indices of the ``ns`` largest log-weights, by decreasing weight, ties spread.
 
@@ -123,7 +127,8 @@ def most_likely_indices(log_weights, ns: int, rng: np.random.Generator | None = 
 
 
 @register_planning_set("most_likely")
-def _most_likely(log_weights, ns, rng):
+def _most_likely(log_weights: np.ndarray, ns: int, rng: np.random.Generator | None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     idx = most_likely_indices(log_weights, ns, rng)
     sel = np.asarray(log_weights, dtype=np.float64)[idx]
     w = np.exp(sel - sel.max())
@@ -131,7 +136,8 @@ def _most_likely(log_weights, ns, rng):
 
 
 @register_planning_set("systematic")
-def _systematic(log_weights, ns, rng):
+def _systematic(log_weights: np.ndarray, ns: int, rng: np.random.Generator | None
+                ) -> tuple[np.ndarray, np.ndarray]:
     from .resampling import systematic
 
     if rng is None:
@@ -143,14 +149,16 @@ def _systematic(log_weights, ns, rng):
 
 
 @register_planning_set("most_likely_resampled")
-def _most_likely_resampled(log_weights, ns, rng):
+def _most_likely_resampled(log_weights: np.ndarray, ns: int, rng: np.random.Generator | None
+                           ) -> tuple[np.ndarray, np.ndarray]:
     lw = np.asarray(log_weights, dtype=np.float64)
     if lw.max() - lw.min() <= 1e-12:
         return _most_likely(lw, ns, rng)
     return _systematic(lw, ns, rng)
 
 
-def planning_set(particles, log_weights, ns: int, rng: np.random.Generator | None = None,
+def planning_set(particles: ArrayLike, log_weights: ArrayLike, ns: int,
+                 rng: np.random.Generator | None = None,
                  rule: str = "most_likely") -> tuple[np.ndarray, np.ndarray]:
     """The planner's ``ns`` particles (copies) and weights (summing to 1).
 

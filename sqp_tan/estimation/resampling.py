@@ -32,6 +32,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_generator, positive_int
 from ..errors import ParameterError
@@ -59,7 +60,7 @@ RESAMPLERS = Registry("resampling scheme")
 _SUM_TOL = 1e-8
 
 
-def register_resampler(name: str):
+def register_resampler(name: str) -> Callable[[Resampler], Resampler]:
     """Decorator registering a resampling scheme under ``name``.
 
     Parameters
@@ -116,7 +117,7 @@ def get_resampler(name: str) -> Resampler:
     return RESAMPLERS.get(name)
 
 
-def effective_sample_size(log_weights) -> float:
+def effective_sample_size(log_weights: ArrayLike) -> float:
     """Effective sample size ``1 / sum_i w_i^2`` of (unnormalised) log-weights.
 
     The weights are normalised first, ``w_i = exp(l_i - logsumexp(l))``, so the
@@ -151,7 +152,8 @@ def effective_sample_size(log_weights) -> float:
     return float(s * s / np.dot(w, w))
 
 
-def _prepare(weights, rng, n_out) -> tuple[np.ndarray, np.random.Generator, int]:
+def _prepare(weights: ArrayLike, rng: np.random.Generator | int, n_out: int | None
+             ) -> tuple[np.ndarray, np.random.Generator, int]:
     """Check normalised weights, the generator and ``n_out``."""
     w = np.asarray(weights, dtype=np.float64)
     if w.ndim != 1 or w.size == 0:
@@ -177,7 +179,8 @@ def _search(w: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 @register_resampler("systematic")
-def systematic(weights, rng, n_out=None) -> np.ndarray:
+def systematic(weights: ArrayLike, rng: np.random.Generator | int,
+               n_out: int | None = None) -> np.ndarray:
     """Systematic resampling: one uniform, ``u_j = (U + j) / M``.
 
     Parameters
@@ -201,7 +204,8 @@ def systematic(weights, rng, n_out=None) -> np.ndarray:
 
 
 @register_resampler("stratified")
-def stratified(weights, rng, n_out=None) -> np.ndarray:
+def stratified(weights: ArrayLike, rng: np.random.Generator | int,
+               n_out: int | None = None) -> np.ndarray:
     """Stratified resampling: one uniform per stratum, ``u_j = (U_j + j) / M``.
 
     Parameters
@@ -224,7 +228,8 @@ def stratified(weights, rng, n_out=None) -> np.ndarray:
 
 
 @register_resampler("multinomial")
-def multinomial(weights, rng, n_out=None) -> np.ndarray:
+def multinomial(weights: ArrayLike, rng: np.random.Generator | int,
+                n_out: int | None = None) -> np.ndarray:
     """Multinomial resampling: ``M`` independent draws from ``w``.
 
     Parameters
@@ -245,7 +250,8 @@ def multinomial(weights, rng, n_out=None) -> np.ndarray:
     return _search(w, rng.random(n))
 
 
-def _residual(weights, rng, n_out, remainder: Resampler) -> np.ndarray:
+def _residual(weights: ArrayLike, rng: np.random.Generator | int, n_out: int | None,
+              remainder: Resampler) -> np.ndarray:
     w, rng, n = _prepare(weights, rng, n_out)
     nw = n * w
     counts = np.floor(nw).astype(np.intp)
@@ -259,7 +265,8 @@ def _residual(weights, rng, n_out, remainder: Resampler) -> np.ndarray:
 
 
 @register_resampler("residual")
-def residual(weights, rng, n_out=None) -> np.ndarray:
+def residual(weights: ArrayLike, rng: np.random.Generator | int,
+             n_out: int | None = None) -> np.ndarray:
     """Residual resampling with a **multinomial** remainder (Liu & Chen 1998).
 
     Particle ``i`` first gets ``floor(M w_i)`` offspring deterministically; the
@@ -285,7 +292,8 @@ def residual(weights, rng, n_out=None) -> np.ndarray:
 
 
 @register_resampler("residual_systematic")
-def residual_systematic(weights, rng, n_out=None) -> np.ndarray:
+def residual_systematic(weights: ArrayLike, rng: np.random.Generator | int,
+                        n_out: int | None = None) -> np.ndarray:
     """Residual resampling whose remainder is drawn by systematic resampling.
 
     As :func:`residual`, but the ``R`` remaining indices come from
