@@ -56,7 +56,7 @@ def _not_a_knot_matrix(n: int) -> tuple[np.ndarray, tuple[int, int]]:
 _RHS_BLOCK = 512
 
 
-def _solve_columns(lu, ab, rhs: np.ndarray) -> np.ndarray:
+def _solve_columns(lu: tuple[int, int], ab: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     out = np.empty_like(rhs)
     for lo in range(0, rhs.shape[1], _RHS_BLOCK):
         out[:, lo:lo + _RHS_BLOCK] = solve_banded(lu, ab, rhs[:, lo:lo + _RHS_BLOCK],

@@ -47,13 +47,21 @@ from __future__ import annotations
 
 import copy
 import threading
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array
 from ..errors import OffMapError, ParameterError, ShapeError, TerrainError
 from .bspline import BSPLINE_POWER, prefilter
 from .terrain import Terrain
+
+if TYPE_CHECKING:
+    from .geo import GeoReference
+
+#: ``(h, g, H)`` of an evaluation (``g``, ``H`` are None below the order asked)
+_Eval = tuple[np.ndarray, Any, Any]
 
 __all__ = ["GridTerrain", "OFF_MAP_POLICIES"]
 
@@ -78,7 +86,7 @@ _MATMUL_CHUNK = 1024
 _SPACING_RTOL = 1e-6
 
 
-def _check_axis(name: str, values) -> tuple[np.ndarray, float]:
+def _check_axis(name: str, values: ArrayLike) -> tuple[np.ndarray, float]:
     """Validate a grid axis: 1-D, finite, >= 4 nodes, increasing, regular."""
     arr = as_array(name, values, (None,))
     if arr.size < 4:
@@ -178,9 +186,11 @@ class GridTerrain(Terrain):
     A point with a NaN coordinate gives NaN results under every policy.
     """
 
-    georef = None
+    georef: GeoReference | None = None
+    extent: tuple[float, float, float, float]
 
-    def __init__(self, x, y, z, *, off_map: str = "clamp", source: str | None = None,
+    def __init__(self, x: ArrayLike, y: ArrayLike, z: ArrayLike, *, off_map: str = "clamp",
+                 source: str | None = None,
                  cell_table: bool | None = None) -> None:
         if off_map not in OFF_MAP_POLICIES:
             raise ParameterError(
@@ -236,7 +246,7 @@ class GridTerrain(Terrain):
             self._table = None
 
     # ------------------------------------------------------------------ API
-    def inside(self, xy) -> np.ndarray:
+    def inside(self, xy: ArrayLike) -> np.ndarray:
         """Whether points lie on the map rectangle (boundary included).
 
         Parameters
@@ -306,7 +316,7 @@ class GridTerrain(Terrain):
                 f"extent=({x0:.6g}, {x1:.6g}, {y0:.6g}, {y1:.6g}), off_map={self.off_map!r})")
 
     # ----------------------------------------------------------- evaluation
-    def _evaluate(self, x, y, order):
+    def _evaluate(self, x: np.ndarray, y: np.ndarray, order: int) -> _Eval:
         n = x.size
         if n == 0:
             e = np.empty(0)
@@ -351,7 +361,7 @@ class GridTerrain(Terrain):
             H[nan_pt] = np.nan
         return h, g, H
 
-    def _third(self, x, y):
+    def _third(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Third derivatives ``(n, 2, 2, 2)`` of the cell polynomials (piecewise
         constant to linear; discontinuous across cell edges, as for any cubic spline).
 
@@ -389,7 +399,7 @@ class GridTerrain(Terrain):
         d3 = np.zeros((n, 4))
         d3[:, 3] = 6.0
 
-        def part(ps, qt):
+        def part(ps: np.ndarray, qt: np.ndarray) -> np.ndarray:
             return np.einsum("np,npq,nq->n", ps, A, qt)
 
         T = np.empty((n, 2, 2, 2))
@@ -407,7 +417,7 @@ class GridTerrain(Terrain):
         T[nan_pt] = np.nan
         return T
 
-    def _eval_inside(self, x, y, order):
+    def _eval_inside(self, x: np.ndarray, y: np.ndarray, order: int) -> _Eval:
         """Evaluate at points known to lie on the map (flat float64 arrays)."""
         n = x.size
         h = np.empty(n)
@@ -435,12 +445,13 @@ class GridTerrain(Terrain):
             ws = local.ws = _Workspace(m)
         return ws
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict[str, object]:
         state = self.__dict__.copy()
         state.pop("_local", None)    # thread-local scratch space is not picklable
         return state
 
-    def _eval_block(self, x, y, order, ws, h, g, H):
+    def _eval_block(self, x: np.ndarray, y: np.ndarray, order: int, ws: _Workspace,
+                    h: np.ndarray, g: Any, H: Any) -> None:
         """Evaluate one block of at most ``_BLOCK`` on-map points into h, g, H."""
         n = x.size
         nx, ny = self._nx, self._ny
@@ -528,7 +539,7 @@ class GridTerrain(Terrain):
         H[:, 1, 1] = tmp
 
 
-def _horner(P, s, out):
+def _horner(P: np.ndarray, s: np.ndarray, out: np.ndarray) -> None:
     """``out = P[0] + P[1] s + P[2] s**2 + P[3] s**3`` for ``P`` (4, n)."""
     np.multiply(P[3], s, out=out)
     out += P[2]
@@ -538,7 +549,7 @@ def _horner(P, s, out):
     out += P[0]
 
 
-def _horner_ds(P, s, out):
+def _horner_ds(P: np.ndarray, s: np.ndarray, out: np.ndarray) -> None:
     """``out = d/ds (P[0] + P[1] s + P[2] s**2 + P[3] s**3)`` for ``P`` (4, n)."""
     np.multiply(P[3], s, out=out)
     out *= 1.5
@@ -558,24 +569,24 @@ class _Workspace:
         self._gather = np.empty(16 * capacity)
         self._mat16 = np.empty(16 * capacity)
         self._mat4 = np.empty((3, 4 * capacity))
-        self._index16 = None
+        self._index16: np.ndarray | None = None
 
-    def vec(self, k, n):
+    def vec(self, k: int, n: int) -> np.ndarray:
         return self._vec[k, :n]
 
-    def ivec(self, k, n):
+    def ivec(self, k: int, n: int) -> np.ndarray:
         return self._ivec[k, :n]
 
-    def gather(self, n):
+    def gather(self, n: int) -> np.ndarray:
         return self._gather[:16 * n].reshape(n, 16)
 
-    def mat16(self, n):
+    def mat16(self, n: int) -> np.ndarray:
         return self._mat16[:16 * n].reshape(16, n)
 
-    def mat4(self, k, n):
+    def mat4(self, k: int, n: int) -> np.ndarray:
         return self._mat4[k, :4 * n].reshape(4, n)
 
-    def index16(self, n):
+    def index16(self, n: int) -> np.ndarray:
         if self._index16 is None:
             self._index16 = np.empty(16 * self.capacity, dtype=np.intp)
         return self._index16[:16 * n].reshape(16, n)

@@ -15,12 +15,18 @@ relative error per tensor, so a user's model can be checked before it is flown.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_generator
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    from .dynamics import Dynamics
 
 __all__ = ["check_dynamics", "DerivativeReport"]
 
@@ -59,7 +65,8 @@ class DerivativeReport:
                 f"{self.tolerance:.0e} over {self.points} points: {worst})")
 
 
-def _central(fun, z: np.ndarray, h: np.ndarray) -> np.ndarray:
+def _central(fun: Callable[[np.ndarray], np.ndarray], z: np.ndarray,
+             h: np.ndarray) -> np.ndarray:
     """``d fun / d z`` by central differences, the derivative axis last."""
     cols = []
     for i in range(z.size):
@@ -70,14 +77,14 @@ def _central(fun, z: np.ndarray, h: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=-1)
 
 
-def _rel_error(analytic, fd) -> float:
+def _rel_error(analytic: np.ndarray, fd: np.ndarray) -> float:
     analytic = np.asarray(analytic, dtype=float)
     if analytic.shape != fd.shape:
         raise ParameterError(f"derivative of shape {analytic.shape}, expected {fd.shape}")
     return float(np.max(np.abs(analytic - fd)) / max(1.0, float(np.max(np.abs(fd)))))
 
 
-def _point_errors(model, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
+def _point_errors(model: Dynamics, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
     """The four relative errors at one point ``(x, u)``."""
     hx = _REL_STEP * (1.0 + np.abs(x))
     hu = _REL_STEP * (1.0 + np.abs(u))
@@ -96,7 +103,9 @@ def _point_errors(model, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
     return out
 
 
-def check_dynamics(model, *, points: int = 5, seed=None, scale_x=None, scale_u=None,
+def check_dynamics(model: Dynamics, *, points: int = 5,
+                   seed: np.random.Generator | int | None = None,
+                   scale_x: ArrayLike | None = None, scale_u: ArrayLike | None = None,
                    tolerance: float = 1e-6) -> DerivativeReport:
     """Compare a dynamics model's derivatives with central finite differences.
 

@@ -22,9 +22,11 @@ array([ 500.,    0., 1000.,   50.])
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, covariance, positive
 from ..errors import ParameterError, ShapeError
@@ -54,7 +56,8 @@ def double_integrator_matrices(dt: float) -> tuple[np.ndarray, np.ndarray]:
     return F, B
 
 
-def acceleration_noise_cov(dt: float, sigma_a, kind: str = "discrete") -> np.ndarray:
+def acceleration_noise_cov(dt: float, sigma_a: ArrayLike,
+                           kind: Literal["discrete", "continuous"] = "discrete") -> np.ndarray:
     """Process-noise covariance ``Q`` (6 x 6) from acceleration noise.
 
     Parameters
@@ -97,22 +100,22 @@ class Dynamics(Protocol):
     Q: np.ndarray
     is_linear: bool
 
-    def step(self, x, u, noise=None) -> np.ndarray:
+    def step(self, x: ArrayLike, u: ArrayLike, noise: ArrayLike | None = None) -> np.ndarray:
         """``f(x, u) + noise``, shape ``(..., nx)``."""
 
-    def jac_x(self, x, u) -> np.ndarray:
+    def jac_x(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """``df/dx``, shape ``(..., nx, nx)``."""
 
-    def jac_u(self, x, u) -> np.ndarray:
+    def jac_u(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """``df/du``, shape ``(..., nx, nu)``."""
 
-    def jac_x_dx(self, x, u) -> np.ndarray:
+    def jac_x_dx(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """``d(df/dx)[a, b] / dx[c]``, shape ``(..., nx, nx, nx)``."""
 
-    def jac_x_du(self, x, u) -> np.ndarray:
+    def jac_x_du(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """``d(df/dx)[a, b] / du[c]``, shape ``(..., nx, nx, nu)``."""
 
-    def sample_noise(self, rng, size) -> np.ndarray:
+    def sample_noise(self, rng: np.random.Generator, size: int | tuple[int, ...]) -> np.ndarray:
         """Process noise ``xi ~ N(0, Q)`` of shape ``size + (nx,)`` from ``rng``."""
 
 
@@ -120,12 +123,12 @@ class _Base:
     nx = NX
     nu = NU
 
-    def __init__(self, dt: float, Q) -> None:
+    def __init__(self, dt: float, Q: ArrayLike) -> None:
         self.dt = positive("dt", dt)
         self.Q = covariance("Q", Q, NX)
         self.F, self.B = double_integrator_matrices(self.dt)
 
-    def _check(self, x, u):
+    def _check(self, x: ArrayLike, u: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
         if x.shape[-1:] != (NX,):
@@ -134,7 +137,7 @@ class _Base:
             raise ShapeError(f"u must have shape (..., {NU}); got {u.shape}")
         return x, u
 
-    def _add_noise(self, y, noise):
+    def _add_noise(self, y: np.ndarray, noise: ArrayLike | None) -> np.ndarray:
         if noise is None:
             return y
         noise = np.asarray(noise, dtype=float)
@@ -142,24 +145,24 @@ class _Base:
             raise ShapeError(f"noise must have shape (..., {NX}); got {noise.shape}")
         return y + noise
 
-    def jac_u(self, x, u) -> np.ndarray:
+    def jac_u(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """``df/du = B`` (the control enters both models linearly), ``(..., nx, nu)``."""
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         return np.broadcast_to(self.B, shape + (NX, NU))
 
-    def jac_x_du(self, x, u) -> np.ndarray:
+    def jac_x_du(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """``d(df/dx)/du = 0`` for both models, ``(..., nx, nx, nu)``."""
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         return np.zeros(shape + (NX, NX, NU))
 
-    def sample_noise(self, rng: np.random.Generator, size) -> np.ndarray:
+    def sample_noise(self, rng: np.random.Generator, size: int | tuple[int, ...]) -> np.ndarray:
         """Draw process noise ``xi ~ N(0, Q)`` of shape ``size + (nx,)`` (Q may be singular)."""
-        size = (size,) if np.isscalar(size) else tuple(size)
+        size = (size,) if np.isscalar(size) else tuple(size)  # type: ignore[assignment,arg-type]
         w, V = np.linalg.eigh(self.Q)
         L = V * np.sqrt(np.clip(w, 0.0, None))
-        return rng.standard_normal(size + (NX,)) @ L.T
+        return rng.standard_normal(size + (NX,)) @ L.T  # type: ignore[operator]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dt={self.dt})"
@@ -179,16 +182,16 @@ class DoubleIntegrator(_Base):
 
     is_linear = True
 
-    def step(self, x, u, noise=None) -> np.ndarray:
+    def step(self, x: ArrayLike, u: ArrayLike, noise: ArrayLike | None = None) -> np.ndarray:
         x, u = self._check(x, u)
         return self._add_noise(x @ self.F.T + u @ self.B.T, noise)
 
-    def jac_x(self, x, u) -> np.ndarray:
+    def jac_x(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         return np.broadcast_to(self.F, shape + (NX, NX))
 
-    def jac_x_dx(self, x, u) -> np.ndarray:
+    def jac_x_dx(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         return np.zeros(shape + (NX, NX, NX))
@@ -214,15 +217,15 @@ class DragDoubleIntegrator(_Base):
 
     is_linear = False
 
-    def __init__(self, dt: float, Q, drag: float = 1e-4) -> None:
+    def __init__(self, dt: float, Q: ArrayLike, drag: float = 1e-4) -> None:
         super().__init__(dt, Q)
         self.drag = positive("drag", drag, allow_zero=True)
 
-    def _accel(self, v):
+    def _accel(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         speed = np.linalg.norm(v, axis=-1, keepdims=True)
         return -self.drag * speed * v, speed
 
-    def step(self, x, u, noise=None) -> np.ndarray:
+    def step(self, x: ArrayLike, u: ArrayLike, noise: ArrayLike | None = None) -> np.ndarray:
         x, u = self._check(x, u)
         a, _ = self._accel(x[..., 3:])
         acc = u + a
@@ -231,14 +234,14 @@ class DragDoubleIntegrator(_Base):
         v = x[..., 3:] + dt * acc
         return self._add_noise(np.concatenate(np.broadcast_arrays(p, v), axis=-1), noise)
 
-    def _dadv(self, v):
+    def _dadv(self, v: np.ndarray) -> np.ndarray:
         """Jacobian of the drag deceleration ``-c |v| v`` in ``v`` (..., 3, 3)."""
         speed = np.linalg.norm(v, axis=-1)[..., None, None]
         speed = np.where(speed > 0, speed, 1.0)  # d(|v|v)/dv -> 0 at v = 0 as |v| -> 0
         outer = v[..., :, None] * v[..., None, :]
         return -self.drag * (speed * np.eye(3) + outer / speed)
 
-    def jac_x(self, x, u) -> np.ndarray:
+    def jac_x(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         D = self._dadv(x[..., 3:])
@@ -247,7 +250,7 @@ class DragDoubleIntegrator(_Base):
         J[..., 3:, 3:] += self.dt * D
         return J
 
-    def jac_x_dx(self, x, u) -> np.ndarray:
+    def jac_x_dx(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         v = np.broadcast_to(x[..., 3:], shape + (3,))
@@ -273,7 +276,8 @@ class DragDoubleIntegrator(_Base):
 DYNAMICS = Registry("dynamics")
 
 
-def register_dynamics(name: str):
+def register_dynamics(name: str) -> Callable[[Callable[[Any], Dynamics]],
+                                              Callable[[Any], Dynamics]]:
     """Decorator registering ``factory(world) -> Dynamics`` under ``name``.
 
     The name can then be given as ``Scenario(dynamics=name)`` (or the TOML key
@@ -303,6 +307,6 @@ register_dynamics("drag")(
     lambda world: DragDoubleIntegrator(world.dt, world.Q, drag=world.drag))
 
 
-def check_state(name: str, x, n: int | None = None) -> np.ndarray:
+def check_state(name: str, x: ArrayLike, n: int | None = None) -> np.ndarray:
     """Check an array of states of shape ``(n, 6)`` (internal helper)."""
     return as_array(name, x, (n, NX))

@@ -41,12 +41,23 @@ from __future__ import annotations
 
 import importlib.util
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ParameterError, TerrainFileError
+
+if TYPE_CHECKING:
+    from types import ModuleType
+
+    import pyproj
+
+    from .._typing import PathLike
+    from .terrain import Terrain
 
 __all__ = [
     "LocalFrame",
@@ -62,7 +73,7 @@ __all__ = [
 #: File name endings read with rasterio (GeoTIFF and other GDAL rasters).
 RASTER_SUFFIXES = (".tif", ".tiff", ".img", ".vrt", ".hgt", ".dem", ".bil", ".nc", ".flt")
 
-def _pyproj():
+def _pyproj() -> ModuleType:
     try:
         import pyproj
     except ImportError:
@@ -100,19 +111,19 @@ class LocalFrame:
         return (f"+proj=aeqd +lat_0={self.lat0!r} +lon_0={self.lon0!r} +x_0=0 +y_0=0 "
                 "+datum=WGS84 +units=m +no_defs +type=crs")
 
-    def crs(self):
+    def crs(self) -> pyproj.CRS:
         """The frame as a :class:`pyproj.CRS`."""
         pyproj = _pyproj()
         return pyproj.CRS.from_proj4(self.proj4)
 
-    def _transformer(self, inverse: bool):
+    def _transformer(self, inverse: bool) -> pyproj.Transformer:
         pyproj = _pyproj()
         a, b = "EPSG:4326", self.crs()
         if inverse:
-            a, b = b, a
+            a, b = b, a  # type: ignore[assignment]
         return pyproj.Transformer.from_crs(a, b, always_xy=True)
 
-    def to_local(self, lon, lat) -> np.ndarray:
+    def to_local(self, lon: ArrayLike, lat: ArrayLike) -> np.ndarray:
         """East and north (m) of longitudes and latitudes (degrees).
 
         Parameters
@@ -129,7 +140,7 @@ class LocalFrame:
         x, y = self._transformer(False).transform(lon, lat)
         return np.array([x, y], dtype=np.float64)
 
-    def to_lonlat(self, x, y) -> np.ndarray:
+    def to_lonlat(self, x: ArrayLike, y: ArrayLike) -> np.ndarray:
         """Longitudes and latitudes (degrees) of local east/north positions (m).
 
         Parameters
@@ -195,7 +206,9 @@ class GeoReference:
 
 
 # ----------------------------------------------------------------------------- flights
-def flight_window(m0, P0, target, u_max: float, horizon_s: float, *, nsigma: float = 5.0,
+def flight_window(m0: ArrayLike, P0: ArrayLike, target: Sequence[float] | np.ndarray,
+                  u_max: float,
+                  horizon_s: float, *, nsigma: float = 5.0,
                   margin: float = 2000.0) -> tuple[float, float, float, float]:
     """The rectangle a flight can reach: start, target, prior spread and reachable set.
 
@@ -242,7 +255,7 @@ def flight_window(m0, P0, target, u_max: float, horizon_s: float, *, nsigma: flo
     return out[0], out[1], out[2], out[3]
 
 
-def georef_record(terrain) -> dict:
+def georef_record(terrain: Terrain) -> dict[str, Any]:
     """``{"terrain_georef": ...}`` for a geo-referenced terrain, else ``{}``.
 
     Run records (and so ``summary.json``'s ``scenario`` section) carry it: the
@@ -261,7 +274,7 @@ def georef_record(terrain) -> dict:
     return {} if georef is None else {"terrain_georef": georef.to_dict()}
 
 
-def frame_of_file(lon: float, lat: float, path) -> LocalFrame:
+def frame_of_file(lon: float, lat: float, path: PathLike) -> LocalFrame:
     """The local frame centred at a file's centre ``(lon, lat)`` (degrees): a longitude
     past the antimeridian is wrapped into [-180, 180); a centre at or past a pole is
     refused naming the file (its georeferencing cannot be right)."""
@@ -295,7 +308,7 @@ def is_raster_file(terrain: str) -> bool:
                                          and Path(terrain).with_suffix(".prj").is_file())
 
 
-def terrain_window(sc):
+def terrain_window(sc: Any) -> tuple[float, float, float, float] | None:
     """The window of a scenario's terrain to read, or ``None`` (read it all).
 
     A window is used for raster files read with rasterio once the scenario's

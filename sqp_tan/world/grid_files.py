@@ -13,9 +13,12 @@ import math
 import os
 import zipfile
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from .._typing import PathLike
 from .._validation import CLI_GEOREF_HINT, MAX_POSITION, as_array, short
 from ..errors import ParameterError, ShapeError, TerrainError, TerrainFileError
 from .dem import GridTerrain
@@ -39,7 +42,8 @@ def _is_nodata(z: np.ndarray, nodata: float) -> np.ndarray:
     return np.isclose(z, nodata, rtol=NODATA_RTOL, atol=0.0)
 
 
-def _grid(path, x, y, z, off_map) -> GridTerrain:
+def _grid(path: PathLike, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+          off_map: str) -> GridTerrain:
     """Build a GridTerrain, re-raising content errors as TerrainFileError naming the file.
 
     Coordinates beyond :data:`MAX_POSITION` are refused first (they overflow the
@@ -59,7 +63,7 @@ def _grid(path, x, y, z, off_map) -> GridTerrain:
         raise TerrainFileError(f"{path}: {exc}") from exc
 
 
-def load_npz(path, *, off_map: str = "clamp") -> GridTerrain:
+def load_npz(path: PathLike, *, off_map: str = "clamp") -> GridTerrain:
     """Load an ``.npz`` terrain with arrays ``x`` (nx,), ``y`` (ny,), ``z`` (ny, nx).
 
     Parameters
@@ -120,7 +124,7 @@ _ASC_KEYS = ("ncols", "nrows", "xllcorner", "xllcenter", "yllcorner", "yllcenter
              "cellsize", "dx", "dy", "nodata_value")
 
 
-def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
+def load_asc(path: PathLike, *, off_map: str = "clamp") -> GridTerrain:
     """Load an ESRI ASCII grid (``.asc``); rows are flipped so that ``y`` increases.
 
     Parameters
@@ -222,10 +226,10 @@ def _asc_geometry(path: Path, header: dict[str, float],
     ncols, nrows = int(ncols), int(nrows)
     dx = header.get("cellsize", header.get("dx"))
     dy = header.get("cellsize", header.get("dy", dx))
-    for name, v in (("cellsize", dx), ("cellsize (dy)", dy)):
+    for name, v in (("cellsize", dx), ("cellsize (dy)", dy)):  # type: ignore[assignment]
         if not (math.isfinite(v) and v > 0):
             raise TerrainFileError(f"{path}: {name} must be > 0; got {v:g}")
-    return ncols, nrows, dx, dy
+    return ncols, nrows, dx, dy  # type: ignore[return-value]  # both keys checked above
 
 
 def _asc_values(path: Path, lines: list[str], first_data: int, nrows: int,
@@ -282,7 +286,9 @@ def _asc_check_holes(path: Path, header: dict[str, float], zf: np.ndarray, x: np
             f"y = {y[nrows - 1 - r]:.6g}; fill the holes before loading")
 
 
-def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") -> GridTerrain:
+def load_geotiff(path: PathLike, *, cellsize: float | tuple[float, float] | None = None,
+                 origin: tuple[float, float] | None = None,
+                 off_map: str = "clamp") -> GridTerrain:
     """Load the first band of a GeoTIFF in projected metres (needs ``tifffile``).
 
     Parameters
@@ -386,7 +392,7 @@ def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") ->
     return _grid(path, x, y_rows[::-1], z[::-1], off_map)
 
 
-def _geokeys(directory) -> dict[int, int]:
+def _geokeys(directory: Any) -> dict[int, int]:
     """Short-valued keys of a GeoKeyDirectory tag (``{key id: value}``)."""
     if directory is None:
         return {}
@@ -400,14 +406,15 @@ def _geokeys(directory) -> dict[int, int]:
 
 
 # ---------------------------------------------------------------------------- writing
-def _check_grid(x, y, z):
+def _check_grid(x: ArrayLike, y: ArrayLike, z: ArrayLike
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     x = as_array("x", x, (None,))
     y = as_array("y", y, (None,))
     z = as_array("z", z, (y.size, x.size), finite=False)
     return x, y, z
 
 
-def save_terrain_npz(path, x, y, z) -> None:
+def save_terrain_npz(path: PathLike, x: ArrayLike, y: ArrayLike, z: ArrayLike) -> None:
     """Write a terrain ``.npz`` with float64 arrays ``x``, ``y``, ``z``.
 
     Parameters
@@ -432,7 +439,8 @@ def save_terrain_npz(path, x, y, z) -> None:
     atomic_write(path, lambda fh: np.savez(fh, x=x, y=y, z=z), binary=True, suffix=".npz")
 
 
-def save_terrain_asc(path, x, y, z, nodata: float = -9999) -> None:
+def save_terrain_asc(path: PathLike, x: ArrayLike, y: ArrayLike, z: ArrayLike,
+                     nodata: float = -9999) -> None:
     """Write an ESRI ASCII grid (``xllcorner`` header, rows north to south).
 
     Parameters
@@ -468,7 +476,7 @@ def save_terrain_asc(path, x, y, z, nodata: float = -9999) -> None:
 
     zz = np.where(np.isfinite(z), z, nodata)[::-1]
 
-    def write(fh):
+    def write(fh: IO[str]) -> None:
         fh.write(f"ncols {x.size}\nnrows {y.size}\n")
         fh.write(f"xllcorner {float(x[0] - 0.5 * cs)!r}\nyllcorner {float(y[0] - 0.5 * cs)!r}\n")
         fh.write(f"cellsize {cs!r}\nNODATA_value {nodata:g}\n")

@@ -24,12 +24,21 @@ observed) are the two pictures a researcher wants before choosing a scenario.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, check_memory, compact_repr, limited, positive, positive_int
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from .._typing import PathLike
+    from .terrain import Terrain
 
 __all__ = ["InformationMap", "information_map", "plot_information_map", "QUANTITIES"]
 
@@ -67,7 +76,8 @@ class InformationMap:
         return compact_repr(self)
 
 
-def information_map(terrain, R: float, scale: float, *, extent=None,
+def information_map(terrain: Terrain, R: float, scale: float, *,
+                    extent: tuple[float, float, float, float] | None = None,
                     resolution: int | None = None) -> InformationMap:
     """Expected Fisher information ``E[grad h grad h^T] / R`` smoothed at ``scale``.
 
@@ -151,9 +161,12 @@ def information_map(terrain, R: float, scale: float, *, extent=None,
     return InformationMap(x=x, y=y, J=J, trace=tr, min_eig=min_eig, R=R, scale=scale)
 
 
-def plot_information_map(imap: InformationMap, path=None, *, quantity: str = "trace",
-                         start=None, target=None, paths=None, caption: str = "",
-                         title: str | None = None):
+def plot_information_map(imap: InformationMap, path: PathLike | None = None, *,
+                         quantity: str = "trace",
+                         start: Sequence[float] | np.ndarray | None = None,
+                         target: Sequence[float] | np.ndarray | None = None,
+                         paths: Mapping[str, Sequence[ArrayLike]] | None = None, caption: str = "",
+                         title: str | None = None) -> Figure:
     """Draw an information map (km axes) with start, target and flown paths on top.
 
     Parameters

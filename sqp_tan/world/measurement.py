@@ -13,6 +13,7 @@ array([-0.1,  0. ,  1. ,  0. ,  0. ,  0. ])
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import positive
 from ..errors import ShapeError
@@ -44,21 +45,21 @@ class Altimeter:
         self.R = positive("R", R)
         # the last (terrain, states, prediction) of predict: a filter step predicts at
         # the same particles twice (the outlier gate, then the likelihood)
-        self._last = None
+        self._last: tuple[Terrain, np.ndarray, np.ndarray] | None = None
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict[str, object]:
         state = self.__dict__.copy()
         state["_last"] = None
         return state
 
     @staticmethod
-    def _check(x) -> np.ndarray:
+    def _check(x: ArrayLike) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
         if x.shape[-1:] != (6,):
             raise ShapeError(f"x must have shape (..., 6); got {x.shape}")
         return x
 
-    def predict(self, x) -> np.ndarray:
+    def predict(self, x: ArrayLike) -> np.ndarray:
         """Noise-free measurement ``x3 - h_map(x1, x2)``, shape ``(...)``."""
         x = self._check(x)
         last = self._last
@@ -70,7 +71,7 @@ class Altimeter:
             self._last = (self.terrain, x.copy(), z.copy())
         return z
 
-    def jacobian(self, x) -> np.ndarray:
+    def jacobian(self, x: ArrayLike) -> np.ndarray:
         """``H = dz/dx = (-dh/dx1, -dh/dx2, 1, 0, 0, 0)``, shape ``(..., 6)``."""
         x = self._check(x)
         g = self.terrain.gradient(x[..., :2])
@@ -79,17 +80,17 @@ class Altimeter:
         H[..., 2] = 1.0
         return H
 
-    def sample(self, x, rng: np.random.Generator) -> np.ndarray:
+    def sample(self, x: ArrayLike, rng: np.random.Generator) -> np.ndarray:
         """A noisy measurement at the true state(s) ``x``."""
         pred = self.predict(x)
         return pred + np.sqrt(self.R) * rng.standard_normal(np.shape(pred))
 
-    def loglik(self, z: float, x, temper: float = 1.0) -> np.ndarray:
+    def loglik(self, z: float, x: ArrayLike, temper: float = 1.0) -> np.ndarray:
         """Gaussian log-likelihood ``log p(z | x)`` (times ``temper``), shape ``(...)``."""
         r = z - self.predict(x)
         return temper * (-0.5 * r * r / self.R - 0.5 * np.log(2 * np.pi * self.R))
 
-    def info(self, x) -> np.ndarray:
+    def info(self, x: ArrayLike) -> np.ndarray:
         """Per-state Fisher information of one measurement, ``H^T H / R`` (..., 6, 6)."""
         H = self.jacobian(x)
         return H[..., :, None] * H[..., None, :] / self.R

@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import (
     as_array,
@@ -31,6 +32,9 @@ from .._validation import (
 )
 from ..errors import ParameterError
 from .dynamics import DYNAMICS, acceleration_noise_cov, dynamics_names
+
+if TYPE_CHECKING:
+    from .dynamics import Dynamics
 
 __all__ = ["WorldModel", "WORLD_LIMITS", "MAX_CRUISE", "implausible_speed"]
 
@@ -147,12 +151,12 @@ class WorldModel:
                         "the terrain's local frame) disagree; give one of them")
             object.__setattr__(self, xy_name, xy)
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         return fields_equal(self, other)
 
-    __hash__ = None  # type: ignore[assignment] - holds arrays
+    __hash__ = None  # type: ignore[assignment]  # holds arrays
 
-    def dynamics_model(self):
+    def dynamics_model(self) -> Dynamics:
         """The :class:`~sqp_tan.dynamics.Dynamics` built by the factory registered under
         ``self.dynamics`` (:func:`~sqp_tan.dynamics.register_dynamics`), which gets
         this world."""
@@ -163,7 +167,7 @@ class WorldModel:
         return acceleration_noise_cov(self.dt, self.sigma_a, "discrete")
 
 
-def implausible_speed(m0, target, T: int, dt: float) -> str | None:
+def implausible_speed(m0: ArrayLike, target: ArrayLike, T: int, dt: float) -> str | None:
     """:meth:`Scenario.implausible_speed <sqp_tan.campaign.scenario.Scenario.implausible_speed>`
     from the plain values (e.g. of a run file).
 

@@ -42,14 +42,22 @@ from __future__ import annotations
 import math
 import os
 import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from .._typing import PathLike
 from .._validation import CLI_GEOREF_HINT, check_memory
 from ..errors import ParameterError, TerrainFileError
 from .geo import GeoReference, LocalFrame, frame_of_file, is_raster_file
 from .raster_window import check_cut_voids, check_not_truncated, pixel_window, read_band
+
+if TYPE_CHECKING:
+    from .dem import GridTerrain
 
 __all__ = [
     "load_raster",
@@ -79,7 +87,7 @@ _SMALLER_REGION = ("fly a smaller region: give both --start and --target (start 
 _LATTICE_M = 1000.0
 
 
-def _require(path) -> tuple:
+def _require(path: PathLike) -> tuple[ModuleType, ModuleType]:
     try:
         import pyproj
         import rasterio
@@ -91,7 +99,7 @@ def _require(path) -> tuple:
 
 
 # ----------------------------------------------------------------------------- voids
-def fill_voids(z, voids, *, max_void_cells: int = DEFAULT_MAX_VOID_CELLS,
+def fill_voids(z: ArrayLike, voids: ArrayLike, *, max_void_cells: int = DEFAULT_MAX_VOID_CELLS,
                policy: str = "fill", where: str = "raster") -> tuple[np.ndarray, int]:
     """Apply the void policy: harmonic fill of small voids, refusal of large ones.
 
@@ -166,8 +174,8 @@ def fill_voids(z, voids, *, max_void_cells: int = DEFAULT_MAX_VOID_CELLS,
         ii.append(k[unknown])
         jj.append(nb[unknown])
         np.add.at(rhs, k[~unknown], z[r2[k[~unknown]], c2[k[~unknown]]])
-    ii, jj = np.concatenate(ii), np.concatenate(jj)
-    A = sparse.csr_matrix((np.r_[diag, -np.ones(ii.size)], (np.r_[np.arange(n), ii],
+    ii, jj = np.concatenate(ii), np.concatenate(jj)  # type: ignore[assignment]
+    A = sparse.csr_matrix((np.r_[diag, -np.ones(ii.size)], (np.r_[np.arange(n), ii],  # type: ignore[attr-defined]
                                                               np.r_[np.arange(n), jj])),
                           shape=(n, n))
     z[voids] = spsolve(A.tocsc(), rhs)
@@ -175,7 +183,7 @@ def fill_voids(z, voids, *, max_void_cells: int = DEFAULT_MAX_VOID_CELLS,
 
 
 # ----------------------------------------------------------------------------- frames
-def _open(path):
+def _open(path: PathLike) -> Any:
     rasterio, _ = _require(path)
     from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
 
@@ -187,7 +195,7 @@ def _open(path):
         raise TerrainFileError(f"{path}: not a readable raster ({exc})") from exc
 
 
-def _source_crs(src, crs, path):
+def _source_crs(src: Any, crs: Any, path: PathLike) -> Any:
     _, pyproj = _require(path)
     if crs is not None:
         try:
@@ -205,12 +213,12 @@ def _source_crs(src, crs, path):
     return out
 
 
-def _crs_label(crs) -> str:
+def _crs_label(crs: Any) -> str:
     auth = crs.to_authority()
     return f"{auth[0]}:{auth[1]}" if auth else crs.name
 
 
-def _frame_of(src, crs) -> LocalFrame:
+def _frame_of(src: Any, crs: Any) -> LocalFrame:
     _, pyproj = _require(src.name)
     b = src.bounds
     to_ll = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
@@ -218,7 +226,7 @@ def _frame_of(src, crs) -> LocalFrame:
     return frame_of_file(lon, lat, src.name)
 
 
-def raster_frame(path, *, crs=None) -> LocalFrame | None:
+def raster_frame(path: PathLike, *, crs: Any = None) -> LocalFrame | None:
     """The local frame of a raster file (centred on the file), read from its header only.
 
     Parameters
@@ -257,9 +265,12 @@ _FRAMES: dict = {}
 
 
 # ----------------------------------------------------------------------------- reading
-def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origin=None,
+def load_raster(path: PathLike, *, window: tuple[float, float, float, float] | None = None,
+                crs: Any = None, units: str | None = None,
+                cellsize: float | tuple[float, float] | None = None,
+                origin: tuple[float, float] | None = None,
                 voids: str = "fill", max_void_cells: int = DEFAULT_MAX_VOID_CELLS,
-                off_map: str = "clamp"):
+                off_map: str = "clamp") -> GridTerrain:
     """Read band 1 of a raster with rasterio into a terrain in the local frame.
 
     Parameters
@@ -355,7 +366,9 @@ def load_raster(path, *, window=None, crs=None, units=None, cellsize=None, origi
     return ter
 
 
-def _placement(src, path, crs, units, cellsize, origin):
+def _placement(src: Any, path: PathLike, crs: Any, units: str | None,
+               cellsize: float | tuple[float, float] | None,
+               origin: tuple[float, float] | None) -> tuple[Any, Any, str]:
     """The north-up geotransform, source CRS and units statement of an open raster.
 
     Refuses rotated rasters and options that contradict the file (see
@@ -413,7 +426,7 @@ _HEIGHT_UNITS = {"": 1.0, "m": 1.0, "metre": 1.0, "metres": 1.0, "meter": 1.0, "
                  "us_survey_foot": 1200 / 3937}
 
 
-def _declared_heights(src, z, path):
+def _declared_heights(src: Any, z: np.ndarray, path: PathLike) -> np.ndarray:
     """Stored values as heights in metres: the band's declared scale, offset and unit
     (an int16 DEM with scale 0.1 holds decimetres); an unknown unit is refused."""
     scale = float((src.scales or (1.0,))[0] or 1.0)
@@ -431,7 +444,8 @@ def _declared_heights(src, z, path):
     return (z * scale + offset) * _HEIGHT_UNITS[unit]
 
 
-def _resample(X, Y, z, scrs, frame):
+def _resample(X: np.ndarray, Y: np.ndarray, z: np.ndarray, scrs: Any,
+              frame: LocalFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Heights on a regular local-frame grid inside the footprint of the source grid."""
     from .dem import GridTerrain
 
@@ -470,7 +484,8 @@ def _resample(X, Y, z, scrs, frame):
     return xl, yl, zl
 
 
-def _node_transform(back, xl, yl, tol: float):
+def _node_transform(back: Any, xl: np.ndarray, yl: np.ndarray, tol: float
+                    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """``(x (nx,), y (nb,)) -> (nb, nx, 2)`` source coordinates of a block of local nodes.
 
     pyproj transforms a lattice of nodes about every ``_LATTICE_M`` metres
@@ -482,7 +497,7 @@ def _node_transform(back, xl, yl, tol: float):
     """
     from .bspline import BSPLINE_POWER, prefilter
 
-    def exact(x, y):
+    def exact(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         XX, YY = np.meshgrid(x, y)
         sx, sy = back.transform(XX, YY)
         return np.stack([sx, sy], axis=-1)
@@ -495,7 +510,7 @@ def _node_transform(back, xl, yl, tol: float):
     lattice = exact(cx, cy)                                   # (my, mx, 2)
     coef = [prefilter(lattice[..., k]) for k in (0, 1)]       # (my + 2, mx + 2) each
 
-    def weights(q, c):
+    def weights(q: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = (q - c[0]) / (c[1] - c[0])
         i = np.clip(np.floor(u).astype(np.intp), 0, c.size - 2)
         t = u - i
@@ -504,13 +519,13 @@ def _node_transform(back, xl, yl, tol: float):
 
     ix, wx = weights(xl, cx)
 
-    def interpolated(x, y):
+    def interpolated(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         if x is not xl:
             return exact(x, y)
         jy, wy = weights(np.asarray(y, float), cy)
         out = np.empty((jy.size, xl.size, 2))
         for k in (0, 1):
-            ty = sum(wy[:, a, None] * coef[k][jy + a] for a in range(4))   # (nb, mx + 2)
+            ty: Any = sum(wy[:, a, None] * coef[k][jy + a] for a in range(4))   # (nb, mx + 2)
             out[..., k] = sum(wx[None, :, b] * ty[:, ix + b] for b in range(4))
         return out
 
@@ -520,7 +535,8 @@ def _node_transform(back, xl, yl, tol: float):
     return interpolated if err <= tol else exact
 
 
-def save_terrain_geotiff(path, x, y, z, crs, *, nodata: float = -9999.0) -> None:
+def save_terrain_geotiff(path: PathLike, x: ArrayLike, y: ArrayLike, z: ArrayLike, crs: Any,
+                         *, nodata: float = -9999.0) -> None:
     """Write a north-up single-band float64 GeoTIFF with its CRS (needs rasterio).
 
     Parameters
@@ -557,7 +573,7 @@ def save_terrain_geotiff(path, x, y, z, crs, *, nodata: float = -9999.0) -> None
 
     data = np.where(np.isfinite(z), z, nodata)[::-1]
 
-    def save(tmp):
+    def save(tmp: str) -> None:
         with rasterio.open(tmp, "w", driver="GTiff", height=y.size, width=x.size, count=1,
                            dtype="float64", crs=crs, transform=t, nodata=nodata) as dst:
             dst.write(data, 1)
@@ -565,7 +581,8 @@ def save_terrain_geotiff(path, x, y, z, crs, *, nodata: float = -9999.0) -> None
     atomic_save(path, save, suffix=".tif")
 
 
-def lonlat_to_terrain(terrain: str, lonlat, *, name: str = "lonlat") -> tuple[float, float]:
+def lonlat_to_terrain(terrain: str, lonlat: Sequence[float] | np.ndarray, *,
+                      name: str = "lonlat") -> tuple[float, float]:
     """Local-frame position (m) of a lon/lat on a geo-referenced terrain file.
 
     Parameters

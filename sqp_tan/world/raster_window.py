@@ -6,10 +6,16 @@ fails, named with its cause (:func:`read_band`)."""
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ParameterError, TerrainFileError
+
+if TYPE_CHECKING:
+    from .._typing import PathLike
+    from .geo import LocalFrame
 
 __all__ = ["pixel_window", "read_band", "check_not_truncated", "check_cut_voids"]
 
@@ -20,7 +26,8 @@ _WINDOW_PAD = 3
 _FRAME_REACH_M = math.pi * 6371008.8
 
 
-def pixel_window(window, t, frame, scrs, rows, cols, path):
+def pixel_window(window: ArrayLike, t: Any, frame: LocalFrame | None, scrs: Any, rows: int,
+                 cols: int, path: PathLike) -> tuple[int, int, int, int]:
     """Pixel rows/columns ``(r0, c0, nr, nc)`` covering a local rectangle."""
     from .._validation import as_array
 
@@ -71,11 +78,11 @@ def _root_cause(exc: BaseException) -> str:
     """The innermost message of an exception chain (GDAL's, not rasterio's summary)."""
     seen = exc
     while (seen.__cause__ or seen.__context__) is not None:
-        seen = seen.__cause__ or seen.__context__
+        seen = seen.__cause__ or seen.__context__  # type: ignore[assignment]
     return " ".join(str(seen).split())[:300] or type(seen).__name__
 
 
-def read_band(src, win, path):
+def read_band(src: Any, win: Any, path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Band 1 over ``win`` as float64 and its void mask; a failed read (a truncated or
     damaged file, a ``.vrt`` whose source file is missing) names the file and the cause."""
     from rasterio.errors import RasterioError
@@ -90,7 +97,7 @@ def read_band(src, win, path):
     return z, mask
 
 
-def check_not_truncated(src, path) -> None:
+def check_not_truncated(src: Any, path: PathLike) -> None:
     """Refuse a TIFF whose first or last block of pixels lies beyond its end (a cut
     download would otherwise be reported as missing its georeferencing); the empty
     blocks of a sparse file (offset 0) are fine."""
@@ -120,7 +127,7 @@ def check_not_truncated(src, path) -> None:
             f"but holds {have} bytes and no readable pixel block; download or copy it again")
 
 
-def _void_mask(src, r0, c0, nr, nc, path):
+def _void_mask(src: Any, r0: int, c0: int, nr: int, nc: int, path: PathLike) -> np.ndarray:
     from rasterio.windows import Window
 
     from .._validation import check_memory
@@ -134,7 +141,8 @@ def _void_mask(src, r0, c0, nr, nc, path):
     return mask
 
 
-def check_cut_voids(src, mask, window, max_void_cells: int, path) -> None:
+def check_cut_voids(src: Any, mask: np.ndarray, window: tuple[int, int, int, int],
+                    max_void_cells: int, path: PathLike) -> None:
     """Judge the voids a window cuts by their whole size, not the part inside it.
 
     A void that reaches an edge of the window inside the raster continues beyond it:
@@ -151,7 +159,8 @@ def check_cut_voids(src, mask, window, max_void_cells: int, path) -> None:
     r0, c0, nr, nc = window
     rows, cols = src.height, src.width
 
-    def cut(m, r0, c0, nr, nc):  # labels of voids on an edge that is not the raster's
+    def cut(m: np.ndarray, r0: int, c0: int, nr: int, nc: int  # labels of voids on an edge
+            ) -> tuple[np.ndarray, set[int]]:  # that is not the raster's
         lab, _ = ndimage.label(m)
         edges = [lab[0] if r0 > 0 else (), lab[-1] if r0 + nr < rows else (),
                  lab[:, 0] if c0 > 0 else (), lab[:, -1] if c0 + nc < cols else ()]

@@ -7,7 +7,9 @@ Matplotlib is imported when a figure is finished, not on import.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+from typing import Any
 
 __all__ = ["POLICY_COLORS", "DPI", "finish_figure"]
 
@@ -17,14 +19,14 @@ POLICY_COLORS = {"fisher": "tab:red", "straight": "tab:blue"}
 DPI = 150
 
 
-def figure_path(path) -> Path:
+def figure_path(path: str | os.PathLike[str]) -> Path:
     """The file :func:`finish_figure` writes for ``path``: ``path`` itself, with
     ``.png`` added when it has no suffix (as matplotlib names it)."""
     path = Path(path)
     return path if path.suffix else path.with_name(path.name + ".png")
 
 
-def finish_figure(fig, path):
+def finish_figure(fig: Any, path: str | os.PathLike[str] | None) -> Any:
     """Save ``fig`` to ``path`` (PNG at :data:`DPI`, tight box) unless ``path`` is None.
 
     Parameters

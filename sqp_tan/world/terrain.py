@@ -23,12 +23,18 @@ True
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, positive
 from ..errors import ShapeError
 from ..registry import Registry
+
+#: ``(h, g, H)`` of an evaluation (``g``, ``H`` are None below the order asked)
+_Eval = tuple[np.ndarray, Any, Any]
 
 __all__ = [
     "Terrain",
@@ -53,7 +59,7 @@ class Terrain(ABC):
     extent: tuple[float, float, float, float] | None = None
     source: str = "analytic"
 
-    def evaluate(self, xy, order: int = 2):
+    def evaluate(self, xy: ArrayLike, order: int = 2) -> tuple[np.ndarray, ...]:
         """Height and derivatives at ``xy`` (..., 2).
 
         Parameters
@@ -87,19 +93,19 @@ class Terrain(ABC):
             res.append(out[2].reshape(lead + (2, 2)))
         return tuple(res)
 
-    def height(self, xy) -> np.ndarray:
+    def height(self, xy: ArrayLike) -> np.ndarray:
         """Terrain height (m) at ``xy`` (..., 2); returns shape ``(...)``."""
         return self.evaluate(xy, 0)[0]
 
-    def gradient(self, xy) -> np.ndarray:
+    def gradient(self, xy: ArrayLike) -> np.ndarray:
         """Gradient ``(dh/dx1, dh/dx2)`` at ``xy``; returns shape ``(..., 2)``."""
         return self.evaluate(xy, 1)[1]
 
-    def hessian(self, xy) -> np.ndarray:
+    def hessian(self, xy: ArrayLike) -> np.ndarray:
         """Hessian of the height at ``xy``; returns shape ``(..., 2, 2)``."""
         return self.evaluate(xy, 2)[2]
 
-    def third_derivatives(self, xy) -> np.ndarray:
+    def third_derivatives(self, xy: ArrayLike) -> np.ndarray:
         """Third derivatives ``d^3 h / dx_a dx_b dx_c`` at ``xy`` (..., 2), shape (..., 2, 2, 2).
 
         Optional: terrains that do not provide them raise ``NotImplementedError``
@@ -121,7 +127,7 @@ class Terrain(ABC):
             f"{type(self).__name__} does not provide third derivatives")
 
     @abstractmethod
-    def _evaluate(self, x: np.ndarray, y: np.ndarray, order: int):
+    def _evaluate(self, x: np.ndarray, y: np.ndarray, order: int) -> _Eval:
         """Return ``(h, g, H)`` for flat arrays (``g``/``H`` may be None below ``order``)."""
 
     def __repr__(self) -> str:
@@ -142,18 +148,18 @@ class PlanarTerrain(Terrain):
         Height at the origin (m).
     """
 
-    def __init__(self, slope=(0.1, -0.05), h0: float = 0.0) -> None:
+    def __init__(self, slope: ArrayLike = (0.1, -0.05), h0: float = 0.0) -> None:
         self.slope = as_array("slope", slope, (2,))
         self.h0 = float(h0)
         self.source = f"planar(slope={tuple(self.slope)}, h0={self.h0})"
 
-    def _evaluate(self, x, y, order):
+    def _evaluate(self, x: np.ndarray, y: np.ndarray, order: int) -> _Eval:
         h = self.h0 + self.slope[0] * x + self.slope[1] * y
         g = np.broadcast_to(self.slope, (x.size, 2)).copy() if order >= 1 else None
         H = np.zeros((x.size, 2, 2)) if order >= 2 else None
         return h, g, H
 
-    def _third(self, x, y):
+    def _third(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.zeros((x.size, 2, 2, 2))
 
 
@@ -170,14 +176,14 @@ class QuadraticTerrain(Terrain):
         Height at the origin (m).
     """
 
-    def __init__(self, A, b=(0.0, 0.0), h0: float = 0.0) -> None:
+    def __init__(self, A: ArrayLike, b: ArrayLike = (0.0, 0.0), h0: float = 0.0) -> None:
         A = as_array("A", A, (2, 2))
         self.A = 0.5 * (A + A.T)
         self.b = as_array("b", b, (2,))
         self.h0 = float(h0)
         self.source = "quadratic"
 
-    def _evaluate(self, x, y, order):
+    def _evaluate(self, x: np.ndarray, y: np.ndarray, order: int) -> _Eval:
         p = np.stack([x, y], axis=-1)
         Ap = p @ self.A
         h = self.h0 + p @ self.b + 0.5 * np.einsum("ni,ni->n", p, Ap)
@@ -185,7 +191,7 @@ class QuadraticTerrain(Terrain):
         H = np.broadcast_to(self.A, (x.size, 2, 2)).copy() if order >= 2 else None
         return h, g, H
 
-    def _third(self, x, y):
+    def _third(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.zeros((x.size, 2, 2, 2))
 
 
@@ -228,7 +234,7 @@ class DefaultTerrain(Terrain):
         (690.0, 287.0, 0.50, 5.3),
     )
 
-    def __init__(self, centre=(5000.0, 3500.0), radius: float = 2000.0,
+    def __init__(self, centre: ArrayLike = (5000.0, 3500.0), radius: float = 2000.0,
                  amplitude: float = 40.0, h0: float = 100.0) -> None:
         self.centre = as_array("centre", centre, (2,))
         self.radius = positive("radius", radius)
@@ -270,7 +276,7 @@ class DefaultTerrain(Terrain):
                 "phases": self._phi.copy(), "centre": self.centre.copy(),
                 "radius": self.radius}
 
-    def _evaluate(self, x, y, order):
+    def _evaluate(self, x: np.ndarray, y: np.ndarray, order: int) -> _Eval:
         n = x.size
         # background b = A sin(kx x) cos(ky y)
         kx, ky = self._BG_K
@@ -317,13 +323,13 @@ class DefaultTerrain(Terrain):
         return h, g, H
 
 
-def _sym3(a, b):
+def _sym3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a_ij b_k + a_ik b_j + a_jk b_i`` for stacks ``a (n,2,2)``, ``b (n,2)``."""
     return (a[:, :, :, None] * b[:, None, None, :] + a[:, :, None, :] * b[:, None, :, None]
             + a[:, None, :, :] * b[:, :, None, None])
 
 
-def _default_third(self, x, y):
+def _default_third(self: DefaultTerrain, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Third derivatives of :class:`DefaultTerrain` (product and chain rules)."""
     n = x.size
     kx, ky = self._BG_K
@@ -358,13 +364,13 @@ def _default_third(self, x, y):
     return T
 
 
-DefaultTerrain._third = _default_third
+DefaultTerrain._third = _default_third  # type: ignore[method-assign,assignment]
 
 #: Registry ``name -> zero-argument factory`` of the named maps (``--terrain NAME``).
 TERRAINS = Registry("terrain", hint="(or give a path to a .npz, .asc or .tif file)")
 
 
-def register_terrain(name: str):
+def register_terrain(name: str) -> Callable[[Callable[[], Terrain]], Callable[[], Terrain]]:
     """Decorator registering a zero-argument factory under a terrain ``name``.
 
     Parameters

@@ -68,9 +68,11 @@ import functools
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from .._typing import PathLike
 from .._validation import CLI_GEOREF_HINT, HEIGHT_RANGE, as_array, short
 from ..errors import ParameterError, TerrainFileError
 from .dem import GridTerrain
@@ -99,9 +101,12 @@ EARTH_RADIUS_M = 6371008.8
 
 
 # ---------------------------------------------------------------------------- loading
-def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
-                 origin=None, height_range=HEIGHT_RANGE, window=None, crs=None,
-                 units=None, voids: str | None = None,
+def load_terrain(path_or_name: PathLike, *, off_map: str = "clamp",
+                 cellsize: float | tuple[float, float] | None = None,
+                 origin: tuple[float, float] | None = None,
+                 height_range: tuple[float, float] | None = HEIGHT_RANGE,
+                 window: tuple[float, float, float, float] | None = None, crs: Any = None,
+                 units: str | None = None, voids: str | None = None,
                  max_void_cells: int = DEFAULT_MAX_VOID_CELLS) -> Terrain:
     """Load a named terrain or a terrain file.
 
@@ -196,8 +201,11 @@ def load_terrain(path_or_name, *, off_map: str = "clamp", cellsize=None,
     return ter
 
 
-def _load_file(path, suffix, off_map, cellsize, origin, window, crs, units, voids,
-               max_void_cells) -> Terrain:
+def _load_file(path: Path, suffix: str, off_map: str,
+               cellsize: float | tuple[float, float] | None,
+               origin: tuple[float, float] | None,
+               window: tuple[float, float, float, float] | None, crs: Any,
+               units: str | None, voids: str | None, max_void_cells: int) -> GridTerrain:
     """Dispatch on the file's suffix (see :func:`load_terrain`)."""
     geo_kw = dict(window=window, crs=crs, units=units, voids=voids or "fill",
                   max_void_cells=max_void_cells, off_map=off_map)
@@ -230,7 +238,8 @@ def _load_file(path, suffix, off_map, cellsize, origin, window, crs, units, void
     return ter
 
 
-def _check_plausible(ter, path, height_range) -> None:
+def _check_plausible(ter: GridTerrain, path: PathLike,
+                     height_range: tuple[float, float] | None) -> None:
     """Refuse heights outside ``height_range``."""
     if height_range is None:
         return
@@ -252,7 +261,7 @@ def _has_rasterio() -> bool:
     return True
 
 
-def _refuse_degrees(path, ter) -> None:
+def _refuse_degrees(path: Path, ter: GridTerrain) -> None:
     """Refuse an ``.asc`` without ``.prj`` whose header reads like longitude/latitude."""
     x0, x1, y0, y1 = ter.extent
     dx, dy = ter.spacing
