@@ -87,7 +87,6 @@ linear part from each particle's conditional Gaussian.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -98,6 +97,7 @@ from ..errors import (
     ParameterError,
     ShapeError,
 )
+from ..world.dynamics import Dynamics
 from ..world.measurement import Altimeter
 from ._mpf_parts import MPFStages, check_linear, local_move, mh_resample_move, pinv_psd
 from ._weights import WeightedCloud, floor_cov, normalized_log_weights
@@ -105,9 +105,6 @@ from ._weights import ess_of as _ess_of
 from ._weights import logsumexp as _logsumexp
 from ._weights import sqrt_psd as _sqrt_psd
 from .options import FilterOptions, UpdateInfo, silverman_bandwidth
-
-if TYPE_CHECKING:
-    from ..world.dynamics import Dynamics
 
 __all__ = ["MarginalizedParticleFilter", "NONLINEAR", "LINEAR"]
 
@@ -155,7 +152,7 @@ class MarginalizedParticleFilter(WeightedCloud):
     nu = 3
     _label = "marginalised particle filter"
 
-    def extra_diagnostics(self) -> dict[str, Any]:
+    def extra_diagnostics(self) -> dict:
         """The linear part's record: ``linear_std`` (the standard deviations of
         ``(x3, v1, v2, v3)`` from the shared Riccati covariance ``P``, one 4 x 4
         recursion for every particle) and ``linear_cov`` (``P`` itself), now.
@@ -193,13 +190,11 @@ class MarginalizedParticleFilter(WeightedCloud):
         Qbar = Ql - D @ Qnl
         self._Qbar = 0.5 * (Qbar + Qbar.T)
         self._R = float(measurement.R)
-        # None until initialize() (see _require)
-        self._xn: np.ndarray = None  # type: ignore[assignment]
+        self._xn: np.ndarray = None  # type: ignore[assignment]  # until initialize()
         self._cov: np.ndarray | None = None
         self._ml: np.ndarray = None  # type: ignore[assignment]
         self._P: np.ndarray = None  # type: ignore[assignment]
-        self._lw = None  # type: ignore[assignment]
-        self._w = None  # type: ignore[assignment]
+        self._lw = self._w = None  # type: ignore[assignment]
         self._ess = None
         self._start_counters()
 
@@ -270,8 +265,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         self.n_particles = m
         self._set(x[:, _N].copy(), x[:, _L].copy(), P, lw)
 
-    def _set(self, xn: np.ndarray, ml: np.ndarray, P: np.ndarray, lw: np.ndarray,
-             w: np.ndarray | None = None, past: dict[str, np.ndarray] | None = None) -> None:
+    def _set(self, xn, ml, P, lw, w=None, past=None) -> None:
         self._xn, self._ml, self._P = xn, ml, P
         self._past = past  # the MH move's record of the particles' past (predict)
         self._set_weights(lw, w)
@@ -294,8 +288,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         return self._P.copy()
 
     # -------------------------------------------------------------- estimates
-    def _moments(self, xn: np.ndarray, ml: np.ndarray, P: np.ndarray,
-                 w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _moments(self, xn, ml, P, w) -> tuple[np.ndarray, np.ndarray]:
         x = np.empty((xn.shape[0], 6))
         x[:, _N] = xn
         x[:, _L] = ml
@@ -465,8 +458,7 @@ class MarginalizedParticleFilter(WeightedCloud):
             ll = const - 0.5 * (r * r / S + _LOG2PI + math.log(S))
         return np.where(np.isfinite(ll), ll, -np.inf)
 
-    def _kalman(self, r: np.ndarray, ml: np.ndarray, P: np.ndarray,
-                phi: float) -> tuple[np.ndarray, np.ndarray]:
+    def _kalman(self, r, ml, P, phi):
         """Kalman update of every ``m_i`` and of ``P`` with noise variance ``R / phi``."""
         ok = np.isfinite(r)  # particles off the map have weight 0; keep their means finite
         S = P[0, 0] + self._R / phi
@@ -557,9 +549,7 @@ class MarginalizedParticleFilter(WeightedCloud):
                                    log_ev, floor_used, post_mean, post_cov)
 
     # --------------------------------------------------------------- helpers
-    def _resample_move(self, xn: np.ndarray, ml: np.ndarray, P: np.ndarray, lw: np.ndarray,
-                       scale: np.ndarray, w: np.ndarray | None = None
-                       ) -> tuple[np.ndarray, np.ndarray, bool]:
+    def _resample_move(self, xn, ml, P, lw, scale, w=None):
         """Resample the pairs by the normalised ``lw``, then regularise ``xn``.
 
         The jitter ``delta ~ N(0, h^2 C_n)`` of ``xn`` (after Liu & West
@@ -596,14 +586,11 @@ class MarginalizedParticleFilter(WeightedCloud):
         mr = mr + (new - xr) @ G.T
         return new, mr, floored
 
-    def _resample_mh(self, z: float, xn: np.ndarray, ml: np.ndarray, P: np.ndarray,
-                     w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _resample_mh(self, z, xn, ml, P, w):
         """Resample, then MH moves of each ``xn`` (:func:`._mpf_parts.mh_resample_move`)."""
         return mh_resample_move(self, z, xn, ml, P, w)
 
-    def _local_move(self, xn: np.ndarray, ml: np.ndarray, w: np.ndarray, Cn: np.ndarray,
-                    idx: np.ndarray, xr: np.ndarray, mr: np.ndarray, h: float,
-                    scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _local_move(self, xn, ml, w, Cn, idx, xr, mr, h, scale):
         """``bandwidth="local"`` (:func:`._mpf_parts.local_move`)."""
         return local_move(self, xn, ml, w, Cn, idx, xr, mr, h, scale)
 

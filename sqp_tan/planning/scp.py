@@ -318,9 +318,12 @@ def _trial(ocp: ParticleOCP, model: FisherModel, state: Any, u: FloatArray,
     return u_new, ev_new, rho, accepted, state, time.perf_counter() - t1
 
 
-def _run(ocp: ParticleOCP, u0: FloatArray, opts: SCPOptions,
-         callback: Callable[[SCPIntermediate], None] | None = None,
-         start: str = "given") -> tuple[Any, ...]:
+#: a callback of :func:`solve_scp`, and what one start's SCP returns (:func:`_run`)
+_CB = Callable[[SCPIntermediate], None] | None
+_RunOut = tuple[FloatArray, float, StopReason, tuple[IterationRecord, ...], dict[str, float]]
+
+
+def _run(ocp: ParticleOCP, u0: FloatArray, opts: SCPOptions, callback: _CB, start: str) -> _RunOut:
     """One SCP from one start. Returns (u, cost, reason, history, times)."""
     tr, sig, position, unit, radius_max, radius, solver_opts, model = _setup(ocp, opts)
     u = ocp.clip(u0)
