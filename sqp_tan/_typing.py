@@ -15,9 +15,5 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 #: an integer array (indices, counts)
 IntArray = npt.NDArray[np.intp]
-#: a boolean array (masks)
-BoolArray = npt.NDArray[np.bool_]
-#: what ``rng=`` accepts: a Generator, a seed or None (a fresh, unseeded generator)
-RngLike = np.random.Generator | int | None
 #: a file or folder path
 PathLike = str | os.PathLike[str]

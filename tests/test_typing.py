@@ -102,8 +102,8 @@ def public_functions():
 
 def test_public_api_fully_annotated():
     found = public_functions()
-    # the walk sees the whole surface (about 220 functions and methods in release 0.2)
-    assert len(found) > 150
+    # the walk sees the whole surface (389 functions and methods in release 0.2)
+    assert len(found) > 300
     names = {where for where, _ in found}
     assert {"sqp_tan.solve_scp", "sqp_tan.ParticleFilter.update",
             "sqp_tan.Scenario.default"} <= names
