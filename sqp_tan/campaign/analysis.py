@@ -51,11 +51,21 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._typing import PathLike
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    from types import ModuleType
+
+    import xarray
+
+    from ..loop.record import RunResult
 
 __all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "check_export_target",
            "default_engine",
@@ -79,7 +89,7 @@ _L_NAMES = ("u", "scp_nit", "scp_success", "scp_status", "scp_cost", "scp_time",
             "solver_time", "step_time", "seeded", "fallback")
 
 
-def _variables(names) -> dict:
+def _variables(names: Iterable[str]) -> dict[str, tuple[tuple[Any, ...], str, str]]:
     """``field -> (dims after (policy, run), meaning, unit)`` from the run-record schema."""
     from ..loop.record import RUN_FIELDS
 
@@ -91,7 +101,7 @@ def _variables(names) -> dict:
     return out
 
 
-def _xarray():
+def _xarray() -> ModuleType:
     try:
         import xarray as xr
     except ImportError as exc:
@@ -101,7 +111,7 @@ def _xarray():
     return xr
 
 
-def _fill(dtype: np.dtype):
+def _fill(dtype: np.dtype) -> float | int | bool | str:
     if dtype.kind == "f":
         return np.nan
     if dtype.kind in "iu":
@@ -111,7 +121,8 @@ def _fill(dtype: np.dtype):
     return ""
 
 
-def _grid(values: dict, policies, runs, shape_dtype):
+def _grid(values: dict[tuple[str, int], np.ndarray], policies: list[str], runs: list[int],
+          shape_dtype: tuple[tuple[int, ...], np.dtype]) -> np.ndarray:
     """A ``(policy, run, ...)`` array from ``{(p, r): array}`` (missing pairs filled)."""
     shape, dtype = shape_dtype
     if dtype.kind in "US":
@@ -124,7 +135,7 @@ def _grid(values: dict, policies, runs, shape_dtype):
     return out
 
 
-def _one_campaign(records, runs_dir) -> list[str]:
+def _one_campaign(records: Sequence[RunResult], runs_dir: PathLike) -> list[str]:
     """The scenario hash of the records, refused when there are several (naming what
     differs: the scenario, the terrain, the options or the package version)."""
     hashes = sorted({r.scenario_hash for r in records})
@@ -142,7 +153,8 @@ def _one_campaign(records, runs_dir) -> list[str]:
     return hashes
 
 
-def _summary_of(out: Path, records, scenario_hash: str) -> tuple[dict, bool]:
+def _summary_of(out: Path, records: list[RunResult], scenario_hash: str
+                ) -> tuple[dict, bool]:
     """The campaign's ``summary.json`` when it describes exactly these run files (the
     same scenario hash and run indices per policy), else the summary computed from
     them (:func:`~sqp_tan.campaign.summary.summarize`: the same deterministic numbers)."""
@@ -272,7 +284,7 @@ def _add_geo(data_vars, coords, attrs, records, get) -> None:
             vattrs["grid_mapping"] = "crs"
 
 
-def open_campaign(out_dir):
+def open_campaign(out_dir: PathLike) -> xarray.Dataset:
     """The run files of a campaign as one ``xarray.Dataset``.
 
     Parameters
@@ -326,12 +338,13 @@ def open_campaign(out_dir):
         raise ParameterError(f"{runs_dir}: runs of different lengths T")
     by_key = {(r.policy, r.run_index): r for r in records}
 
-    def get(fn):
+    def get(fn: Callable[[RunResult], Any]) -> np.ndarray:
         vals = {key: np.asarray(fn(rec)) for key, rec in by_key.items()}
         first = next(iter(vals.values()))
         return _grid(vals, policies, runs, (first.shape, first.dtype))
 
-    def var(fn, dims, attrs):
+    def var(fn: Callable[[RunResult], Any], dims: tuple[str, ...], attrs: dict[str, Any]
+            ) -> tuple[tuple[str, ...], np.ndarray, dict[str, Any]]:
         return (("policy", "run", *dims), get(fn), attrs)
 
     layout = state_layout(records[0], n=records[0].x_true.shape[1])
@@ -380,8 +393,9 @@ def _inside(path: Path, folder: Path) -> bool:
     return True
 
 
-def check_export_target(path, campaign=None, *, label: str = "netCDF",
-                        example: str = "campaign.nc", recognise=None) -> Path:
+def check_export_target(path: PathLike, campaign: PathLike | None = None, *,
+                        label: str = "netCDF", example: str = "campaign.nc",
+                        recognise: Callable[[Path], bool] | None = None) -> Path:
     """Refuse an export target that cannot be written or would replace a file that
     is not an earlier export of the same kind; create its folder; return the path.
 
@@ -434,7 +448,7 @@ def check_export_target(path, campaign=None, *, label: str = "netCDF",
     return p
 
 
-def check_netcdf_target(path, campaign=None) -> Path:
+def check_netcdf_target(path: PathLike, campaign: PathLike | None = None) -> Path:
     """Refuse a netCDF target that cannot be written or would replace a file that is
     not an earlier netCDF export; create its folder; return the path
     (:func:`check_export_target` for netCDF).
@@ -467,7 +481,7 @@ def default_engine() -> str:
             else "scipy")
 
 
-def write_netcdf(ds, path, engine: str | None = None) -> Path:
+def write_netcdf(ds: xarray.Dataset, path: PathLike, engine: str | None = None) -> Path:
     """Write a Dataset of :func:`open_campaign` to a CF-1.10 netCDF file.
 
     Parameters

@@ -89,6 +89,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_array, as_generator, covariance
 from ..errors import (
@@ -96,6 +97,7 @@ from ..errors import (
     ParameterError,
     ShapeError,
 )
+from ..world.dynamics import Dynamics
 from ..world.measurement import Altimeter
 from ._mpf_parts import MPFStages, check_linear, local_move, mh_resample_move, pinv_psd
 from ._weights import WeightedCloud, floor_cov, normalized_log_weights
@@ -166,8 +168,8 @@ class MarginalizedParticleFilter(WeightedCloud):
                 "linear_std": np.sqrt(np.clip(np.diag(self._P), 0.0, None)).tolist(),
                 "linear_cov": self._P.tolist()}
 
-    def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
-                 options: FilterOptions | None = None) -> None:
+    def __init__(self, dynamics: Dynamics, measurement: Altimeter, n_particles: int,
+                 rng: np.random.Generator | int, options: FilterOptions | None = None) -> None:
         F, B = check_linear(dynamics)
         if not isinstance(measurement, Altimeter):
             raise ParameterError(
@@ -188,17 +190,16 @@ class MarginalizedParticleFilter(WeightedCloud):
         Qbar = Ql - D @ Qnl
         self._Qbar = 0.5 * (Qbar + Qbar.T)
         self._R = float(measurement.R)
-        self._xn: np.ndarray | None = None
+        self._xn: np.ndarray = None  # type: ignore[assignment]  # until initialize()
         self._cov: np.ndarray | None = None
-        self._ml: np.ndarray | None = None
-        self._P: np.ndarray | None = None
-        self._lw: np.ndarray | None = None
-        self._w: np.ndarray | None = None
-        self._ess: float | None = None
+        self._ml: np.ndarray = None  # type: ignore[assignment]
+        self._P: np.ndarray = None  # type: ignore[assignment]
+        self._lw = self._w = None  # type: ignore[assignment]
+        self._ess = None
         self._start_counters()
 
     # ------------------------------------------------------------------ state
-    def initialize(self, m0, P0) -> None:
+    def initialize(self, m0: ArrayLike, P0: ArrayLike) -> None:
         """Draw ``xn_i ~ N(m0_n, P0_nn)``; set ``m_i``, ``P`` to the conditional prior.
 
         ``m_i = m0_l + P0_ln P0_nn^+ (xn_i - m0_n)``, ``P = P0_ll - P0_ln P0_nn^+ P0_nl``;
@@ -229,7 +230,8 @@ class MarginalizedParticleFilter(WeightedCloud):
         P = P0[np.ix_(_L, _L)] - G @ P0[np.ix_(_N, _L)]
         self._set(xn, ml, 0.5 * (P + P.T), np.full(n, -math.log(n)))
 
-    def set_particles(self, particles, log_weights=None, linear_cov=None) -> None:
+    def set_particles(self, particles: ArrayLike, log_weights: ArrayLike | None = None,
+                      linear_cov: ArrayLike | None = None) -> None:
         """Replace the cloud: ``particles[:, :2]`` are ``xn_i``, ``particles[:, 2:]`` the ``m_i``.
 
         Parameters
@@ -297,7 +299,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         return m, 0.5 * (C + C.T)
 
     @staticmethod
-    def _scale(xn, ml, P, w) -> np.ndarray:
+    def _scale(xn: np.ndarray, ml: np.ndarray, P: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Standard deviations ``(6,)`` of the mixture (the diagonal of its covariance)."""
         var = np.empty(6)
         d = xn - w @ xn
@@ -332,7 +334,8 @@ class MarginalizedParticleFilter(WeightedCloud):
             self._cov = self._moments(self._xn, self._ml, self._P, self._w)[1]
         return self._cov.copy()
 
-    def most_likely(self, ns: int, rng=None) -> tuple[np.ndarray, np.ndarray]:
+    def most_likely(self, ns: int, rng: np.random.Generator | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
         """The ``ns`` pairs ``(xn_i, m_i)`` of largest weight, weights renormalised
         (ties broken at random with ``rng``, :mod:`sqp_tan.estimation.planning_set`):
         ``(particles (ns, 6), weights (ns,))``, copies by decreasing weight; raises
@@ -341,7 +344,7 @@ class MarginalizedParticleFilter(WeightedCloud):
 
         return planning_set(self.particles, self._lw, self._check_ns(ns), rng, "most_likely")
 
-    def planning_set(self, ns: int, rng, rule: str = "most_likely"
+    def planning_set(self, ns: int, rng: np.random.Generator | None, rule: str = "most_likely"
                      ) -> tuple[np.ndarray, np.ndarray]:
         """Full 6-D particles for the planner.
 
@@ -384,7 +387,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         return x, np.asarray(w, dtype=np.float64)
 
     # ------------------------------------------------------------- prediction
-    def predict(self, u) -> None:
+    def predict(self, u: ArrayLike) -> None:
         """Time update: sample ``xn'`` and condition the linear part on the transition.
 
         See step 2 of the module docstring (SGN05, eqs. (22)-(24) with correlated
@@ -464,7 +467,7 @@ class MarginalizedParticleFilter(WeightedCloud):
         P = P - S * np.outer(K, K)
         return ml, 0.5 * (P + P.T)
 
-    def update(self, z) -> UpdateInfo:
+    def update(self, z: float) -> UpdateInfo:
         """Weight the particles by the measurement ``z``, update the Kalman means and ``P``.
 
         Parameters

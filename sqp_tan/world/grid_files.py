@@ -13,9 +13,12 @@ import math
 import os
 import zipfile
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from .._typing import PathLike
 from .._validation import CLI_GEOREF_HINT, MAX_POSITION, as_array, short
 from ..errors import ParameterError, ShapeError, TerrainError, TerrainFileError
 from .dem import GridTerrain
@@ -40,7 +43,8 @@ def _is_nodata(z: np.ndarray, nodata: float) -> np.ndarray:
     return np.isclose(z, nodata, rtol=NODATA_RTOL, atol=0.0)
 
 
-def _grid(path, x, y, z, off_map) -> GridTerrain:
+def _grid(path: PathLike, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+          off_map: str) -> GridTerrain:
     """Build a GridTerrain, re-raising content errors as TerrainFileError naming the file.
 
     Coordinates beyond :data:`MAX_POSITION` are refused first (they overflow the
@@ -60,7 +64,7 @@ def _grid(path, x, y, z, off_map) -> GridTerrain:
         raise TerrainFileError(f"{path}: {exc}") from exc
 
 
-def load_npz(path, *, off_map: str = "clamp") -> GridTerrain:
+def load_npz(path: PathLike, *, off_map: str = "clamp") -> GridTerrain:
     """Load an ``.npz`` terrain with arrays ``x`` (nx,), ``y`` (ny,), ``z`` (ny, nx).
 
     Parameters
@@ -121,7 +125,7 @@ _ASC_KEYS = ("ncols", "nrows", "xllcorner", "xllcenter", "yllcorner", "yllcenter
              "cellsize", "dx", "dy", "nodata_value")
 
 
-def load_asc(path, *, off_map: str = "clamp") -> GridTerrain:
+def load_asc(path: PathLike, *, off_map: str = "clamp") -> GridTerrain:
     """Load an ESRI ASCII grid (``.asc``); rows are flipped so that ``y`` increases.
 
     Parameters
@@ -223,10 +227,10 @@ def _asc_geometry(path: Path, header: dict[str, float],
     ncols, nrows = int(ncols), int(nrows)
     dx = header.get("cellsize", header.get("dx"))
     dy = header.get("cellsize", header.get("dy", dx))
-    for name, v in (("cellsize", dx), ("cellsize (dy)", dy)):
+    for name, v in (("cellsize", dx), ("cellsize (dy)", dy)):  # type: ignore[assignment]
         if not (math.isfinite(v) and v > 0):
             raise TerrainFileError(f"{path}: {name} must be > 0; got {v:g}")
-    return ncols, nrows, dx, dy
+    return ncols, nrows, dx, dy  # type: ignore[return-value]  # both keys checked above
 
 
 def _asc_values(path: Path, lines: list[str], first_data: int, nrows: int,
@@ -291,7 +295,9 @@ GEOTIFF_FALLBACK_DEPRECATION = (
     "pip install 'sqp_tan[geo]', and load_terrain reads GeoTIFF files with rasterio")
 
 
-def load_geotiff(path, *, cellsize=None, origin=None, off_map: str = "clamp") -> GridTerrain:
+def load_geotiff(path: PathLike, *, cellsize: float | tuple[float, float] | None = None,
+                 origin: tuple[float, float] | None = None,
+                 off_map: str = "clamp") -> GridTerrain:
     """Load the first band of a GeoTIFF in projected metres (needs ``tifffile``).
 
     .. deprecated:: 0.2
@@ -410,7 +416,7 @@ def read_geotiff_fallback(path, *, cellsize=None, origin=None,
     return _grid(path, x, y_rows[::-1], z[::-1], off_map)
 
 
-def _geokeys(directory) -> dict[int, int]:
+def _geokeys(directory: Any) -> dict[int, int]:
     """Short-valued keys of a GeoKeyDirectory tag (``{key id: value}``)."""
     if directory is None:
         return {}
@@ -424,14 +430,15 @@ def _geokeys(directory) -> dict[int, int]:
 
 
 # ---------------------------------------------------------------------------- writing
-def _check_grid(x, y, z):
+def _check_grid(x: ArrayLike, y: ArrayLike, z: ArrayLike
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     x = as_array("x", x, (None,))
     y = as_array("y", y, (None,))
     z = as_array("z", z, (y.size, x.size), finite=False)
     return x, y, z
 
 
-def save_terrain_npz(path, x, y, z) -> None:
+def save_terrain_npz(path: PathLike, x: ArrayLike, y: ArrayLike, z: ArrayLike) -> None:
     """Write a terrain ``.npz`` with float64 arrays ``x``, ``y``, ``z``.
 
     Parameters
@@ -456,7 +463,8 @@ def save_terrain_npz(path, x, y, z) -> None:
     atomic_write(path, lambda fh: np.savez(fh, x=x, y=y, z=z), binary=True, suffix=".npz")
 
 
-def save_terrain_asc(path, x, y, z, nodata: float = -9999) -> None:
+def save_terrain_asc(path: PathLike, x: ArrayLike, y: ArrayLike, z: ArrayLike,
+                     nodata: float = -9999) -> None:
     """Write an ESRI ASCII grid (``xllcorner`` header, rows north to south).
 
     Parameters
@@ -492,7 +500,7 @@ def save_terrain_asc(path, x, y, z, nodata: float = -9999) -> None:
 
     zz = np.where(np.isfinite(z), z, nodata)[::-1]
 
-    def write(fh):
+    def write(fh: IO[str]) -> None:
         fh.write(f"ncols {x.size}\nnrows {y.size}\n")
         fh.write(f"xllcorner {float(x[0] - 0.5 * cs)!r}\nyllcorner {float(y[0] - 0.5 * cs)!r}\n")
         fh.write(f"cellsize {cs!r}\nNODATA_value {nodata:g}\n")
