@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from beta_study import scenarios  # noqa: E402
 from bench_scp import first_step_instance  # noqa: E402
+from beta_study import scenarios  # noqa: E402
 
 
 def normalisers(sc, instances: int) -> dict[str, float]:

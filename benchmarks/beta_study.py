@@ -32,8 +32,12 @@ def scenarios(out: Path, runs: int) -> dict:
     hills = out / "hills.npz"
     if not hills.exists():
         hills_map(hills)
-    paper = dict(T=20, dt=10.0, N=10_000, Ns=100, runs=runs)
-    jb = Scenario.paper(terrain="jacksboro", R=49.0, runs=runs)
+    # the estimator of the study as it was measured (the defaults then: the pf with the
+    # full Silverman bandwidth), so this command reproduces docs/results.md
+    paper = dict(T=20, dt=10.0, N=10_000, Ns=100, runs=runs, estimator="pf",
+                 bandwidth_scale=1.0)
+    jb = Scenario.paper(terrain="jacksboro", R=49.0, runs=runs, estimator="pf",
+                        bandwidth_scale=1.0)
     jb = jb.placed_on(jb.terrain_model())
     return {"default": Scenario.paper(**paper),
             "hills": Scenario.paper(**paper, terrain=str(hills)),

@@ -20,14 +20,14 @@ from sqp_tan.campaign.scenario import Scenario
 
 #: name -> scenario keys of the variant
 VARIANTS = {
-    "pf": dict(estimator="pf"),
-    "pf-mlr": dict(estimator="pf", planning_set="most_likely_resampled"),
-    "pf-sys": dict(estimator="pf", planning_set="systematic"),
+    "pf": dict(estimator="pf", bandwidth_scale=1.0),
+    "pf-mlr": dict(estimator="pf", planning_set="most_likely_resampled", bandwidth_scale=1.0),
+    "pf-sys": dict(estimator="pf", planning_set="systematic", bandwidth_scale=1.0),
     "pf-bw05": dict(estimator="pf", bandwidth_scale=0.5),
     "pf-sys-bw05": dict(estimator="pf", planning_set="systematic", bandwidth_scale=0.5),
     "pf-mlr-bw05": dict(estimator="pf", planning_set="most_likely_resampled",
                         bandwidth_scale=0.5),
-    "mpf": dict(estimator="mpf"),
+    "mpf": dict(estimator="mpf", bandwidth_scale=1.0),
     "mpf-bw05": dict(estimator="mpf", bandwidth_scale=0.5),
 }
 

@@ -155,7 +155,7 @@ def test_planar_terrain_file_pcrb_equals_kalman(tmp_path, capsys):
     out = tmp_path / "o"
     code, _, err = run(["run", "--terrain", str(path), "--policy", "straight", "--T", "5",
                         "--particles", "300", "--ns", "10", "--runs", "2", "--out", str(out),
-                        "--quiet", "--no-plots"], capsys)
+                        "--estimator", "pf", "--quiet", "--no-plots"], capsys)
     assert code == 0, err
     s = json.loads((out / "summary.json").read_text())
     sc = s["scenario"]

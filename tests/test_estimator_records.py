@@ -40,8 +40,12 @@ def test_planning_set_rule_resolves_auto_to_the_estimators_own(estimator, planni
 
 
 def test_auto_is_the_default_and_hashes_as_the_rule_it_means():
-    assert SC.planning_set == "auto"
-    assert scenario_hash(SC) == scenario_hash(SC.replace(planning_set="most_likely"))
+    assert SC.planning_set == "auto" and SC.estimator == "auto"
+    # the "auto" estimator of linear dynamics is the mpf, and hashes as it
+    assert scenario_hash(SC) == scenario_hash(SC.replace(estimator="mpf"))
+    assert scenario_hash(SC) == scenario_hash(SC.replace(planning_set="systematic"))
+    pf = SC.replace(estimator="pf")
+    assert scenario_hash(pf) == scenario_hash(pf.replace(planning_set="most_likely"))
     mpf = SC.replace(estimator="mpf")
     assert scenario_hash(mpf) == scenario_hash(mpf.replace(planning_set="systematic"))
     assert scenario_hash(mpf) != scenario_hash(mpf.replace(planning_set="most_likely"))

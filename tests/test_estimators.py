@@ -32,10 +32,14 @@ def test_registry_names_and_classes():
     assert {"pf", "mpf"} <= set(estimator_names())
     dyn = SC.dynamics_model()
     meas = Altimeter(SC.terrain_model(), SC.R)
-    pf = make_estimator(SC, dyn, meas, np.random.default_rng(0))
+    pf = make_estimator(SC.replace(estimator="pf"), dyn, meas, np.random.default_rng(0))
     mpf = make_estimator(SC.replace(estimator="mpf"), dyn, meas, np.random.default_rng(0))
     assert type(pf) is ParticleFilter and pf.n_particles == SC.N
     assert type(mpf) is MarginalizedParticleFilter
+    # "auto" (the default): the mpf for linear dynamics, the pf for the others
+    assert type(make_estimator(SC, dyn, meas, 0)) is MarginalizedParticleFilter
+    drag = SC.replace(dynamics="drag")
+    assert type(make_estimator(drag, drag.dynamics_model(), meas, 0)) is ParticleFilter
     mpf.initialize(SC.m0, SC.P0)  # (python 3.11 isinstance reads the properties)
     assert isinstance(mpf, Estimator)
     assert make_estimator(SC, dyn, meas, 0, name="mpf", n_particles=17).n_particles == 17
@@ -106,8 +110,8 @@ def test_estimate_result_contract(name):
 
 def test_estimate_default_estimator_is_the_scenarios():
     u, zs, _ = _flight(SC)
-    assert estimate(SC, u, zs, rng=0).estimator == "pf"
-    assert estimate(SC.replace(estimator="mpf"), u, zs, rng=0).estimator == "mpf"
+    assert estimate(SC, u, zs, rng=0).estimator == "mpf"  # "auto", linear dynamics
+    assert estimate(SC.replace(estimator="pf"), u, zs, rng=0).estimator == "pf"
 
 
 @pytest.mark.parametrize("policy, name", [("straight", "pf"), ("straight", "mpf")])

@@ -311,7 +311,7 @@ def test_regularisation_jitter_bandwidth(shrinkage):
     m0, C0 = pf.mean(), pf.cov()
     info = pf.update(0.0)
     assert info.resampled
-    h2 = silverman_bandwidth(n, 6) ** 2
+    h2 = (FilterOptions().bandwidth_scale * silverman_bandwidth(n, 6)) ** 2
     expect = C0 if shrinkage else (1 + h2) * C0
     sd = np.sqrt(np.diag(C0))
     np.testing.assert_allclose((pf.mean() - m0) / sd, 0.0, rtol=0, atol=6 / np.sqrt(n))
@@ -329,7 +329,7 @@ def test_jitter_floor_keeps_a_degenerate_cloud_alive():
     with pytest.warns(FilterWarning):
         info = pf.update(0.0)
     assert info.jitter_floor_applied and info.collapse_detected
-    h = silverman_bandwidth(1000, 6)
+    h = FilterOptions().bandwidth_scale * silverman_bandwidth(1000, 6)
     np.testing.assert_allclose(np.sqrt(np.diag(pf.cov())) / sd_prior, 0.05 * h, rtol=0.15)
 
 

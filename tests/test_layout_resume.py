@@ -20,8 +20,9 @@ from sqp_tan._moved import published_name
 from sqp_tan.loop.record import RUN_ARRAYS, RunResult
 
 DATA = Path(__file__).parent / "data" / "flat_layout_campaign"
+# (the estimator is named: it was the default then, and the default is "auto" now)
 ARGS = ["run", "--T", "3", "--particles", "200", "--ns", "10", "--runs", "1", "--seed", "3",
-        "--no-plots"]
+        "--estimator", "pf", "--no-plots"]
 
 
 def without_timing(obj):

@@ -134,9 +134,11 @@ def test_summary_scenario_round_trips(tmp_path):
     scen = json.loads((tmp_path / "out" / "summary.json").read_text())["scenario"]
     assert {"terrain_source", "scenario_hash"} <= set(scen)
     back = load_scenario(**scen)
-    # the summary records the planning-set rule "auto" resolved to (the pf's own rule)
-    assert scen["planning_set"] == "most_likely" and sc.planning_set == "auto"
-    assert back == sc.replace(planning_set="most_likely")
+    # the summary records what "auto" resolved to: the estimator of linear dynamics, the
+    # mpf, and its own planning-set rule
+    assert scen["estimator"] == "mpf" and sc.estimator == "auto"
+    assert scen["planning_set"] == "systematic" and sc.planning_set == "auto"
+    assert back == sc.replace(estimator="mpf", planning_set="systematic")
     assert scenario_hash(back) == scenario_hash(sc)
     assert back.to_dict() == {k: v for k, v in scen.items() if k not in RECORDED_KEYS}
     assert scenario_hash(back) == scen["scenario_hash"]
@@ -149,7 +151,8 @@ def test_the_run_digests_are_those_of_the_flat_scenario():
     # run_provenance(Scenario.default(T=6, N=1500, Ns=20, runs=3, seed=5)), whose SCP cap
     # was 30; so run files written before the parts existed keep their hash and a
     # campaign with that cap resumes them
-    small = dict(T=6, N=1500, Ns=20, runs=3, seed=5)
+    # (the estimator named: the flat release's default, "auto" is the mpf now)
+    small = dict(T=6, N=1500, Ns=20, runs=3, seed=5, estimator="pf")
     p = run_provenance(Scenario.default(**small, scp_max_iter=30))
     assert (p["scenario"], p["options"]) == ("d408e43dc27a8222", "2d307aaea2f10b2c")
     # the default cap is now 50: a changed setting, so a changed scenario digest

@@ -151,7 +151,7 @@ class _Recording(ParticleFilter):
 
 
 def test_closed_loop_records_the_pre_resampling_estimate():
-    sc = Scenario.default(T=4, N=400, Ns=10)
+    sc = Scenario.default(T=4, N=400, Ns=10, estimator="pf")
     from sqp_tan.loop.closed_loop import _default_filter_factory
 
     base = _default_filter_factory(sc)

@@ -68,7 +68,7 @@ def test_cli_choices_come_from_the_registries():
     parser = build_parser()
     assert list(_choices(parser, "run", "solver")) == SOLVERS.names()
     assert list(_choices(parser, "run", "fisher_model")) == FISHER_MODELS.names()
-    assert list(_choices(parser, "run", "estimator")) == ESTIMATORS.names()
+    assert list(_choices(parser, "run", "estimator")) == ["auto", *ESTIMATORS.names()]
     assert list(_choices(parser, "run", "policy")) == [*POLICIES.names(), "both"]
 
 

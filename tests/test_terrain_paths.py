@@ -56,10 +56,13 @@ def test_load_scenario_from_a_moved_summary(moved):
     sc, _, b = moved
     again = load_scenario(b / "out" / "summary.json")
     assert os.path.samefile(again.terrain, b / "maps" / "m.npz")
-    # the same scenario flown (the summary records the planning-set rule resolved)
-    a, b_ = again.to_dict(), sc.to_dict()
+    # the same scenario flown (the summary records the estimator and the planning-set
+    # rule that "auto" resolved to)
+    from sqp_tan.loop.provenance import record_dict
+
+    a, b_ = record_dict(again), record_dict(sc)
     for d in (a, b_):
-        d.pop("terrain"), d.pop("planning_set")
+        d.pop("terrain")
     assert a == b_
     with np.load(b / "maps" / "m.npz") as f:
         np.testing.assert_array_equal(again.terrain_model().z, f["z"])

@@ -61,9 +61,11 @@ class Campaign:
         paper's rule, ties broken at random) or ``"systematic"`` (a systematic
         draw from the weights).
     estimator : str
-        State estimator, a name of :func:`~sqp_tan.estimators.estimator_names`:
-        ``"pf"`` (the regularised particle filter) or ``"mpf"`` (the marginalised
-        particle filter, linear dynamics only).
+        State estimator: ``"auto"`` (default: ``"mpf"`` for linear dynamics,
+        ``"pf"`` otherwise, :func:`~sqp_tan.estimators.estimator_name`) or a name
+        of :func:`~sqp_tan.estimators.estimator_names`: ``"pf"`` (the regularised
+        particle filter) or ``"mpf"`` (the marginalised particle filter, linear
+        dynamics only).
     converged_n : int or None
         A campaign option, not part of a run: ``None`` (default) or the
         particles ``N`` of the converged-filter yardstick, the scenario's
@@ -80,7 +82,7 @@ class Campaign:
     horizon: Any = "shrinking"
     receding_window: Any = None
     planning_set: str = "auto"
-    estimator: str = "pf"
+    estimator: str = "auto"
     converged_n: Any = None
 
     def __post_init__(self) -> None:
@@ -107,9 +109,14 @@ class Campaign:
             except UnknownNameError as exc:
                 raise UnknownNameError(
                     f"{exc} (or 'auto': the estimator's own rule)") from None
-        from ..estimation.estimators import get_estimator
+        from ..estimation.estimators import AUTO_ESTIMATOR, get_estimator
 
-        get_estimator(self.estimator)  # UnknownNameError listing the valid names
+        if self.estimator != AUTO_ESTIMATOR:
+            try:
+                get_estimator(self.estimator)  # UnknownNameError listing the valid names
+            except UnknownNameError as exc:
+                raise UnknownNameError(
+                    f"{exc} (or 'auto': mpf for linear dynamics, pf otherwise)") from None
         if self.converged_n is not None:
             s(self, "converged_n", positive_int("converged_n", self.converged_n))
 

@@ -49,6 +49,7 @@ from .._progress import advance, progress_bar
 from .._validation import available_memory, check_memory, compact_repr, flag, positive_int
 from .._workers import parent_marked, watch_parent
 from ..errors import ParameterError, SqpTanWarning
+from ..estimation.estimators import estimator_name
 from ..loop.closed_loop import ClosedLoopOptions, run_closed_loop, run_provenance, scenario_hash
 from ..loop.provenance import version_changes
 from ..loop.record import RunResult
@@ -566,7 +567,7 @@ def converged_summary(sc, run_files: dict, n_particles: int, *, jobs: int = 1,
             "definition": "RMSE over the runs of the scenario's estimator re-run with "
                           "n_particles particles on each run's recorded controls and "
                           "readings (its own random stream)",
-            "estimator": str(sc.estimator),
+            "estimator": estimator_name(sc),
             "n_particles": n,
             "runs": int(E.shape[0]),
             "rmse": rmse,

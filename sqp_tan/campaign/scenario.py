@@ -178,7 +178,7 @@ class Scenario:
             target = np.array(self.costs.target)
             target[:2] = w.target_xy
             object.__setattr__(self, "costs", dataclasses.replace(self.costs, target=target))
-        if self.campaign.estimator == "mpf" and not bool(
+        if self.campaign.estimator == "mpf" and not bool(  # ("auto" picks pf for these)
                 getattr(w.dynamics_model(), "is_linear", False)):
             raise ParameterError(
                 f"estimator 'mpf' needs linear dynamics; dynamics {w.dynamics!r} is not "
@@ -225,8 +225,12 @@ class Scenario:
 
     @classmethod
     def paper(cls, **overrides) -> Scenario:
-        """The paper's size: T=20, dt=10 s, N=10^4, N_s=100, 50 runs."""
-        kw = dict(T=20, dt=10.0, N=10_000, Ns=100, runs=50)
+        """The paper's size: T=20, dt=10 s, N=10^4, N_s=100, 50 runs, with the jitter's
+        bandwidth at half Silverman's (``bandwidth_scale = 0.5``: at N = 10^4 it keeps
+        the filter closer to the exact posterior and lowers the fisher/straight ratio
+        on two sets of worlds; at the default N = 2000 it is over-confident,
+        ``docs/results.md``). The same as ``examples/paper.toml``."""
+        kw = dict(T=20, dt=10.0, N=10_000, Ns=100, runs=50, bandwidth_scale=0.5)
         kw.update(overrides)
         return cls(**kw)
 

@@ -228,10 +228,10 @@ def _add_run_controller_args(run: argparse.ArgumentParser, d) -> None:
                    help=f"particles of the filter [{d.N}]")
     from ..estimation.estimators import estimator_names
 
-    c.add_argument("--estimator", choices=estimator_names(),
-                   help="state estimator: pf (regularised particle filter) or mpf "
-                        "(marginalised particle filter, linear dynamics only) "
-                        f"[{d.estimator}]")
+    c.add_argument("--estimator", choices=["auto", *estimator_names()],
+                   help="state estimator: auto (mpf for linear dynamics, pf otherwise), "
+                        "pf (regularised particle filter) or mpf (marginalised "
+                        f"particle filter, linear dynamics only) [{d.estimator}]")
     c.add_argument("--converged-n", type=_pos_int, metavar="N", dest="converged_n",
                    help="also re-run the estimator with N particles on every run's "
                         "recorded controls and readings and report its RMSE (the "

@@ -6,11 +6,13 @@ and the read-only properties ``particles``, ``weights``, ``ess``,
 ``n_particles``, ``diagnostics``, ``last_info``. Two are registered:
 
 * ``"pf"``: the regularised particle filter
-  (:class:`~sqp_tan.filter.ParticleFilter`, the default), planning set
-  ``"most_likely"``;
+  (:class:`~sqp_tan.filter.ParticleFilter`), planning set ``"most_likely"``;
 * ``"mpf"``: the marginalised particle filter
   (:class:`~sqp_tan.mpf.MarginalizedParticleFilter`), linear dynamics only,
   planning set ``"systematic"``.
+
+A scenario's default, ``estimator = "auto"``, is the mpf for linear dynamics and the
+pf otherwise (:func:`estimator_name`).
 
 Each declares the planning-set rule it pairs with (the rule of
 ``Scenario(planning_set="auto")``, :func:`planning_set_rule`).
@@ -46,8 +48,10 @@ __all__ = [
     "estimator_factory",
     "filter_options",
     "planning_set_rule",
+    "estimator_name",
     "estimator_record",
     "AUTO_PLANNING_SET",
+    "AUTO_ESTIMATOR",
 ]
 
 
@@ -190,6 +194,40 @@ def _make_mpf(dynamics, measurement, n_particles, rng, options):
 
 #: the ``Scenario.planning_set`` value that means "the estimator's own rule"
 AUTO_PLANNING_SET = "auto"
+#: the ``Scenario.estimator`` value that means "the better filter the dynamics allow":
+#: ``"mpf"`` for linear dynamics, ``"pf"`` otherwise (:func:`estimator_name`)
+AUTO_ESTIMATOR = "auto"
+
+
+def estimator_name(sc) -> str:
+    """The registered estimator a scenario flies: ``sc.estimator``, or for ``"auto"``
+    (the default) ``"mpf"`` when its dynamics are linear and ``"pf"`` otherwise.
+
+    The marginalised filter is the better estimator wherever it applies: closer to
+    the exact posterior at the same ``N`` and a lower fisher/straight ratio in the
+    closed loop (``docs/results.md``, "Estimator defaults").
+
+    Parameters
+    ----------
+    sc : Scenario
+
+    Returns
+    -------
+    str
+        A name of :func:`estimator_names`.
+
+    Examples
+    --------
+    >>> from sqp_tan import Scenario
+    >>> estimator_name(Scenario.default()), estimator_name(Scenario.default(dynamics="drag"))
+    ('mpf', 'pf')
+    >>> estimator_name(Scenario.default(estimator="pf"))
+    'pf'
+    """
+    name = getattr(sc, "estimator", "pf")
+    if name != AUTO_ESTIMATOR:
+        return name
+    return "mpf" if bool(getattr(sc.dynamics_model(), "is_linear", False)) else "pf"
 
 
 def planning_set_rule(sc) -> str:
@@ -210,7 +248,7 @@ def planning_set_rule(sc) -> str:
     Examples
     --------
     >>> from sqp_tan import Scenario
-    >>> planning_set_rule(Scenario.default()), planning_set_rule(Scenario.default(estimator="mpf"))
+    >>> planning_set_rule(Scenario.default(estimator="pf")), planning_set_rule(Scenario.default())
     ('most_likely', 'systematic')
     >>> planning_set_rule(Scenario.default(estimator="mpf", planning_set="most_likely"))
     'most_likely'
@@ -218,7 +256,7 @@ def planning_set_rule(sc) -> str:
     rule = getattr(sc, "planning_set", AUTO_PLANNING_SET)
     if rule != AUTO_PLANNING_SET:
         return rule
-    factory = get_estimator(getattr(sc, "estimator", "pf"))
+    factory = get_estimator(estimator_name(sc))
     return getattr(factory, "planning_set_rule", "most_likely")
 
 
@@ -245,7 +283,7 @@ def estimator_record(est, sc) -> dict:
     """
     opts = getattr(est, "options", None)
     out = {
-        "name": str(getattr(sc, "estimator", "pf")),
+        "name": estimator_name(sc),
         "class": type(est).__name__,
         "n_particles": int(est.n_particles),
         "planning_set": planning_set_rule(sc),
@@ -294,7 +332,7 @@ def make_estimator(sc, dynamics, measurement, rng, *, name: str | None = None,
     -------
     Estimator
     """
-    name = getattr(sc, "estimator", "pf") if name is None else name
+    name = estimator_name(sc) if name is None else name
     n = sc.N if n_particles is None else positive_int("n_particles", n_particles)
     opts = filter_options(sc) if options is None else options
     return get_estimator(name)(dynamics, measurement, n, rng, opts)
@@ -311,7 +349,7 @@ def estimator_factory(sc) -> Callable[..., Any]:
     -------
     callable
     """
-    get_estimator(getattr(sc, "estimator", "pf"))  # fail early on an unknown name
+    get_estimator(estimator_name(sc))  # fail early on an unknown name
 
     def make(dynamics, measurement, rng):
         return make_estimator(sc, dynamics, measurement, rng)

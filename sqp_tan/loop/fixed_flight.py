@@ -36,7 +36,7 @@ import numpy as np
 
 from .._validation import as_array, as_generator, check_memory, compact_repr
 from ..errors import ParameterError, ShapeError
-from ..estimation.estimators import make_estimator
+from ..estimation.estimators import estimator_name, make_estimator
 from ..estimation.options import FilterOptions
 from ..world.measurement import Altimeter
 from .closed_loop import ClosedLoopOptions, run_streams
@@ -129,7 +129,9 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
         ``measurements[k]`` is the altimeter reading after control ``k``; NaN is
         a dropout.
     estimator : str, optional
-        Registry name (:func:`estimator_names`); default ``scenario.estimator``.
+        Registry name (:func:`estimator_names`); default the scenario's
+        (:func:`~sqp_tan.estimators.estimator_name`: ``"auto"`` is ``"mpf"`` for
+        linear dynamics, ``"pf"`` otherwise).
     n_particles : int, optional
         Default ``scenario.N``.
     rng : numpy.random.Generator, int or numpy.random.SeedSequence
@@ -192,7 +194,7 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
     if isinstance(rng, (int, np.integer, np.random.SeedSequence)) and not isinstance(rng, bool):
         rng = run_streams(rng)[1]
     rng = as_generator(rng)
-    name = getattr(scenario, "estimator", "pf") if estimator is None else estimator
+    name = estimator_name(scenario) if estimator is None else estimator
     options = options or ClosedLoopOptions()
     dyn = scenario.dynamics_model()
     meas = Altimeter(scenario.terrain_model(), scenario.R)

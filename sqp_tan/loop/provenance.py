@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from .._moved import published_name
-from ..estimation.estimators import planning_set_rule
+from ..estimation.estimators import estimator_name, planning_set_rule
 from .options import ClosedLoopOptions
 
 __all__ = ["scenario_hash", "run_provenance", "terrain_digest", "scenario_terrain",
@@ -43,9 +43,10 @@ def scenario_terrain(sc):
 
 
 def record_dict(sc) -> dict:
-    """``sc.to_dict()`` with ``planning_set`` resolved (``"auto"``: the estimator's rule),
-    as hashed and recorded: a resolved rule and its ``"auto"`` spelling fly the same run."""
-    return {**sc.to_dict(), "planning_set": planning_set_rule(sc)}
+    """``sc.to_dict()`` with ``estimator`` and ``planning_set`` resolved (``"auto"``: the
+    dynamics' estimator, the estimator's rule), as hashed and recorded: a resolved name
+    and its ``"auto"`` spelling fly the same run."""
+    return {**sc.to_dict(), "estimator": estimator_name(sc), "planning_set": planning_set_rule(sc)}
 
 
 def terrain_digest(terrain) -> str:
