@@ -209,7 +209,7 @@ AUTO_PLANNING_SET = "auto"
 AUTO_ESTIMATOR = "auto"
 
 
-def estimator_name(sc) -> str:
+def estimator_name(sc: Any) -> str:
     """The registered estimator a scenario flies: ``sc.estimator``, or for ``"auto"``
     (the default) ``"mpf"`` when its dynamics are linear and ``"pf"`` otherwise.
 
