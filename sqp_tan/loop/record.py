@@ -369,7 +369,7 @@ class RunResult:
             self, ["policy", "run_index", "scenario_hash", "wall_time", "u", "x_est"])
 
 
-def load_run_files(paths: Iterable[str | os.PathLike[str]]) -> list[RunResult]:
+def load_run_files(paths: Iterable[str | os.PathLike[str] | RunResult]) -> list[RunResult]:
     """The run records of ``paths`` that can be read; each one that cannot is skipped
     with one :class:`~sqp_tan.errors.SqpTanWarning` naming the file and why.
 
@@ -382,7 +382,8 @@ def load_run_files(paths: Iterable[str | os.PathLike[str]]) -> list[RunResult]:
 
     from ..errors import RunFileError, SqpTanWarning
 
-    out, skipped = [], []
+    out: list[RunResult] = []
+    skipped: list[str] = []
     for p in paths:
         if isinstance(p, RunResult):   # already read (e.g. a Dataset's records)
             out.append(p)

@@ -335,7 +335,9 @@ def load_geotiff(path: PathLike, *, cellsize: float | tuple[float, float] | None
     return read_geotiff_fallback(path, cellsize=cellsize, origin=origin, off_map=off_map)
 
 
-def read_geotiff_fallback(path, *, cellsize=None, origin=None,
+def read_geotiff_fallback(path: PathLike, *,
+                          cellsize: float | tuple[float, float] | None = None,
+                          origin: tuple[float, float] | None = None,
                           off_map: str = "clamp") -> GridTerrain:
     """:func:`load_geotiff` without its deprecation warning (the caller gives it)."""
     try:

@@ -316,8 +316,10 @@ def load_raster(path: PathLike, *, window: tuple[float, float, float, float] | N
         raise _out_of_memory(path, exc) from None
 
 
-def _read_raster(path, window, crs, units, cellsize, origin, voids, max_void_cells,
-                 off_map):
+def _read_raster(path: Path, window: tuple[float, float, float, float] | None, crs: Any,
+                 units: str | None, cellsize: float | tuple[float, float] | None,
+                 origin: tuple[float, float] | None, voids: str, max_void_cells: int,
+                 off_map: str) -> GridTerrain:
     """:func:`load_raster` after its options are checked."""
     from .dem import GridTerrain
 

@@ -29,10 +29,17 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ParameterError, SqpTanWarning, TerrainFileError
+
+if TYPE_CHECKING:
+    from .._typing import PathLike
+    from .geo import LocalFrame
 
 __all__ = ["resample_to_frame", "inscribed_box", "unwrap_longitude", "check_terrain_size",
            "MAX_TERRAIN_NODES", "FRAME_MAX_REACH_M", "BYTES_PER_NODE"]
@@ -56,9 +63,16 @@ _LATTICE_M = 1000.0
 # samples per axis of the footprint when its edge box is not enough
 _FOOTPRINT_SAMPLES = 200
 
+#: ``(x, y) -> (sx, sy)``: local-frame coordinates to the source CRS
+_ToSource = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+#: ``(x (nx,), y (nb,)) -> (nb, nx, 2)``: source coordinates of a block of local nodes
+_NodeTransform = Callable[[np.ndarray, np.ndarray], np.ndarray]
+#: ``(xmin, xmax, ymin, ymax)`` (m)
+_Box = tuple[float, float, float, float]
+
 
 def check_terrain_size(nodes: float, what: str, fix: str, *, bytes_per_node: float =
-                       BYTES_PER_NODE, available=None) -> None:
+                       BYTES_PER_NODE, available: float | None = None) -> None:
     """Refuse a terrain grid of more than :data:`MAX_TERRAIN_NODES` nodes; warn when it
     is smaller but needs more memory than is available now.
 
@@ -96,7 +110,7 @@ def check_terrain_size(nodes: float, what: str, fix: str, *, bytes_per_node: flo
                       f"({fix})", SqpTanWarning, stacklevel=3)
 
 
-def unwrap_longitude(lon, centre: float) -> np.ndarray:
+def unwrap_longitude(lon: ArrayLike, centre: float) -> np.ndarray:
     """Longitudes (degrees) shifted by 360 into ``centre +- 180``: a raster stored past
     the antimeridian (179.85..180.15) is read on both sides of it. Longitudes already
     in that range are returned unchanged (bit for bit).
@@ -122,12 +136,12 @@ def unwrap_longitude(lon, centre: float) -> np.ndarray:
     return np.where(d > 180.0, lon - 360.0, np.where(d < -180.0, lon + 360.0, lon))
 
 
-def _source_xy(back, scrs, centre):
+def _source_xy(back: Any, scrs: Any, centre: float) -> _ToSource:
     """``(x, y) -> (sx, sy)`` local frame to source CRS, geographic longitudes unwrapped
     to the raster's own range."""
     geographic = bool(scrs.is_geographic)
 
-    def transform(x, y):
+    def transform(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sx, sy = back.transform(x, y)
         if geographic:
             sx = unwrap_longitude(sx, centre)
@@ -136,7 +150,8 @@ def _source_xy(back, scrs, centre):
     return transform
 
 
-def _edge_box(X, Y, fwd):
+def _edge_box(X: np.ndarray, Y: np.ndarray, fwd: Any
+              ) -> tuple[_Box, float, tuple[np.ndarray, np.ndarray]]:
     """The box bounded by the footprint's four edges (pixel centres) and the
     footprint's area (shoelace formula on those edges)."""
     wx, wy = fwd.transform(np.full(Y.size, X[0]), Y)
@@ -151,12 +166,13 @@ def _edge_box(X, Y, fwd):
     return box, area, (px, py)
 
 
-def _largest_true_rectangle(inside):
+def _largest_true_rectangle(inside: np.ndarray) -> tuple[int, int, int, int] | None:
     """``(j0, j1, i0, i1)`` (inclusive) of the largest all-True rectangle of a boolean
     matrix (the histogram method, one pass over its rows), or ``None``."""
     ny, nx = inside.shape
     height = np.zeros(nx, dtype=np.int64)
-    best, where = 0, None
+    best = 0
+    where: tuple[int, int, int, int] | None = None
     for j in range(ny):
         height = np.where(inside[j], height + 1, 0)
         stack: list[int] = []
@@ -172,7 +188,8 @@ def _largest_true_rectangle(inside):
     return where
 
 
-def inscribed_box(X, Y, fwd, to_source, path):
+def inscribed_box(X: np.ndarray, Y: np.ndarray, fwd: Any, to_source: _ToSource,
+                  path: PathLike) -> _Box:
     """The north-up box ``(xmin, xmax, ymin, ymax)`` (m, local frame) of the local grid:
     inside the footprint of the pixel centres ``X``, ``Y`` (source CRS) and within
     :data:`FRAME_MAX_REACH_M` of the frame's centre (module docstring).
@@ -239,7 +256,9 @@ def inscribed_box(X, Y, fwd, to_source, path):
     return out
 
 
-def resample_to_frame(X, Y, z, scrs, frame, path, fix: str):
+def resample_to_frame(X: np.ndarray, Y: np.ndarray, z: np.ndarray, scrs: Any,
+                      frame: LocalFrame, path: PathLike, fix: str
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Heights on a regular local-frame grid inside the footprint of the source grid.
 
     Parameters
@@ -304,7 +323,8 @@ def resample_to_frame(X, Y, z, scrs, frame, path, fix: str):
     return xl, yl, zl
 
 
-def _node_transform(to_source, xl, yl, tol: float):
+def _node_transform(to_source: _ToSource, xl: np.ndarray, yl: np.ndarray, tol: float
+                    ) -> _NodeTransform:
     """``(x (nx,), y (nb,)) -> (nb, nx, 2)`` source coordinates of a block of local nodes.
 
     pyproj transforms a lattice of nodes about every ``_LATTICE_M`` metres
@@ -316,7 +336,7 @@ def _node_transform(to_source, xl, yl, tol: float):
     """
     from .bspline import BSPLINE_POWER, prefilter
 
-    def exact(x, y):
+    def exact(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         XX, YY = np.meshgrid(x, y)
         sx, sy = to_source(XX, YY)
         return np.stack([sx, sy], axis=-1)
@@ -329,7 +349,7 @@ def _node_transform(to_source, xl, yl, tol: float):
     lattice = exact(cx, cy)                                   # (my, mx, 2)
     coef = [prefilter(lattice[..., k]) for k in (0, 1)]       # (my + 2, mx + 2) each
 
-    def weights(q, c):
+    def weights(q: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = (q - c[0]) / (c[1] - c[0])
         i = np.clip(np.floor(u).astype(np.intp), 0, c.size - 2)
         t = u - i
@@ -338,13 +358,13 @@ def _node_transform(to_source, xl, yl, tol: float):
 
     ix, wx = weights(xl, cx)
 
-    def interpolated(x, y):
+    def interpolated(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         if x is not xl:
             return exact(x, y)
         jy, wy = weights(np.asarray(y, float), cy)
         out = np.empty((jy.size, xl.size, 2))
         for k in (0, 1):
-            ty = sum(wy[:, a, None] * coef[k][jy + a] for a in range(4))   # (nb, mx + 2)
+            ty: Any = sum(wy[:, a, None] * coef[k][jy + a] for a in range(4))   # (nb, mx + 2)
             out[..., k] = sum(wx[None, :, b] * ty[:, ix + b] for b in range(4))
         return out
 
