@@ -52,8 +52,9 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Iterable, Sequence
+from operator import attrgetter
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -66,6 +67,15 @@ if TYPE_CHECKING:
     import xarray
 
     from ..loop.record import RunResult
+    from .cf import StateComponent
+
+    #: a Dataset variable or coordinate: ``(dims, data, attrs)``
+    _Variable = tuple[str | tuple[str, ...], Any, dict[str, Any]]
+    #: ``get(fn)``: the ``(policy, run, ...)`` array of ``fn(record)`` over the runs
+    _Getter = Callable[[Callable[[RunResult], Any]], np.ndarray]
+    #: ``var(fn, dims, attrs)``: the variable of ``fn(record)`` over ``(policy, run, *dims)``
+    _VarBuilder = Callable[[Callable[[RunResult], Any], tuple[str, ...], dict[str, Any]],
+                           _Variable]
 
 __all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "check_export_target",
            "default_engine",
@@ -158,7 +168,7 @@ def _summary_of(out: Path, records: list[RunResult], scenario_hash: str
     """The campaign's ``summary.json`` when it describes exactly these run files (the
     same scenario hash and run indices per policy), else the summary computed from
     them (:func:`~sqp_tan.campaign.summary.summarize`: the same deterministic numbers)."""
-    runs = {}
+    runs: dict[str, set[int]] = {}
     for r in records:
         runs.setdefault(r.policy, set()).add(r.run_index)
     try:
@@ -173,7 +183,7 @@ def _summary_of(out: Path, records: list[RunResult], scenario_hash: str
     return summarize(records), False
 
 
-def _state_attrs(layout, square: bool = False) -> dict:
+def _state_attrs(layout: Sequence[StateComponent], square: bool = False) -> dict[str, Any]:
     """``units`` when every component has the same one, else a pointer to ``state_units``."""
     from .cf import squared_units
 
@@ -184,7 +194,9 @@ def _state_attrs(layout, square: bool = False) -> dict:
             if square else "units per state component: the state_units coordinate"}
 
 
-def _record_variables(var, layout, records) -> tuple[dict, list]:
+def _record_variables(var: _VarBuilder, layout: Sequence[StateComponent],
+                      records: Sequence[RunResult]
+                      ) -> tuple[dict[str, _Variable], list[str]]:
     """The Dataset's variables of the run records (``var(get, dims, attrs)`` builds one)."""
     from ..loop.record import RUN_FIELDS
     from .cf import flag_attributes
@@ -201,7 +213,7 @@ def _record_variables(var, layout, records) -> tuple[dict, list]:
         attrs.update(flag_attributes(name, np.int8 if field.dtype == "bool" else field.dtype))
         if units and "flag_values" not in attrs and not {"state", "control"} & set(dims):
             attrs["units"] = units
-        data_vars[name] = var(lambda rec, n=name: getattr(rec, n), dims, attrs)
+        data_vars[name] = var(attrgetter(name), dims, attrs)
     data_vars["error"] = var(lambda rec: rec.error, ("k", "state"),
                              {"long_name": "estimation error x_est - x_true", **state})
     data_vars["P_diag"] = var(lambda rec: np.diagonal(rec.P, axis1=1, axis2=2),
@@ -226,7 +238,8 @@ def _record_variables(var, layout, records) -> tuple[dict, list]:
     return data_vars, events
 
 
-def _coords(policies, runs, T: int, dt: float, layout, events) -> dict:
+def _coords(policies: Sequence[str], runs: Sequence[int], T: int, dt: float,
+            layout: Sequence[StateComponent], events: Sequence[str]) -> dict[str, _Variable]:
     """The coordinates, each with its attributes."""
     k, l = np.arange(T + 1), np.arange(T)
     return {
@@ -257,7 +270,8 @@ def _coords(policies, runs, T: int, dt: float, layout, events) -> dict:
     }
 
 
-def _add_geo(data_vars, coords, attrs, records, get) -> None:
+def _add_geo(data_vars: dict[str, _Variable], coords: dict[str, _Variable],
+             attrs: dict[str, Any], records: Sequence[RunResult], get: _Getter) -> None:
     """lon/lat coordinates and the ``crs`` grid mapping, for a geo-referenced terrain."""
     import warnings
 
@@ -472,7 +486,7 @@ def check_netcdf_target(path: PathLike, campaign: PathLike | None = None) -> Pat
     return check_export_target(path, campaign)
 
 
-def default_engine() -> str:
+def default_engine() -> Literal["h5netcdf", "scipy"]:
     """``"h5netcdf"`` (netCDF-4) when h5netcdf and h5py are installed, else ``"scipy"``
     (netCDF-3, needs nothing beyond SciPy)."""
     import importlib.util
@@ -481,7 +495,8 @@ def default_engine() -> str:
             else "scipy")
 
 
-def write_netcdf(ds: xarray.Dataset, path: PathLike, engine: str | None = None) -> Path:
+def write_netcdf(ds: xarray.Dataset, path: PathLike,
+                 engine: Literal["netcdf4", "scipy", "h5netcdf"] | None = None) -> Path:
     """Write a Dataset of :func:`open_campaign` to a CF-1.10 netCDF file.
 
     Parameters

@@ -33,12 +33,19 @@ from __future__ import annotations
 
 import datetime
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
 
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    import xarray
+
+    from ..world.geo import LocalFrame
 
 __all__ = ["CONVENTIONS", "TIME_REFERENCE", "StateComponent", "DEFAULT_STATE_LAYOUT",
            "state_layout", "squared_units", "flag_attributes", "statistics_variables",
@@ -90,7 +97,7 @@ DEFAULT_STATE_LAYOUT = (
 )
 
 
-def _lookup(source, key):
+def _lookup(source: Any, key: str) -> Any:
     """``source[key]`` or ``source.key``, also in a run record's ``scenario`` dict."""
     for obj in (source, getattr(source, "scenario", None)):
         if obj is None:
@@ -101,7 +108,7 @@ def _lookup(source, key):
     return None
 
 
-def _component(c) -> StateComponent:
+def _component(c: StateComponent | Mapping[str, Any] | Sequence[Any]) -> StateComponent:
     if isinstance(c, StateComponent):
         return c
     if isinstance(c, Mapping):
@@ -112,7 +119,7 @@ def _component(c) -> StateComponent:
     return StateComponent(name, units, *(rest or [name]))
 
 
-def _declared_layout(source):
+def _declared_layout(source: Any) -> tuple[StateComponent, ...] | None:
     layout = _lookup(source, "state_layout")
     if layout is not None:
         return tuple(_component(c) for c in layout)
@@ -128,7 +135,7 @@ def _declared_layout(source):
     return tuple(StateComponent(n, u, ln) for n, u, ln in zip(names, units, longs, strict=True))
 
 
-def state_layout(source=None, n: int | None = None) -> tuple[StateComponent, ...]:
+def state_layout(source: Any = None, n: int | None = None) -> tuple[StateComponent, ...]:
     """Names, units and long names of the state components.
 
     Parameters
@@ -208,7 +215,7 @@ _FALLBACK = ((-1, "no_run_file"), (0, "planned_control"), (1, "previous_plan_shi
              (2, "straight_guidance"), (3, "zero_acceleration"))
 
 
-def flag_attributes(name: str, dtype=np.int8) -> dict:
+def flag_attributes(name: str, dtype: DTypeLike = np.int8) -> dict[str, Any]:
     """CF flag attributes of a variable: ``flag_values`` (an integer array of
     ``dtype``) and ``flag_meanings`` (space-separated words); ``{}`` if it has none.
 
@@ -226,8 +233,8 @@ def flag_attributes(name: str, dtype=np.int8) -> dict:
     dict
     """
     if name == "fallback":
-        values, words = zip(*_FALLBACK, strict=True)
-        return {"flag_values": np.array(values, dtype=dtype), "flag_meanings": " ".join(words)}
+        return {"flag_values": np.array([v for v, _ in _FALLBACK], dtype=dtype),
+                "flag_meanings": " ".join(w for _, w in _FALLBACK)}
     if name in _BOOL_MEANINGS:
         return {"flag_values": np.array([0, 1], dtype=dtype),
                 "flag_meanings": _BOOL_MEANINGS[name]}
@@ -248,7 +255,7 @@ _RATIOS = {
 }
 
 
-def _dig(block, *keys):
+def _dig(block: Any, *keys: str) -> Any:
     for k in keys:
         if not isinstance(block, Mapping) or block.get(k) is None:
             return None
@@ -256,7 +263,12 @@ def _dig(block, *keys):
     return block
 
 
-def _per_policy(summary, policies, shape, get) -> np.ndarray:
+#: ``get(policy block)``: a value of a policy's block of the summary, or None
+_Get = Callable[[Mapping[str, Any]], Any]
+
+
+def _per_policy(summary: Mapping[str, Any], policies: Sequence[str], shape: tuple[int, ...],
+                get: _Get) -> np.ndarray:
     """``(policy, *shape)`` float array of ``get(policy block)`` (NaN where missing)."""
     out = np.full((len(policies), *shape), np.nan)
     for i, p in enumerate(policies):
@@ -268,7 +280,7 @@ def _per_policy(summary, policies, shape, get) -> np.ndarray:
     return out
 
 
-def _stack(block, keys, *tail):
+def _stack(block: Any, keys: Sequence[str], *tail: str) -> np.ndarray | None:
     """``block[key][*tail]`` for each key, stacked on the last axis (None if any missing)."""
     parts = [_dig(block, k, *tail) for k in keys]
     if any(p is None for p in parts):
@@ -276,12 +288,29 @@ def _stack(block, keys, *tail):
     return np.stack([np.asarray(p, dtype=np.float64) for p in parts], axis=-1)
 
 
-def _interval_attrs(what: str, units: str, level) -> dict:
+def _key(name: str) -> _Get:
+    """The getter ``b -> b.get(name)`` (a policy's scalar)."""
+    return lambda b: b.get(name)
+
+
+def _key_interval(name: str) -> _Get:
+    """The getter of a policy's interval of the scalar ``name``."""
+    return lambda b: _dig(b, "intervals", name)
+
+
+def _rmse_interval_end(end: str) -> _Get:
+    """The getter of the ``end`` (``low``, ``high``) of a policy's RMSE intervals,
+    ``(k, component)``."""
+    return lambda b: _stack(_dig(b, "intervals", "rmse"), _COMPONENTS, end)
+
+
+def _interval_attrs(what: str, units: str, level: float) -> dict[str, str]:
     return {"long_name": f"{100 * float(level):g}% paired bootstrap interval of {what}",
             "units": units}
 
 
-def statistics_variables(summary: dict, policies, nk: int) -> tuple[dict, dict]:
+def statistics_variables(summary: dict[str, Any], policies: Sequence[str], nk: int
+                         ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The statistics of a campaign's summary as Dataset variables.
 
     Parameters
@@ -306,15 +335,14 @@ def statistics_variables(summary: dict, policies, nk: int) -> tuple[dict, dict]:
     """
     meta = summary.get("intervals") or {}
     level = meta.get("confidence_level", 0.95)
-    dv: dict = {}
+    dv: dict[str, Any] = {}
     dv["rmse"] = (("policy", "k", "component"),
                   _per_policy(summary, policies, (nk, 3),
                               lambda b: _stack(_dig(b, "rmse"), _COMPONENTS)),
                   {"long_name": "RMSE over runs of the position error", "units": "m",
                    "ancillary_variables": "rmse_interval"})
     dv["rmse_interval"] = (("policy", "k", "component", "interval"), np.stack(
-        [_per_policy(summary, policies, (nk, 3),
-                     lambda b, e=e: _stack(_dig(b, "intervals", "rmse"), _COMPONENTS, e))
+        [_per_policy(summary, policies, (nk, 3), _rmse_interval_end(e))
          for e in ("low", "high")], axis=-1), _interval_attrs("the RMSE", "m", level))
     dv["pcrb_mc_std"] = (("policy", "k", "component"),
                          _per_policy(summary, policies, (nk, 3),
@@ -328,11 +356,11 @@ def statistics_variables(summary: dict, policies, nk: int) -> tuple[dict, dict]:
         _interval_attrs("the horizontal RMSE over pcrb_mc_std (the PCRB held at its value)",
                         "1", level))
     for name, (what, units) in _SCALARS.items():
-        dv[name] = (("policy",), _per_policy(summary, policies, (), lambda b, n=name: b.get(n)),
+        dv[name] = (("policy",), _per_policy(summary, policies, (), _key(name)),
                     {"long_name": what, "units": units,
                      "ancillary_variables": f"{name}_interval"})
         dv[f"{name}_interval"] = (("policy", "interval"), _per_policy(
-            summary, policies, (2,), lambda b, n=name: _dig(b, "intervals", n)),
+            summary, policies, (2,), _key_interval(name)),
             _interval_attrs(what, units, level))
     comp = summary.get("comparison")
     if comp:
@@ -351,7 +379,7 @@ def statistics_variables(summary: dict, policies, nk: int) -> tuple[dict, dict]:
 
 
 # ----------------------------------------------------------------------------- geo
-def _lonlat(frame, xy: np.ndarray) -> np.ndarray:
+def _lonlat(frame: LocalFrame, xy: np.ndarray) -> np.ndarray:
     """``(lon, lat)`` on a new last axis of positions ``xy[..., 2]`` (NaN stays NaN)."""
     out = np.full(xy.shape, np.nan)
     ok = np.all(np.isfinite(xy), axis=-1)
@@ -360,7 +388,9 @@ def _lonlat(frame, xy: np.ndarray) -> np.ndarray:
     return out
 
 
-def geo_variables(frame, x_true, x_est, target, crs_source=None) -> tuple[dict, dict, dict]:
+def geo_variables(frame: LocalFrame, x_true: ArrayLike, x_est: ArrayLike, target: ArrayLike,
+                  crs_source: str | None = None
+                  ) -> tuple[dict[str, Any], dict[str, Any], dict[str, str]]:
     """Longitude/latitude coordinates and the ``crs`` grid mapping of a campaign.
 
     Parameters
@@ -427,7 +457,7 @@ def history_line(what: str) -> str:
 _TIME_COORDS = ("time", "control_time")
 
 
-def encode_for_file(ds, engine: str):
+def encode_for_file(ds: xarray.Dataset, engine: str) -> xarray.Dataset:
     """A copy of a campaign Dataset as it goes into a netCDF file.
 
     The time coordinates get their CF units (``seconds since`` :data:`TIME_REFERENCE`,
@@ -461,15 +491,15 @@ def encode_for_file(ds, engine: str):
             v.encoding["dtype"] = "S1"
     if engine == "scipy":
         # netCDF-3 has no booleans and no 64-bit integers: store them as int8 / int32
-        for name, v in list(ds.variables.items()):
+        for key, v in list(ds.variables.items()):
             if v.dtype == bool:
-                ds[name] = v.astype(np.int8)
-                ds[name].attrs.update(v.attrs)
+                ds[key] = v.astype(np.int8)
+                ds[key].attrs.update(v.attrs)
             elif v.dtype.kind in "iu" and v.dtype.itemsize > 4:
-                ds[name] = v.astype(np.int32)
-                ds[name].attrs.update(v.attrs)
+                ds[key] = v.astype(np.int32)
+                ds[key].attrs.update(v.attrs)
                 if "flag_values" in v.attrs:
-                    ds[name].attrs["flag_values"] = np.asarray(v.attrs["flag_values"], np.int32)
+                    ds[key].attrs["flag_values"] = np.asarray(v.attrs["flag_values"], np.int32)
     line = history_line(f"write_netcdf (engine {engine})")
     old = ds.attrs.get("history")
     ds.attrs["history"] = line + ("\n" + old if old else "")

@@ -31,11 +31,19 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    from .._typing import PathLike
+    from ..loop.record import RunResult
+    from ..world.geo import LocalFrame
 
 __all__ = ["campaign_geojson", "write_geojson", "check_geojson_target", "is_geojson",
            "GEOMETRY_MEMBERS"]
@@ -44,7 +52,7 @@ __all__ = ["campaign_geojson", "write_geojson", "check_geojson_target", "is_geoj
 GEOMETRY_MEMBERS = ("true", "estimated", "start", "target")
 
 
-def is_geojson(path) -> bool:
+def is_geojson(path: PathLike) -> bool:
     """Whether ``path`` holds a GeoJSON FeatureCollection (an earlier export)."""
     try:
         with open(path, encoding="utf-8") as fh:
@@ -54,7 +62,7 @@ def is_geojson(path) -> bool:
     return isinstance(data, dict) and data.get("type") == "FeatureCollection"
 
 
-def check_geojson_target(path, campaign=None) -> Path:
+def check_geojson_target(path: PathLike, campaign: PathLike | None = None) -> Path:
     """Refuse a GeoJSON target as :func:`~sqp_tan.campaign.analysis.check_export_target`
     refuses a netCDF one (a campaign file, a folder, a device, an existing file that
     is not GeoJSON); create its folder; return the path.
@@ -75,7 +83,7 @@ def check_geojson_target(path, campaign=None) -> Path:
                                recognise=is_geojson)
 
 
-def _positions(frame, xy) -> list:
+def _positions(frame: LocalFrame, xy: ArrayLike) -> list[list[float]]:
     """``[[lon, lat], ...]`` of the finite rows of ``xy`` (n, 2)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     xy = xy[np.all(np.isfinite(xy), axis=1)]
@@ -85,12 +93,12 @@ def _positions(frame, xy) -> list:
     return [[float(a), float(b)] for a, b in zip(lon, lat, strict=True)]
 
 
-def _number(v):
+def _number(v: float) -> float | None:
     v = float(v)
     return v if math.isfinite(v) else None
 
 
-def _feature(rec, frame) -> dict:
+def _feature(rec: RunResult, frame: LocalFrame) -> dict[str, Any]:
     true = _positions(frame, rec.x_true[:, :2])
     est = _positions(frame, rec.x_est[:, :2])
     e = rec.error[:, :2]
@@ -116,7 +124,7 @@ def _feature(rec, frame) -> dict:
             "properties": props}
 
 
-def _bbox(features) -> list:
+def _bbox(features: Sequence[Mapping[str, Any]]) -> list[float]:
     pts = np.array([p for f in features for g in f["geometry"]["geometries"]
                     for p in (g["coordinates"] if g["type"] == "LineString"
                               else [g["coordinates"]])])
@@ -124,7 +132,7 @@ def _bbox(features) -> list:
             float(pts[:, 0].max()), float(pts[:, 1].max())]
 
 
-def campaign_geojson(out_dir) -> dict:
+def campaign_geojson(out_dir: PathLike) -> dict[str, Any]:
     """The trajectories of a geo-referenced campaign as a GeoJSON FeatureCollection.
 
     Parameters
@@ -174,7 +182,7 @@ def campaign_geojson(out_dir) -> dict:
                         "members": list(GEOMETRY_MEMBERS), "sqp_tan_version": __version__}}
 
 
-def write_geojson(out_dir, path) -> Path:
+def write_geojson(out_dir: PathLike, path: PathLike) -> Path:
     """Write :func:`campaign_geojson` of a campaign to ``path``, atomically.
 
     Parameters
