@@ -3,7 +3,9 @@
 ``_MODULES``; a test checks it is current)."""
 
 from . import analysis as analysis
+from . import cf as cf
 from . import config as config
+from . import gis as gis
 from . import intervals as intervals
 from . import plots as plots
 from . import runner as runner
