@@ -30,15 +30,14 @@ instrument gives.
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import ParameterError, SqpTanWarning
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:   # a Scenario is Any here: scenario.py imports this module
     from ..world.terrain import Terrain
-    from .scenario import Scenario
 
 __all__ = ["check_on_map", "flown_region", "off_map_share", "MAX_ALTIMETER_CLEARANCE",
            "OFF_MAP_WARN_SHARE", "OFF_MAP_REFUSE_SHARE"]
@@ -57,7 +56,7 @@ OFF_MAP_REFUSE_SHARE = 0.5
 _SAMPLES = 41
 
 
-def flown_region(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
+def flown_region(sc: Any) -> tuple[np.ndarray, np.ndarray]:
     """Centres and half-widths of the region the flight covers (module docstring).
 
     Parameters
@@ -102,7 +101,7 @@ def off_map_share(centre: np.ndarray, half: np.ndarray,
     return float(np.mean(1.0 - np.prod(inside, axis=1)))
 
 
-def _check_region(sc: Scenario, ext: tuple[float, float, float, float]) -> None:
+def _check_region(sc: Any, ext: tuple[float, float, float, float]) -> None:
     x0, x1, y0, y1 = ext
     centre, half = flown_region(sc)
     share = off_map_share(centre, half, ext)
@@ -120,7 +119,7 @@ def _check_region(sc: Scenario, ext: tuple[float, float, float, float]) -> None:
     warnings.warn(what, SqpTanWarning, stacklevel=2)  # one location: printed once
 
 
-def _check_height(sc: Scenario, ter: Terrain) -> None:
+def _check_height(sc: Any, ter: Terrain) -> None:
     ground = float(np.asarray(ter.height(np.asarray(sc.m0[:2], dtype=float))).ravel()[0])
     if not np.isfinite(ground):
         return
@@ -139,7 +138,7 @@ def _check_height(sc: Scenario, ter: Terrain) -> None:
             f"{ground + MAX_ALTIMETER_CLEARANCE:.6g} m")
 
 
-def check_on_map(sc: Scenario, ter: Terrain) -> None:
+def check_on_map(sc: Any, ter: Terrain) -> None:
     """Refuse a scenario whose flight is off its map, or too low or too high for an
     altimeter; warn when a part of its region is off the map (module docstring).
 
