@@ -161,18 +161,23 @@ def covariance(name: str, value: Any, n: int, *,
 
 
 def as_generator(rng: object) -> np.random.Generator:
-    """Accept a :class:`numpy.random.Generator` or an int seed; refuse ``None``.
+    """A :class:`numpy.random.Generator` from a Generator (used as it is), an int seed,
+    a :class:`numpy.random.SeedSequence` or ``None`` (a fresh generator seeded from the
+    operating system: not reproducible), as SPEC 7 asks.
 
-    The global random state is never used: pass a generator or a seed explicitly.
+    The global random state is never used.
     """
     if isinstance(rng, np.random.Generator):
         return rng
+    if rng is None:
+        return np.random.default_rng()
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
         return np.random.default_rng(int(rng))
     if isinstance(rng, np.random.SeedSequence):
         return np.random.default_rng(rng)
     raise ParameterError(
-        f"rng must be a numpy.random.Generator or an int seed; got {type(rng).__name__}")
+        f"rng must be a numpy.random.Generator, an int seed, a SeedSequence or None; got "
+        f"{type(rng).__name__}")
 
 
 # --------------------------------------------------------------------- option parts

@@ -146,7 +146,7 @@ def test_estimate_gate_rejects_outliers_and_reinitialises():
     (dict(measurements=np.zeros((4, 1))), ShapeError, "measurements must have shape"),
     (dict(z0=[1.0, 2.0]), ShapeError, "z0"),
     (dict(estimator="ukf"), UnknownNameError, "valid: mpf, pf"),
-    (dict(rng=None), ParameterError, "rng"),
+    (dict(rng="0"), ParameterError, "rng must be a numpy.random.Generator"),
     (dict(n_particles=0), ParameterError, "n_particles"),
 ])
 def test_estimate_bad_input(kw, exc, match):
@@ -181,3 +181,16 @@ def test_cli_estimator_is_recorded(tmp_path, capsys):
 def test_cli_rejects_unknown_estimator(capsys):
     assert cli.main(["run", "--estimator", "kalman"]) == 2
     assert "invalid choice: 'kalman'" in capsys.readouterr().err
+
+
+def test_rng_takes_a_generator_a_seed_or_none():
+    # SPEC 7: a Generator is used as it is, a seed reproduces, None draws fresh entropy
+    from sqp_tan._validation import as_generator
+
+    g = np.random.default_rng(5)
+    assert as_generator(g) is g
+    assert as_generator(7).integers(1 << 62) == np.random.default_rng(7).integers(1 << 62)
+    a, b = as_generator(None), as_generator(None)
+    assert isinstance(a, np.random.Generator) and a.integers(1 << 62) != b.integers(1 << 62)
+    u, zs, _ = _flight(SC)
+    assert np.all(np.isfinite(estimate(SC, u, zs, rng=None, n_particles=100).mean))
