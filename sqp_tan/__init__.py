@@ -59,6 +59,8 @@ _NAMES = {
     "loop.record": ("RunResult",),
     "world.dem": ("GridTerrain",),
     "world.derivative_check": ("check_dynamics",),
+    "world.symbolic": ("SymbolicDynamics",),
+    "world.fixed_wing": ("FixedWing",),
     "world.dynamics": ("DoubleIntegrator", "DragDoubleIntegrator", "Dynamics",
                  "acceleration_noise_cov", "register_dynamics"),
     "errors": ("FilterCollapseError", "FilterWarning", "MeasurementWarning", "OffMapError",
@@ -95,7 +97,7 @@ _NAMES = {
 __all__ = [
     # models
     "Dynamics", "DoubleIntegrator", "DragDoubleIntegrator", "acceleration_noise_cov",
-    "register_dynamics", "check_dynamics",
+    "register_dynamics", "check_dynamics", "SymbolicDynamics", "FixedWing",
     "Terrain", "DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "GridTerrain",
     "load_terrain", "save_terrain_npz", "save_terrain_asc", "Altimeter",
     "information_map", "InformationMap",

@@ -392,7 +392,9 @@ class Scenario:
 
         Start 10% of the width in from the west edge, target 10% in from the east
         edge, both on the middle row; the initial velocity flies the straight line
-        in ``T dt``; altitude 500 m above the highest point of the map.
+        in ``T dt``; altitude 500 m above the highest point of the map. A dynamics
+        model with ``from_position_velocity`` (the fixed-wing aircraft) gets that
+        state converted into its own (airspeed, heading, flight-path angle).
         """
         ext = getattr(terrain, "extent", None)
         if ext is None:
@@ -406,6 +408,10 @@ class Scenario:
         zmax = float(np.max(terrain.z)) if hasattr(terrain, "z") else float(self.m0[2])
         m0 = np.array([start[0], start[1], zmax + 500.0, vel[0], vel[1], 0.0])
         target = np.array([tgt[0], tgt[1], zmax + 500.0, vel[0], vel[1], 0.0])
+        # a model whose state is not (position, velocity) converts (e.g. fixed-wing)
+        convert = getattr(self.dynamics_model(), "from_position_velocity", None)
+        if convert is not None:
+            m0, target = convert(m0), convert(target)
         return self.replace(m0=m0, target=target, start=tuple(start), target_xy=tuple(tgt))
 
 

@@ -562,6 +562,9 @@ class ParticleOCP:
         and back in the middle half, so it returns to the straight line with zero
         lateral velocity. ``side`` is +1 (left) or -1 (right); the default peak
         offset is a quarter of the distance to the target, limited by the bounds.
+        A dynamics model with ``lateral_control(state, direction) -> (3,)`` (one whose
+        controls are not accelerations along the axes, e.g. fixed-wing) says which
+        control accelerates it sideways at the weighted mean.
         """
         if side not in (1, -1, 1.0, -1.0):
             raise ParameterError(f"side must be +1 or -1; got {side!r}")
@@ -582,5 +585,9 @@ class ParticleOCP:
         if n < 4:
             prof = np.array([1.0, -1.0, -1.0][:n]) if n > 1 else np.zeros(1)
         u = base.copy()
-        u[:, :2] += amplitude * prof[:, None] * perp
+        lateral = getattr(self.dynamics, "lateral_control", None)
+        if lateral is None:   # the controls are accelerations along x1, x2, x3
+            u[:, :2] += amplitude * prof[:, None] * perp
+        else:                 # the model knows which control moves it sideways
+            u += amplitude * prof[:, None] * lateral(mean, perp)
         return self.clip(u)

@@ -17,7 +17,8 @@ from .._lazy import lazy_attributes
 _NAMES = {"model": ("WorldModel", "WORLD_LIMITS")}
 _MODULES = (
     "dynamics", "measurement", "terrain", "dem", "bspline", "raster", "grid_files",
-    "terrain_io", "geo", "infomap", "model", "style", "derivative_check",
+    "terrain_io", "geo", "infomap", "model", "style", "derivative_check", "symbolic",
+    "fixed_wing",
 )
 # the names of the flat layout's module ``sqp_tan.world``, which this package replaces
 __all__ = ["WorldModel", "WORLD_LIMITS"]

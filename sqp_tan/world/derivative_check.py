@@ -110,8 +110,10 @@ def check_dynamics(model, *, points: int = 5, seed=None, scale_x=None, scale_u=N
     seed : int, numpy.random.Generator or None
         Where the points come from.
     scale_x, scale_u : array-like, optional
-        Standard deviations of the random states and controls (default: 1000 m and
-        50 m/s for the 6-state models, else 1; 3 m/s^2 for the controls).
+        Standard deviations of the random states and controls (default: the model's
+        ``typical_state = (centre, spread)`` when it has one, which also centres the
+        states, e.g. away from a singularity; else 1000 m and 50 m/s for the 6-state
+        models, else 1; 3 m/s^2 for the controls).
     tolerance : float
         Worst relative error accepted.
 
@@ -129,14 +131,17 @@ def check_dynamics(model, *, points: int = 5, seed=None, scale_x=None, scale_u=N
             raise ParameterError(f"model has no method {name}(); see the Dynamics protocol")
     nx, nu = int(model.nx), int(model.nu)
     rng = as_generator(seed)
+    centre, typical = getattr(model, "typical_state", (np.zeros(nx), None))
     if scale_x is None:
-        scale_x = [1000.0] * 3 + [50.0] * 3 if nx == 6 else [1.0] * nx
+        scale_x = typical if typical is not None else (
+            [1000.0] * 3 + [50.0] * 3 if nx == 6 else [1.0] * nx)
     if scale_u is None:
         scale_u = [3.0] * nu
     sx, su = np.asarray(scale_x, float), np.asarray(scale_u, float)
+    centre = np.asarray(centre, float)
     errors = dict.fromkeys(("jac_x", "jac_u", "jac_x_dx", "jac_x_du"), 0.0)
     for _ in range(int(points)):
-        x = rng.standard_normal(nx) * sx
+        x = centre + rng.standard_normal(nx) * sx
         u = rng.standard_normal(nu) * su
         for name, err in _point_errors(model, x, u).items():
             errors[name] = max(errors[name], err)

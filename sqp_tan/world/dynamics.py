@@ -303,6 +303,14 @@ register_dynamics("drag")(
     lambda world: DragDoubleIntegrator(world.dt, world.Q, drag=world.drag))
 
 
+@register_dynamics("fixed-wing")
+def _fixed_wing(world):
+    """The nonlinear aircraft of :mod:`sqp_tan.world.fixed_wing` (CasADi, imported here)."""
+    from .fixed_wing import fixed_wing_from_world
+
+    return fixed_wing_from_world(world)
+
+
 def check_state(name: str, x, n: int | None = None) -> np.ndarray:
     """Check an array of states of shape ``(n, 6)`` (internal helper)."""
     return as_array(name, x, (n, NX))
