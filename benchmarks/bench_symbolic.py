@@ -75,7 +75,7 @@ def method_table(ns: int, repeats: int) -> None:
     print("|---|" + "---:|" * len(METHODS))
     for name, dyn in models.items():
         xs = Xfw if name.startswith("fixed") else X
-        cells = [f"{1e6 * best_of(lambda m=m: getattr(dyn, m)(xs, u), repeats):.0f}"
+        cells = [f"{1e6 * best_of(lambda m=m, d=dyn, s=xs: getattr(d, m)(s, u), repeats):.0f}"
                  for m in METHODS]
         print(f"| {name} | " + " | ".join(cells) + " |")
 

@@ -34,7 +34,8 @@ DOCS = ROOT / "docs"
 TUTORIALS = sorted((DOCS / "tutorials").glob("*.md"))
 
 # Modules a tutorial needs beyond the core package (skipped, with the reason, without them).
-REQUIRES = {"03_solver_comparison": ("sqp_tan.compare",), "06_campaign_analysis": ("xarray",)}
+REQUIRES = {"03_solver_comparison": ("sqp_tan.compare",), "06_campaign_analysis": ("xarray",),
+            "07_fixed_wing": ("casadi",)}
 
 _FENCE = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.MULTILINE | re.DOTALL)
 

@@ -266,3 +266,32 @@ def test_fixed_wing_placement_and_detour():
     u = ocp.lateral_detour(+1) - ocp.straight_guidance()
     # only the turn command moves: the aircraft heads along x1, the detour is sideways
     assert np.all(u[:, [0, 2]] == 0) and np.any(u[:, 1] != 0)
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "lifted"])
+def test_comparison_harness_takes_a_nonlinear_symbolic_model(formulation):
+    from sqp_tan import compare
+    from sqp_tan.planning.problem import ParticleOCP
+
+    base = compare.small_instance(beta=1e-2, seed=3, n=4, ns=6, n_particles=300)
+    fw = FixedWing(DT, fixed_wing_noise_cov(DT, 0.03))
+    rng = np.random.default_rng(10)
+    # the aircraft's particles: the instance's positions, its own speed and angles
+    fw_parts = np.column_stack([base.particles[:, :3], 50 + 2 * rng.standard_normal(6),
+                                0.05 * rng.standard_normal(6), 0.02 * rng.standard_normal(6)])
+    cases = ((SymbolicDynamics(_drag_step(2e-4), 6, 3, DT, Q6), base.particles, base.noise),
+             (fw, fw_parts, fw.sample_noise(rng, base.noise.shape[:2])))
+    for dyn, parts, noise in cases:
+        ocp = ParticleOCP(base.costs, parts, base.weights, noise, base.P_l,
+                          dynamics=dyn, measurement=base.measurement)
+        ocp.scenario = base.scenario
+        prob = compare.build_casadi_problem(ocp, formulation, "lbfgs")
+        rng = np.random.default_rng(9)
+        for _ in range(3):
+            u = rng.uniform(-ocp.u_max, ocp.u_max, ocp.shape)
+            assert prob.cost(ocp, u) == pytest.approx(ocp.cost(u), rel=1e-9)
+    rows = compare.run_comparison([ocp], methods=["scp-osqp-hessian", "ipopt-condensed-exact"],
+                                  repeats=1, progress=False)
+    assert all(r["success"] for r in rows), rows
+    costs = [r["cost"] for r in rows]
+    assert costs[1] == pytest.approx(costs[0], rel=1e-3)

@@ -282,6 +282,8 @@ class _Symbols:
     F: object
     B: object
     gfun: object
+    step: object     # nonlinear: the mapped step (6, Ns), u (3) -> (6, Ns); else None
+    jac: object      # nonlinear: the mapped Jacobian -> (6, 6 Ns); else None
     wR: object
     u: object
     ones: object
@@ -293,14 +295,27 @@ class _Symbols:
     def step_x(self, Xk, k):
         """The particle states after step ``k`` from states ``Xk`` (6, Ns)."""
         ca, u, ns = self.ca, self.u, self.ns
+        noise = self.par["noise"][:, k * ns:(k + 1) * ns]
+        if self.step is not None:
+            return self.step(Xk, u[3 * k:3 * k + 3]) + noise
         return (ca.mtimes(self.F, Xk) + ca.mtimes(ca.mtimes(self.B, u[3 * k:3 * k + 3]),
                                                    self.ones)
-                + self.par["noise"][:, k * ns:(k + 1) * ns])
+                + noise)
 
-    def information(self, Jprev, pos):
-        """``J_k`` from ``J_{k-1}`` and the particle positions ``pos`` (2, Ns) at step k."""
+    def mean_jacobian(self, Xk, k):
+        """``F`` of the Fisher recursion at step ``k``: the constant ``F`` of linear
+        dynamics, else ``E_w[df/dx]`` at the particle states ``Xk`` (6, Ns)."""
+        if self.jac is None:
+            return self.F
         ca = self.ca
-        return (_phi(ca, Jprev, self.F, self.par["Q"], self.dscale)
+        A = self.jac(Xk, self.u[3 * k:3 * k + 3])            # (6, 6 Ns): A_1 ... A_Ns
+        return ca.mtimes(A, ca.kron(self.par["w"], ca.DM.eye(6)))
+
+    def information(self, Jprev, pos, F):
+        """``J_k`` from ``J_{k-1}``, the particle positions ``pos`` (2, Ns) at step k and
+        the recursion's ``F``."""
+        ca = self.ca
+        return (_phi(ca, Jprev, F, self.par["Q"], self.dscale)
                 + _measurement_info(ca, self.gfun, pos, self.wR))
 
     def fisher_term(self, J):
@@ -314,17 +329,32 @@ def _check_request(ocp, formulation: str, hessian: str) -> None:
         raise ParameterError(f"formulation must be 'condensed' or 'lifted'; got {formulation!r}")
     if hessian not in ("exact", "lbfgs"):
         raise ParameterError(f"hessian must be 'exact' or 'lbfgs'; got {hessian!r}")
-    if not getattr(ocp.dynamics, "is_linear", False):
-        raise CasadiUnavailable("the CasADi formulation covers linear dynamics (F, B) only")
+    dyn = ocp.dynamics
+    if not getattr(dyn, "is_linear", False) and getattr(dyn, "step_function", None) is None:
+        raise CasadiUnavailable("the CasADi formulation covers linear dynamics (F, B) and "
+                                "SymbolicDynamics models only")
 
 
 def _problem_key(ocp, formulation, hessian, ipopt_options, fc, dscale) -> tuple:
     """The cache key: everything that the built problem does not take as a parameter."""
     dyn = ocp.dynamics
     opts_key = tuple(sorted((ipopt_options or {}).items()))
+    model = ((tuple(np.asarray(dyn.F).ravel()), tuple(np.asarray(dyn.B).ravel()))
+             if getattr(dyn, "is_linear", False) else (dyn.step_function.serialize(),))
     return (formulation, hessian, ocp.n, ocp.particles.shape[0], float(dyn.dt),
-            _terrain_key(ocp.measurement.terrain), fc, tuple(dscale), opts_key,
-            tuple(np.asarray(dyn.F).ravel()), tuple(np.asarray(dyn.B).ravel()))
+            _terrain_key(ocp.measurement.terrain), fc, tuple(dscale), opts_key, *model)
+
+
+def _nonlinear_step(ca, dyn, ns: int):
+    """The mapped step and Jacobian of a nonlinear SymbolicDynamics (``(None, None)``
+    for linear dynamics)."""
+    if getattr(dyn, "is_linear", False):
+        return None, None
+    x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
+    y = dyn.step_function(x, u)
+    step = ca.Function("step", [x, u], [y]).map(ns)
+    jac = ca.Function("jac_x", [x, u], [ca.jacobian(y, x)]).map(ns)
+    return step, jac
 
 
 def _symbols(ca, ocp, lay, fc, dscale):
@@ -342,14 +372,15 @@ def _symbols(ca, ocp, lay, fc, dscale):
     for k in ("alpha", "beta", "gamma", "R", "scale"):
         pars[k] = par(k)
     dyn = ocp.dynamics
-    F = ca.sparsify(ca.DM(np.asarray(dyn.F)))
-    B = ca.sparsify(ca.DM(np.asarray(dyn.B)))
+    step, jac = _nonlinear_step(ca, dyn, ns)
+    F = None if step is not None else ca.sparsify(ca.DM(np.asarray(dyn.F)))
+    B = None if step is not None else ca.sparsify(ca.DM(np.asarray(dyn.B)))
     xy = ca.SX.sym("xy", 2)
     h = casadi_height(ocp.measurement.terrain, xy[0], xy[1])
     gfun = ca.Function("terrain_grad", [xy], [ca.gradient(h, xy)]).map(ns)
     wR = pars["w"] / pars["R"]
     u = ca.SX.sym("u", 3 * n)
-    return p, _Symbols(ca=ca, par=pars, F=F, B=B, gfun=gfun, wR=wR, u=u,
+    return p, _Symbols(ca=ca, par=pars, F=F, B=B, gfun=gfun, step=step, jac=jac, wR=wR, u=u,
                        ones=ca.DM.ones(1, ns), n=n, ns=ns, dscale=dscale, fc=fc)
 
 
@@ -361,8 +392,9 @@ def _condensed(s: _Symbols):
     fisher = 0
     X, J = s.par["X0"], s.par["J0"]
     for k in range(s.n):
+        F = s.mean_jacobian(X, k)
         X = s.step_x(X, k)
-        J = s.information(J, X[0:2, :])
+        J = s.information(J, X[0:2, :], F)
         fisher = fisher + s.fisher_term(J)
     return fisher, X, [], []
 
@@ -391,7 +423,7 @@ def _lifted(s: _Symbols, xscale: np.ndarray):
             Jt[a, b] = jk[idx]
             Jt[b, a] = jk[idx]
         Jk = Jt / ca.DM(dd)
-        rhs = s.information(Jprev, Xk[0:2, :])
+        rhs = s.information(Jprev, Xk[0:2, :], s.mean_jacobian(Xprev, k))
         rt = rhs * ca.DM(dd)
         g_list.append(ca.vertcat(*[jk[i] - rt[a, b]
                                    for i, (a, b) in enumerate(zip(iu[0], iu[1],

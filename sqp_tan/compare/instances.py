@@ -47,7 +47,7 @@ def _filter_instances(sc, steps: Sequence[int], seed: int) -> list:
                         FilterOptions(resampling=sc.resampling, ess_threshold=sc.ess_threshold,
                                       regularize=sc.regularize))
     pf.initialize(sc.m0, sc.P0)
-    Lq = np.linalg.cholesky(sc.Q + 1e-12 * np.eye(6))
+    Lq = np.linalg.cholesky(dyn.Q + 1e-12 * np.eye(6))   # the model's (fixed-wing: its own)
     pf.update(float(meas.predict(x)) + np.sqrt(sc.R) * rng.standard_normal())
     out = []
     for l in range(max(steps) + 1):
