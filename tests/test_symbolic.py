@@ -295,3 +295,28 @@ def test_comparison_harness_takes_a_nonlinear_symbolic_model(formulation):
     assert all(r["success"] for r in rows), rows
     costs = [r["cost"] for r in rows]
     assert costs[1] == pytest.approx(costs[0], rel=1e-3)
+
+
+def test_fixed_wing_warns_on_a_velocity_prior():
+    from sqp_tan.campaign.scenario import Scenario
+    from sqp_tan.errors import SqpTanWarning
+
+    with pytest.warns(SqpTanWarning, match="fixed_wing_prior"):
+        Scenario.default(dynamics="fixed-wing").dynamics_model()
+    sc = Scenario.default(dynamics="fixed-wing", P0=fixed_wing_prior())
+    dyn = sc.dynamics_model()
+    # the world's Q (derived for the double integrator) is replaced by the aircraft's
+    assert np.array_equal(dyn.Q, fixed_wing_noise_cov(sc.dt, sc.world.sigma_a, 50.0))
+    given = sc.replace(Q=np.eye(6))
+    assert np.array_equal(given.dynamics_model().Q, np.eye(6))
+
+
+def test_fixed_wing_stays_in_its_envelope():
+    # the box held for a long time: the holds keep the airspeed and the path angle bounded
+    fw = FixedWing(DT, fixed_wing_noise_cov(DT, 0.03), speed=50.0)
+    for u in ([3.0, 3.0, 3.0], [-3.0, -3.0, -3.0]):
+        x = np.array([0.0, 0.0, 1500.0, 50.0, 0.0, 0.0])
+        for _ in range(60):
+            x = fw.step(x, np.array(u))
+        assert 20.0 - 1e-6 <= x[3] <= 80.0 + 1e-6
+        assert abs(x[5]) < 0.9

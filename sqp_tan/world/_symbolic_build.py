@@ -24,6 +24,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+import tempfile
 import threading
 from pathlib import Path
 
@@ -49,6 +50,12 @@ def cache_dir() -> Path:
     root = os.environ.get("SQP_TAN_CACHE")
     base = Path(root) if root else Path.home() / ".cache" / "sqp_tan"
     return base / "symbolic"
+
+
+def _fallback_dir() -> Path:
+    """A per-user folder under the temporary directory (the cache folder is not writable)."""
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    return Path(tempfile.gettempdir()) / f"sqp_tan_symbolic_{uid}"
 
 
 def resolve_backend(backend: str) -> str:
@@ -101,24 +108,32 @@ def _compile(src: str) -> ctypes.CDLL:
     with _LOCK:
         if digest in _LIBS:
             return _LIBS[digest]
-        d = cache_dir()
-        lib_path = d / f"model_{digest}.so"
-        if not lib_path.is_file():
-            c_path = d / f"model_{digest}.c"
-            atomic_write(c_path, lambda fh: fh.write(src), binary=False, suffix=".tmp")
-
-            def build(tmp):
-                proc = subprocess.run([compiler(), "-O2", "-shared", "-fPIC", "-o", tmp,
-                                       str(c_path)], capture_output=True, text=True)
-                if proc.returncode != 0:
-                    raise ParameterError("compiling the symbolic model failed ("
-                                         f"{proc.stderr.strip()[:400]}); use backend "
-                                         "'casadi'")
-
-            atomic_save(lib_path, build, suffix=".tmp")
+        try:
+            lib_path = _build(cache_dir(), digest, src)
+        except OSError:   # the cache folder is not writable: a temporary one
+            lib_path = _build(_fallback_dir(), digest, src)
         lib = ctypes.CDLL(str(lib_path))
         _LIBS[digest] = lib
         return lib
+
+
+def _build(d: Path, digest: str, src: str) -> Path:
+    """``d/model_<digest>.so``, compiled from ``src`` unless it is there already."""
+    lib_path = d / f"model_{digest}.so"
+    if lib_path.is_file():
+        return lib_path
+    c_path = d / f"model_{digest}.c"
+    atomic_write(c_path, lambda fh: fh.write(src), binary=False, suffix=".tmp")
+
+    def build(tmp):
+        proc = subprocess.run([compiler(), "-O2", "-shared", "-fPIC", "-o", tmp, str(c_path)],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise ParameterError(f"compiling the symbolic model failed "
+                                 f"({proc.stderr.strip()[:400]}); use backend 'casadi'")
+
+    atomic_save(lib_path, build, suffix=".tmp")
+    return lib_path
 
 
 class Evaluator:

@@ -3,22 +3,27 @@
 The state is ``(x1, x2, x3, V, psi, gamma)``: position (m; ``x3`` the height the
 altimeter reads from), airspeed ``V`` (m/s), heading ``psi`` (rad, from the ``x1``
 axis towards ``x2``) and flight-path angle ``gamma`` (rad, positive climbing). The
-point-mass kinematics, in still air::
+point-mass kinematics in still air, with the autopilot of a small aircraft holding
+the trim airspeed ``V0`` and level flight unless commanded otherwise::
 
-    x1' = V cos(gamma) cos(psi)     V'     = u1
+    x1' = V cos(gamma) cos(psi)     V'     = u1 - (V - V0) / tau_V
     x2' = V cos(gamma) sin(psi)     psi'   = u2 / (V cos(gamma))
-    x3' = V sin(gamma)              gamma' = u3 / V
+    x3' = V sin(gamma)              gamma' = u3 / V - gamma / tau_gamma
 
-The three controls are the along-track acceleration ``u1``, and the turn rate and
-the climb rate commanded as the lateral and normal accelerations ``u2``, ``u3``
-(m/s^2; ``u2 = g tan(bank)`` in a coordinated turn). They share the SCP's box
+The three controls are the acceleration ``u1`` commanded on top of the airspeed hold,
+and the turn and the climb commanded as the lateral and normal accelerations ``u2``,
+``u3`` (m/s^2; ``u2 = g tan(bank)`` in a coordinated turn). They share the SCP's box
 ``|u_i| <= u_max`` and its effort weight with the double integrator, so a scenario's
-costs mean the same thing for both vehicles; the box bounds the turn rate at
-``u_max / (V cos gamma)`` (3.4 deg/s at 50 m/s and ``u_max = 3``) and the
-flight-path rate at ``u_max / V``. The step integrates the kinematics over ``dt``
-with ``substeps`` steps of the classical Runge-Kutta scheme, symbolically, so its
-derivatives are exact. The model is singular at ``V = 0`` and ``cos(gamma) = 0``
-(flight with airspeed and below vertical is assumed).
+costs mean the same thing for both vehicles. Within the box the state stays in a
+flight envelope: the airspeed within ``V0 +- u_max tau_V`` (20 to 80 m/s for
+``V0 = 50``, ``u_max = 3`` and the default ``tau_V = 10`` s), the flight-path angle
+within about ``+-u_max tau_gamma / V`` (17 degrees at 50 m/s, ``tau_gamma = 5`` s),
+and the turn rate is at most ``u_max / (V cos gamma)`` (3.4 deg/s at 50 m/s). Without
+the two holds a planner that trades speed against arrival time can fly the
+aircraft to a stop or into loops (an earlier version did). The step integrates the
+kinematics over ``dt`` with ``substeps`` steps of the classical Runge-Kutta scheme,
+symbolically, so its derivatives are exact. The model is singular at ``V = 0`` and
+``cos(gamma) = 0``, outside the envelope.
 
 Registered as ``Scenario(dynamics="fixed-wing")``; see :func:`fixed_wing_from_world`
 for its process noise and :func:`fixed_wing_prior` for a prior that fits its state.
@@ -33,10 +38,12 @@ array([ 500.,    0., 1500.,   50.,    0.,    0.])
 from __future__ import annotations
 
 import threading
+import warnings
 
 import numpy as np
 
 from .._validation import positive, positive_int
+from ..errors import SqpTanWarning
 from .symbolic import SymbolicDynamics, casadi_module
 
 __all__ = ["FixedWing", "fixed_wing_rhs", "fixed_wing_noise_cov", "fixed_wing_prior",
@@ -47,13 +54,17 @@ STATE_NAMES = ("x1", "x2", "x3", "V", "psi", "gamma")
 STATE_UNITS = ("m", "m", "m", "m/s", "rad", "rad")
 
 
-def fixed_wing_rhs(x, u):
-    """``dx/dt`` of the point-mass aircraft (CasADi expressions; see the module)."""
+def fixed_wing_rhs(x, u, speed: float = 50.0, speed_time: float = 10.0,
+                   path_time: float = 5.0):
+    """``dx/dt`` of the point-mass aircraft (CasADi expressions; see the module): trim
+    airspeed ``speed`` (m/s), time constants ``speed_time`` and ``path_time`` (s) of the
+    airspeed and level-flight holds."""
     ca = casadi_module()
     V, psi, gam = x[3], x[4], x[5]
     cg = ca.cos(gam)
     return ca.vertcat(V * cg * ca.cos(psi), V * cg * ca.sin(psi), V * ca.sin(gam),
-                      u[0], u[1] / (V * cg), u[2] / V)
+                      u[0] - (V - speed) / speed_time, u[1] / (V * cg),
+                      u[2] / V - gam / path_time)
 
 
 def fixed_wing_noise_cov(dt: float, sigma_a: float, speed: float = 50.0) -> np.ndarray:
@@ -94,6 +105,11 @@ class FixedWing(SymbolicDynamics):
         Time step (s).
     Q : array_like (6, 6)
         Process-noise covariance (e.g. :func:`fixed_wing_noise_cov`).
+    speed : float
+        Trim airspeed ``V0`` held by the autopilot (m/s).
+    speed_time, path_time : float
+        Time constants ``tau_V`` and ``tau_gamma`` of the airspeed and level-flight
+        holds (s).
     substeps : int
         Runge-Kutta steps per ``dt`` (default 2).
     backend : {"auto", "compiled", "casadi"}
@@ -107,9 +123,17 @@ class FixedWing(SymbolicDynamics):
     typical_state = ((0.0, 0.0, 1500.0, 50.0, 0.0, 0.0), (1000.0, 1000.0, 300.0, 5.0, 1.0,
                                                           0.2))
 
-    def __init__(self, dt: float, Q, substeps: int = 2, backend: str = "auto") -> None:
+    def __init__(self, dt: float, Q, speed: float = 50.0, speed_time: float = 10.0,
+                 path_time: float = 5.0, substeps: int = 2, backend: str = "auto") -> None:
+        self.speed = positive("speed", speed)
+        self.speed_time = positive("speed_time", speed_time)
+        self.path_time = positive("path_time", path_time)
         self.substeps = positive_int("substeps", substeps)
-        super().__init__(fixed_wing_rhs, 6, 3, dt, Q, time="continuous", integrator="rk4",
+
+        def rhs(x, u):
+            return fixed_wing_rhs(x, u, self.speed, self.speed_time, self.path_time)
+
+        super().__init__(rhs, 6, 3, dt, Q, time="continuous", integrator="rk4",
                          substeps=self.substeps, backend=backend, name="fixed-wing")
 
     def from_position_velocity(self, state) -> np.ndarray:
@@ -131,6 +155,8 @@ class FixedWing(SymbolicDynamics):
         return np.array([0.0, float(left @ np.asarray(direction, dtype=float)), 0.0])
 
 
+#: a prior heading spread beyond this (rad, about 30 degrees) draws a warning
+_MAX_HEADING_STD = 0.5
 _MODELS: dict = {}
 _LOCK = threading.Lock()
 
@@ -139,19 +165,29 @@ def fixed_wing_from_world(world) -> FixedWing:
     """The aircraft of a :class:`~sqp_tan.world.model.WorldModel` (the ``"fixed-wing"``
     factory of the dynamics registry).
 
-    Its time step is ``world.dt``. Its process noise is ``world.Q`` when the scenario
-    gives ``Q``; when ``Q`` is the one derived from ``sigma_a`` (written for the double
-    integrator, singular), it is :func:`fixed_wing_noise_cov` of ``sigma_a`` at the
-    airspeed ``|m0[3]|``. Models are built once per ``(dt, Q)`` in a process.
+    Its time step is ``world.dt`` and its trim airspeed the prior mean's ``|m0[3]|``.
+    Its process noise is ``world.Q`` when the scenario gives ``Q``; when ``Q`` is the
+    one derived from ``sigma_a`` (written for the double integrator, singular), it is
+    :func:`fixed_wing_noise_cov` of ``sigma_a`` at that airspeed. Models are built once
+    per ``(dt, speed, Q)`` in a process. A prior ``P0`` whose heading standard deviation
+    exceeds 0.5 rad (the world's default, written for velocities, gives 2 rad) draws a
+    :class:`~sqp_tan.errors.SqpTanWarning`.
     """
+    heading_std = float(np.sqrt(np.asarray(world.P0, dtype=float)[4, 4]))
+    if heading_std > _MAX_HEADING_STD:
+        warnings.warn(f"the prior P0 gives the fixed-wing heading a standard deviation of "
+                      f"{heading_std:.3g} rad: P0 is written for position and velocity; "
+                      "give P0=fixed_wing_prior() (sqp_tan.world.fixed_wing)", SqpTanWarning,
+                      stacklevel=3)
+    speed = max(abs(float(world.m0[3])), 1.0)
     Q = np.asarray(world.Q, dtype=float)
     if np.array_equal(Q, world.derived_Q()):
-        Q = fixed_wing_noise_cov(world.dt, world.sigma_a, max(abs(float(world.m0[3])), 1.0))
-    key = (float(world.dt), Q.tobytes())
+        Q = fixed_wing_noise_cov(world.dt, world.sigma_a, speed)
+    key = (float(world.dt), speed, Q.tobytes())
     with _LOCK:
         model = _MODELS.get(key)
     if model is None:
-        model = FixedWing(world.dt, Q)
+        model = FixedWing(world.dt, Q, speed=speed)
         with _LOCK:
             _MODELS[key] = model
     return model

@@ -246,7 +246,7 @@ class SymbolicDynamics:
 
 
 #: the attributes :class:`SymbolicDynamics` builds (the others are pickled as they are)
-_BUILT = frozenset({"n_x", "nx", "n_u", "nu", "dt", "Q", "name", "time", "step_function",
+_BUILT = frozenset({"n_x", "nx", "n_u", "nu", "dt", "Q", "name", "step_function",
                     "_eval", "backend", "_shapes", "is_linear", "F", "B"})
 
 
