@@ -320,3 +320,28 @@ def test_fixed_wing_stays_in_its_envelope():
             x = fw.step(x, np.array(u))
         assert 20.0 - 1e-6 <= x[3] <= 80.0 + 1e-6
         assert abs(x[5]) < 0.9
+
+
+def test_fisher_models_on_a_nonlinear_symbolic_model():
+    from sqp_tan.campaign.scenario import Scenario
+    from sqp_tan.planning.fisher_models import resolve_fisher_model
+    from sqp_tan.planning.options import SCPOptions
+    from sqp_tan.planning.problem import ParticleOCP
+    from sqp_tan.planning.scp import solve_scp
+
+    sc = Scenario.default(dynamics="fixed-wing", P0=fixed_wing_prior(), T=4, Ns=5)
+    dyn = sc.dynamics_model()
+    rng = np.random.default_rng(12)
+    parts = sc.m0 + rng.standard_normal((5, 6)) * np.sqrt(np.diag(sc.P0))
+    ocp = ParticleOCP(sc, parts, np.full(5, 0.2), dyn.sample_noise(rng, (4, 5)), sc.P0)
+    assert ocp.backend == "reference" and not ocp.supports_exact_hessian
+    assert resolve_fisher_model("auto", ocp).name == "hessian"
+    with pytest.raises(ParameterError, match="exact Fisher Hessian needs linear dynamics"):
+        ocp.fisher_hessian(ocp.straight_guidance())
+    u0 = ocp.straight_guidance()
+    res = solve_scp(ocp, u0, options=SCPOptions(fisher_model="hessian"))
+    assert res.cost <= ocp.cost(u0)
+    # the gradient of the true cost through the derived tensors, against differences
+    v = rng.standard_normal(u0.shape)
+    fd = (ocp.cost(u0 + 1e-5 * v) - ocp.cost(u0 - 1e-5 * v)) / 2e-5
+    assert np.sum(ocp.gradient(u0) * v) == pytest.approx(fd, rel=1e-5)
