@@ -60,7 +60,8 @@ _NAMES = {
     "world.dem": ("GridTerrain",),
     "world.derivative_check": ("check_dynamics",),
     "world.dynamics": ("DoubleIntegrator", "DragDoubleIntegrator", "Dynamics",
-                 "acceleration_noise_cov", "register_dynamics"),
+                 "acceleration_noise_cov", "register_dynamics", "StateLayout",
+                 "state_layout"),
     "errors": ("FilterCollapseError", "FilterWarning", "MeasurementWarning", "OffMapError",
                "ParameterError", "ShapeError", "SolverFailure", "SolverWarning",
                "SqpTanError", "SqpTanWarning", "TerrainError", "TerrainFileError",
@@ -95,7 +96,7 @@ _NAMES = {
 __all__ = [
     # models
     "Dynamics", "DoubleIntegrator", "DragDoubleIntegrator", "acceleration_noise_cov",
-    "register_dynamics", "check_dynamics",
+    "register_dynamics", "check_dynamics", "StateLayout", "state_layout",
     "Terrain", "DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "GridTerrain",
     "load_terrain", "save_terrain_npz", "save_terrain_asc", "Altimeter",
     "information_map", "InformationMap",

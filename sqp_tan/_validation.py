@@ -222,14 +222,40 @@ def limited(name: str, value, limits: dict[str, tuple[float, float, str]]) -> fl
     return in_range(name, v, lo, hi, unit)
 
 
-def state_vector(name: str, value) -> np.ndarray:
-    """A 6-state (position m, velocity m/s) of plausible magnitude."""
-    x = as_array(name, value, (6,))
-    if np.any(np.abs(x[:3]) > MAX_POSITION) or np.any(np.abs(x[3:]) > MAX_SPEED):
+def state_vector(name: str, value, units=None) -> np.ndarray:
+    """A state of plausible magnitude: by default a 6-state (position m, velocity m/s);
+    with ``units`` (one per component) of that size, the components in ``"m"`` checked
+    as positions, those in ``"m/s"`` as velocities, the others not."""
+    if units is None:
+        x = as_array(name, value, (6,))
+        pos, vel = x[:3], x[3:]
+    else:
+        x = as_array(name, value, (len(units),))
+        u = np.asarray(units)
+        pos, vel = x[u == "m"], x[u == "m/s"]
+    if np.any(np.abs(pos) > MAX_POSITION) or np.any(np.abs(vel) > MAX_SPEED):
         raise ParameterError(
             f"{name} must have |position| <= {MAX_POSITION:g} m and |velocity| <= "
             f"{MAX_SPEED:g} m/s; got {short(x.tolist())}")
     return x
+
+
+def plausible_states(name: str, X: np.ndarray, units=None) -> np.ndarray:
+    """Refuse states ``X (..., n)`` beyond the plausible positions and speeds (they overflow
+    the costs): by default a 6-state's first 3 and last 3 components, with ``units`` (one
+    per component) those in ``"m"`` and in ``"m/s"``."""
+    if units is None:
+        pos, vel = X[..., :3], X[..., 3:]
+    else:
+        u = np.asarray(units)
+        pos, vel = X[..., u == "m"], X[..., u == "m/s"]
+    big_p = float(np.abs(pos).max()) if pos.size else 0.0
+    big_v = float(np.abs(vel).max()) if vel.size else 0.0
+    if X.size and (big_p > MAX_POSITION or big_v > MAX_SPEED):
+        raise ParameterError(
+            f"{name} must have |position| <= {MAX_POSITION:g} m and |velocity| <= "
+            f"{MAX_SPEED:g} m/s; the largest entries are {big_p:.3g} m and {big_v:.3g} m/s")
+    return X
 
 
 def position_xy(name: str, value) -> tuple[float, float]:
@@ -241,14 +267,14 @@ def position_xy(name: str, value) -> tuple[float, float]:
     return tuple(float(c) for c in xy)
 
 
-def state_cov(name: str, value, *, allow_singular: bool = True) -> np.ndarray:
-    """A 6x6 covariance with entries of plausible magnitude."""
-    P = as_array(name, value, (6, 6))
+def state_cov(name: str, value, *, allow_singular: bool = True, n: int = 6) -> np.ndarray:
+    """An ``n x n`` covariance (6 x 6 by default) with entries of plausible magnitude."""
+    P = as_array(name, value, (n, n))
     if np.abs(P).max() > MAX_STD ** 2:
         raise ParameterError(f"{name} must have entries <= {MAX_STD ** 2:g} (a standard "
                              f"deviation of {MAX_STD:g}); its largest is "
                              f"{np.abs(P).max():.3g}")
-    return covariance(name, P, 6, allow_singular=allow_singular)
+    return covariance(name, P, n, allow_singular=allow_singular)
 
 
 def flag(name: str, value) -> bool:

@@ -159,7 +159,7 @@ CASES = [
     ("fisher_model", lambda d: Scenario(fisher_model="newton"), UnknownNameError,
      r"unknown fisher_model 'newton'; valid: .*hessian"),
     ("dynamics", lambda d: Scenario(dynamics="quadrotor"), UnknownNameError,
-     r"dynamics must be one of double-integrator, drag; got 'quadrotor'"),
+     r"dynamics must be one of biased-altimeter, double-integrator, drag; got 'quadrotor'"),
     ("solver", lambda d: Scenario(solver="gurobi"), UnknownNameError,
      r"solver 'gurobi' is not installed; installed CVXPY solvers: .*osqp"),
     ("inv-pos with osqp", lambda d: Scenario(fisher_model="inv-pos", solver="osqp"),

@@ -12,9 +12,11 @@ from sqp_tan.world.dynamics import DYNAMICS, DoubleIntegrator, DragDoubleIntegra
 
 @pytest.mark.parametrize("name", sorted(DYNAMICS.names()))
 def test_every_registered_model_passes(name):
-    from sqp_tan.campaign.scenario import Scenario
+    from sqp_tan.world.model import WorldModel
 
-    model = Scenario.default(dynamics=name).dynamics_model()
+    # the factory of the default world (a model of another state size, such as the
+    # 7-state "biased-altimeter", needs a scenario of its size, but not its factory)
+    model = DYNAMICS.get(name)(WorldModel())
     report = check_dynamics(model, points=4, seed=1)
     assert report.ok, report
 

@@ -14,7 +14,11 @@ Dimensions:
 * ``k = 0..T``: the filter's steps (measurement ``z[k]``, estimate after it);
 * ``l = 0..T-1``: the receding steps (the control applied between ``k = l``
   and ``k = l + 1``, and the SCP solve that chose it);
-* ``state = x1, x2, x3, v1, v2, v3``; ``control = u1, u2, u3``; ``event``.
+* ``state``: the components of the model's state layout
+  (:class:`~sqp_tan.world.state_layout.StateLayout`, recorded in the run files),
+  ``x1, x2, x3, v1, v2, v3`` for the 6-state models, with the coordinates
+  ``state_units`` and ``state_long_name`` per component; ``control = u1, u2, u3``;
+  ``event``.
 
 Variables (a missing ``(policy, run)`` pair is NaN, -1, ``False`` or ``""``;
 ``present`` says which pairs exist): ``x_true``, ``x_est``, ``error``
@@ -42,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError
+from ..world.state_layout import POSITION_VELOCITY_LAYOUT
 
 __all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "STATE_NAMES",
            "CONTROL_NAMES"]
@@ -49,8 +54,9 @@ __all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "STATE_NAMES"
 #: the first bytes of a netCDF-3 and of a netCDF-4 (HDF5) file
 _NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
 
-#: labels of the ``state`` dimension (positions in m, velocities in m/s)
-STATE_NAMES = ("x1", "x2", "x3", "v1", "v2", "v3")
+#: labels of the ``state`` dimension of the 6-state models (positions in m, velocities
+#: in m/s); another model's come from its layout
+STATE_NAMES = POSITION_VELOCITY_LAYOUT.names
 #: labels of the ``control`` dimension (accelerations, m/s^2)
 CONTROL_NAMES = ("u1", "u2", "u3")
 
@@ -69,9 +75,24 @@ def _variables(names) -> dict:
     out = {}
     for name in names:
         f = RUN_FIELDS[name]
-        inner = {6: ("state",), 3: ("control",)}.get(f.shape[1], ()) if len(f.shape) > 1 else ()
-        out[name] = ((f.axis, *inner), f.meaning, f.unit)
+        inner = ({"n_x": ("state",), 3: ("control",)}.get(f.shape[1], ())
+                 if len(f.shape) > 1 else ())
+        unit = _STATE_UNITS if f.unit == "state" else f.unit
+        out[name] = ((f.axis, *inner), f.meaning, unit)
     return out
+
+
+#: the ``units`` attribute of a variable over ``state``: each component has its own
+_STATE_UNITS = "per component: the state_units coordinate"
+
+
+def _layout(records, runs_dir):
+    """The state layout the records share (refused when they differ)."""
+    layouts = {json.dumps(r.layout.to_dict(), sort_keys=True): r.layout for r in records}
+    if len(layouts) > 1:
+        names = " and ".join(", ".join(lay.names) for lay in layouts.values())
+        raise ParameterError(f"{runs_dir} holds runs of different state layouts ({names})")
+    return next(iter(layouts.values()))
 
 
 def _xarray():
@@ -168,6 +189,7 @@ def open_campaign(out_dir):
     if any(r.T != T for r in records):
         raise ParameterError(f"{runs_dir}: runs of different lengths T")
     by_key = {(r.policy, r.run_index): r for r in records}
+    layout = _layout(records, runs_dir)
 
     def var(get, dims, attrs):
         vals = {key: np.asarray(get(rec)) for key, rec in by_key.items()}
@@ -181,15 +203,15 @@ def open_campaign(out_dir):
                               {"long_name": desc, "units": units})
     data_vars["error"] = var(lambda rec: rec.error, ("k", "state"),
                              {"long_name": "estimation error x_est - x_true",
-                              "units": "m, m/s"})
+                              "units": _STATE_UNITS})
     data_vars["P_diag"] = var(lambda rec: np.diagonal(rec.P, axis1=1, axis2=2),
                               ("k", "state"),
                               {"long_name": "diagonal of the particle covariance",
-                               "units": "m^2, m^2/s^2"})
+                               "units": "per component: the square of state_units"})
     data_vars["pcrb_std"] = var(lambda rec: rec.pcrb_std, ("k", "state"),
                                 {"long_name": "filter-conditioned bound sqrt(diag(J^-1)) "
                                               "(not the PCRB: see sqp_tan.pcrb)",
-                                 "units": "m, m/s"})
+                                 "units": _STATE_UNITS})
     events = sorted({e for rec in records for e in rec.events})
     data_vars["events"] = var(lambda rec: np.array([int(rec.events.get(e, 0))
                                                     for e in events], dtype=np.int64),
@@ -197,7 +219,7 @@ def open_campaign(out_dir):
     data_vars["wall_time"] = var(lambda rec: rec.wall_time, (),
                                  {"long_name": "wall time of the run", "units": "s"})
     data_vars["target"] = var(lambda rec: rec.target, ("state",),
-                              {"long_name": "target state", "units": "m, m/s"})
+                              {"long_name": "target state", "units": _STATE_UNITS})
     data_vars["target_miss"] = var(lambda rec: rec.target_miss, (),
                                    {"long_name": "3-D distance of the true final position "
                                                  "to the target", "units": "m"})
@@ -221,7 +243,9 @@ def open_campaign(out_dir):
         except (OSError, ValueError):
             pass
     coords = {"policy": list(policies), "run": np.array(runs, dtype=np.int64),
-              "k": np.arange(T + 1), "l": np.arange(T), "state": list(STATE_NAMES),
+              "k": np.arange(T + 1), "l": np.arange(T), "state": list(layout.names),
+              "state_units": ("state", list(layout.units)),
+              "state_long_name": ("state", list(layout.labels)),
               "control": list(CONTROL_NAMES), "event": events}
     return xr.Dataset(data_vars, coords=coords, attrs=attrs)
 

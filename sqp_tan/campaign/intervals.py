@@ -156,9 +156,16 @@ def interval_record(lo_hi) -> list | None:
 
 
 # ----------------------------------------------------------------------------- summary blocks
+def _horizontal_errors(runs) -> tuple[np.ndarray, np.ndarray]:
+    """The errors of the horizontal position's two components, each (K, T+1)."""
+    E = np.stack([r.error for r in runs])                          # (K, T+1, n_x)
+    i, j = runs[0].layout.horizontal
+    return E[..., i], E[..., j]
+
+
 def _sq_horizontal(runs) -> np.ndarray:
-    E = np.stack([r.error for r in runs])                          # (K, T+1, 6)
-    return E[..., 0] ** 2 + E[..., 1] ** 2                         # (K, T+1)
+    e1, e2 = _horizontal_errors(runs)
+    return e1 ** 2 + e2 ** 2                                       # (K, T+1)
 
 
 def policy_intervals(runs, pcrb_h=None, **kw) -> dict:
@@ -178,11 +185,11 @@ def policy_intervals(runs, pcrb_h=None, **kw) -> dict:
         (``[low, high]`` or None), ``rmse`` (per-step bands ``{"low", "high"}`` of
         ``x1``, ``x2`` and ``horizontal``) and ``rmse_over_pcrb_horizontal``.
     """
-    E = np.stack([r.error for r in runs])                          # (K, T+1, 6)
-    sq = E[..., 0] ** 2 + E[..., 1] ** 2
+    e1, e2 = _horizontal_errors(runs)
+    sq = e1 ** 2 + e2 ** 2
     nees = np.stack([r.nees for r in runs])                        # (K, T+1)
     bands = {c: dict(zip(("low", "high"), paired_band(e, **kw), strict=True))
-             for c, e in (("x1", E[..., 0] ** 2), ("x2", E[..., 1] ** 2), ("horizontal", sq))}
+             for c, e in (("x1", e1 ** 2), ("x2", e2 ** 2), ("horizontal", sq))}
     out = {
         "rmse_horizontal_time_avg": interval_record(paired_interval(time_avg_rmse, (sq,), **kw)),
         "rmse_horizontal_final": interval_record(paired_interval(final_rmse, (sq,), **kw)),

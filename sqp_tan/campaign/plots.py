@@ -62,15 +62,17 @@ def _axes(ax, n: int, figsize, what: str, **subplots) -> tuple:
 def _bbox(runs: Sequence, terrain, margin: float = 0.08):
     pts = []
     for r in runs:
-        pts.append(r.x_true[:, :2])
-        pts.append(r.x_est[:, :2])
-        pts.append(r.target[None, :2])
+        hor = r.layout.horizontal_index
+        pts.append(r.x_true[:, hor])
+        pts.append(r.x_est[:, hor])
+        pts.append(r.target[None, hor])
         if r.snapshot_particles.size:
-            pts.append(r.snapshot_particles[..., :2].reshape(-1, 2))
+            pts.append(r.snapshot_particles[..., hor].reshape(-1, 2))
     P = np.concatenate(pts)
     lo, hi = np.percentile(P, 0.5, axis=0), np.percentile(P, 99.5, axis=0)
-    lo = np.minimum(lo, np.min(np.concatenate([r.x_true[:, :2] for r in runs]), axis=0))
-    hi = np.maximum(hi, np.max(np.concatenate([r.x_true[:, :2] for r in runs]), axis=0))
+    true_h = np.concatenate([r.x_true[:, r.layout.horizontal_index] for r in runs])
+    lo = np.minimum(lo, np.min(true_h, axis=0))
+    hi = np.maximum(hi, np.max(true_h, axis=0))
     span = np.maximum(hi - lo, 1.0)
     side = span.max()
     c = 0.5 * (lo + hi)
@@ -130,20 +132,21 @@ def plot_trajectories(runs: Mapping, terrain, path=None, *, resolution: int = 30
                       sharex=True, sharey=True)
     km = 1e-3
     for a, name, r in zip(axes, names, rs, strict=True):
+        i, j = r.layout.horizontal
         a.imshow(rgb, origin="lower", extent=(x0 * km, x1 * km, y0 * km, y1 * km),
                   aspect="equal", interpolation="bilinear")
         for j, k in enumerate(r.snapshot_steps):
             p = r.snapshot_particles[j]
-            a.scatter(p[:, 0] * km, p[:, 1] * km, s=3, c="tab:red", alpha=0.35,
+            a.scatter(p[:, i] * km, p[:, j] * km, s=3, c="tab:red", alpha=0.35,
                        linewidths=0, label="particles" if j == 0 else None, rasterized=True)
-            a.annotate(f"k={int(k)}", (r.x_true[k, 0] * km, r.x_true[k, 1] * km),
+            a.annotate(f"k={int(k)}", (r.x_true[k, i] * km, r.x_true[k, j] * km),
                         textcoords="offset points", xytext=(4, 6), fontsize=7)
-        a.plot(r.x_true[:, 0] * km, r.x_true[:, 1] * km, "k.-", lw=1.5, ms=4,
+        a.plot(r.x_true[:, i] * km, r.x_true[:, j] * km, "k.-", lw=1.5, ms=4,
                 label="true path")
-        a.plot(r.x_est[:, 0] * km, r.x_est[:, 1] * km, "--", color="tab:cyan", lw=1.3,
+        a.plot(r.x_est[:, i] * km, r.x_est[:, j] * km, "--", color="tab:cyan", lw=1.3,
                 label="estimate")
-        a.plot(*(r.x_true[0, :2] * km), "ko", ms=6, mfc="white", label="start")
-        a.plot(*(r.target[:2] * km), "k*", ms=12, mfc="gold", label="target")
+        a.plot(*(r.x_true[0, [i, j]] * km), "ko", ms=6, mfc="white", label="start")
+        a.plot(*(r.target[[i, j]] * km), "k*", ms=12, mfc="gold", label="target")
         a.set_xlim(x0 * km, x1 * km)
         a.set_ylim(y0 * km, y1 * km)
         a.set_title(f"{name} (run {r.run_index})")

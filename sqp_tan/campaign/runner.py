@@ -559,8 +559,8 @@ def converged_summary(sc, run_files: dict, n_particles: int, *, jobs: int = 1,
         errors.setdefault(policy, []).append(e)
     out = {}
     for policy, es in errors.items():
-        E = np.stack(es)                                            # (K, T+1, 6)
-        rmse = rmse_over_runs(E)
+        E = np.stack(es)                                            # (K, T+1, n_x)
+        rmse = rmse_over_runs(E, sc.layout.horizontal)
         rmse_h = rmse["horizontal"]
         out[policy] = {
             "definition": "RMSE over the runs of the scenario's estimator re-run with "

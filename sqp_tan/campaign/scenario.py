@@ -37,22 +37,24 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .._validation import short
-from ..errors import ParameterError, TerrainFileError
+from .._validation import short, state_vector
+from ..errors import ParameterError, ShapeError, TerrainFileError
 from ..estimation.filter import FilterOptions
 from ..planning.options import SCPOptions
 from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
 from ..world.model import WORLD_LIMITS, WorldModel, implausible_speed
+from ..world.state_layout import state_layout
 from .config import HORIZONS, Campaign
 from .toml_file import read_toml
+from .toml_file import resolve_relative_paths as _resolve_relative_paths
+from .toml_file import terrain_for_toml as _terrain_for_toml
+from .toml_file import toml_value as _toml_value
 
 __all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS", "KEYS", "RECORDED_KEYS"]
 
@@ -172,10 +174,24 @@ class Scenario:
     def _join(self) -> None:
         """The rules that join parts."""
         w = self.world
-        if w.target_xy is not None and tuple(self.costs.target[:2]) != w.target_xy:
+        lay = self.layout
+        for name in ("target", "fisher_weights"):
+            got = np.shape(getattr(self.costs, name))
+            if got != (lay.n_x,):
+                where = ("" if lay.is_default() else
+                         f" (dynamics {w.dynamics!r}: state {', '.join(lay.names)})")
+                raise ShapeError(f"{name} must have shape ({lay.n_x}); got shape {got}{where}")
+        if not lay.is_default():
+            state_vector("target", self.costs.target, lay.units)
+        hor = list(lay.horizontal)
+        if w.target_xy is not None and tuple(self.costs.target[hor]) != w.target_xy:
             target = np.array(self.costs.target)
-            target[:2] = w.target_xy
+            target[hor] = w.target_xy
             object.__setattr__(self, "costs", dataclasses.replace(self.costs, target=target))
+        if self.campaign.estimator == "mpf" and not lay.is_default():
+            raise ParameterError(
+                f"estimator 'mpf' needs the 6-state position-velocity layout; dynamics "
+                f"{w.dynamics!r} has the state {', '.join(lay.names)}: use estimator 'pf'")
         if self.campaign.estimator == "mpf" and not bool(
                 getattr(w.dynamics_model(), "is_linear", False)):
             raise ParameterError(
@@ -248,6 +264,11 @@ class Scenario:
         """The :class:`~sqp_tan.dynamics.Dynamics` of this scenario: ``self.world.dynamics_model()``
         (the factory registered under ``dynamics`` gets the world)."""
         return self.world.dynamics_model()
+
+    @property
+    def layout(self):
+        """The :class:`~sqp_tan.world.state_layout.StateLayout` of the dynamics model."""
+        return state_layout(self.world.dynamics_model())
 
     def terrain_model(self):
         """The :class:`~sqp_tan.terrain.Terrain` of this scenario (loaded once, cached).
@@ -351,26 +372,28 @@ class Scenario:
         """
         ter = self.terrain_model() if terrain is None else terrain
         ext = getattr(ter, "extent", None)
+        lay = self.layout
+        hor, h = lay.horizontal_index, lay.height
         if ext is not None:
             x0, x1, y0, y1 = ext
-            two_sd = 2.0 * np.sqrt(np.diag(self.P0)[:2])
+            two_sd = 2.0 * np.sqrt(np.diag(self.P0)[hor])
             if x1 - x0 < two_sd[0] or y1 - y0 < two_sd[1]:  # most particles off the map
                 raise ParameterError(
                     f"the map {self.terrain!r} covers {x1 - x0:.4g} x {y1 - y0:.4g} m, less "
                     f"than the prior's +-1 standard deviation ({two_sd[0]:.4g} x "
                     f"{two_sd[1]:.4g} m); use a larger map or a smaller P0")
-            for name, p in (("start", self.m0[:2]), ("target", self.target[:2])):
+            for name, p in (("start", self.m0[hor]), ("target", self.target[hor])):
                 if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
                     raise ParameterError(
                         f"{name} ({p[0]:g}, {p[1]:g}) is off the map {self.terrain!r}, which "
                         f"covers x {x0:g}..{x1:g} m and y {y0:g}..{y1:g} m")
-        ground = float(np.asarray(ter.height(np.asarray(self.m0[:2], dtype=float))).ravel()[0])
-        if np.isfinite(ground) and self.m0[2] <= ground:
+        ground = float(np.asarray(ter.height(np.asarray(self.m0[hor], dtype=float))).ravel()[0])
+        if np.isfinite(ground) and self.m0[h] <= ground:
             # an altimeter measures height above the ground: a start in the ground is no
             # flight (the filter would weigh readings of a negative clearance)
             raise ParameterError(
-                f"m0 starts at height {self.m0[2]:g} m, at or below the ground ({ground:.6g} m "
-                f"at the start on {self.terrain!r}); give m0[2] above the terrain")
+                f"m0 starts at height {self.m0[h]:g} m, at or below the ground ({ground:.6g} m "
+                f"at the start on {self.terrain!r}); give m0[{h}] above the terrain")
         return self
 
     def implausible_speed(self) -> str | None:
@@ -385,7 +408,7 @@ class Scenario:
         -------
         str or None
         """
-        return implausible_speed(self.m0, self.target, self.T, self.dt)
+        return implausible_speed(self.m0, self.target, self.T, self.dt, self.layout)
 
     def placed_on(self, terrain) -> Scenario:
         """Start and target placed from a map's extent (unless given explicitly).
@@ -403,9 +426,21 @@ class Scenario:
         start = self.start if self.start is not None else (x0 + 0.1 * w, ym)
         tgt = self.target_xy if self.target_xy is not None else (x1 - 0.1 * w, ym)
         vel = (np.asarray(tgt) - np.asarray(start)) / (self.T * self.dt)
-        zmax = float(np.max(terrain.z)) if hasattr(terrain, "z") else float(self.m0[2])
-        m0 = np.array([start[0], start[1], zmax + 500.0, vel[0], vel[1], 0.0])
-        target = np.array([tgt[0], tgt[1], zmax + 500.0, vel[0], vel[1], 0.0])
+        lay = self.layout
+        zmax = (float(np.max(terrain.z)) if hasattr(terrain, "z")
+                else float(self.m0[lay.height]))
+        if lay.is_default():
+            m0 = np.array([start[0], start[1], zmax + 500.0, vel[0], vel[1], 0.0])
+            target = np.array([tgt[0], tgt[1], zmax + 500.0, vel[0], vel[1], 0.0])
+        else:   # another layout: the position placed, the other components kept
+            m0, target = np.array(self.m0), np.array(self.target)
+            for x, xy in ((m0, start), (target, tgt)):
+                x[list(lay.horizontal)] = xy
+                x[lay.height] = zmax + 500.0
+            vel_idx = [lay.names.index(v) for v in ("v1", "v2") if v in lay.names]
+            if len(vel_idx) == 2:
+                m0[vel_idx] = vel
+                target[vel_idx] = vel
         return self.replace(m0=m0, target=target, start=tuple(start), target_xy=tuple(tgt))
 
 
@@ -443,53 +478,7 @@ def _same(a, b) -> bool:
 _OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
 
 
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise ParameterError(f"cannot write non-finite {v} to TOML")
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise ParameterError(f"cannot write {type(v).__name__} to TOML")
-
-
 _FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy", "start_lonlat", "target_lonlat")
-
-
-def _terrain_for_toml(terrain: str, path) -> str:
-    """``terrain`` as a TOML at ``path`` should name it (see :func:`load_scenario`)."""
-    from ..world import terrain_io  # noqa: F401 - registers the file-based named maps
-    from ..world.terrain import terrain_names
-
-    if terrain in terrain_names():
-        return terrain
-    full = os.path.abspath(os.path.expanduser(terrain))
-    if path is None:
-        return full
-    return os.path.relpath(full, os.path.dirname(os.path.abspath(os.fspath(path))))
-
-
-def _resolve_relative_paths(data: dict, folder: Path) -> None:
-    """Make a relative terrain file in a TOML relative to the TOML's folder (in place).
-
-    A registered map name (``"default"``, ``"jacksboro"``, ...) is left as it is.
-    """
-    from ..world import terrain_io  # noqa: F401 - registers the file-based named maps
-    from ..world.terrain import terrain_names
-
-    ter = data.get("terrain")
-    if isinstance(ter, str) and ter not in terrain_names():
-        tp = Path(ter).expanduser()
-        if not tp.is_absolute():
-            data["terrain"] = str(folder / tp)
 
 
 def load_scenario(path=None, **overrides) -> Scenario:

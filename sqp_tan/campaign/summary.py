@@ -70,12 +70,14 @@ def _flight_models(scen: dict):
     """``(dynamics, altimeter, P0)`` of a run's scenario dict, or ``None`` when it
     cannot be rebuilt here (e.g. a user's dynamics not registered, a moved map)."""
     from ..world.measurement import Altimeter
+    from ..world.state_layout import state_layout
     from .scenario import Scenario
 
     names = set(Scenario.keys())
     try:
         sc = Scenario(**{k: v for k, v in scen.items() if k in names})
-        return sc.dynamics_model(), Altimeter(sc.terrain_model(), sc.R), sc.P0
+        dyn = sc.dynamics_model()
+        return dyn, Altimeter(sc.terrain_model(), sc.R, state_layout(dyn)), sc.P0
     except Exception as exc:  # noqa: BLE001 - the summary must not fail on this
         log.warning("Monte Carlo PCRB not computed: the scenario's models could not be "
                     "rebuilt (%s: %s)", type(exc).__name__, exc)
@@ -93,8 +95,9 @@ def _mc_pcrb(runs: list[RunResult], models) -> dict[str, Any] | None:
     U = np.stack([r.u for r in runs])
     M = np.stack([r.measured for r in runs])
     Ji = np.linalg.inv(monte_carlo_pcrb(dyn, meas, P0, X, U, M))
-    return {"x1": np.sqrt(Ji[:, 0, 0]), "x2": np.sqrt(Ji[:, 1, 1]),
-            "horizontal": np.sqrt(Ji[:, 0, 0] + Ji[:, 1, 1])}
+    i, j = runs[0].layout.horizontal
+    return {"x1": np.sqrt(Ji[:, i, i]), "x2": np.sqrt(Ji[:, j, j]),
+            "horizontal": np.sqrt(Ji[:, i, i] + Ji[:, j, j])}
 
 
 _PCRB_DEFINITIONS = {
@@ -105,14 +108,17 @@ _PCRB_DEFINITIONS = {
 }
 
 
-def rmse_over_runs(errors) -> dict[str, np.ndarray]:
+def rmse_over_runs(errors, horizontal=(0, 1)) -> dict[str, np.ndarray]:
     """Per-step RMSE over runs of the position errors: the campaign's one definition.
 
     Parameters
     ----------
     errors : array (K, T+1, d)
-        Estimate minus truth of ``K`` runs (components 0 and 1: the horizontal
-        position, metres).
+        Estimate minus truth of ``K`` runs.
+    horizontal : (int, int)
+        The components of the horizontal position (metres; the state layout's
+        ``horizontal``, components 0 and 1 for the 6-state models), reported as ``x1``
+        and ``x2``.
 
     Returns
     -------
@@ -120,18 +126,21 @@ def rmse_over_runs(errors) -> dict[str, np.ndarray]:
         ``x1``, ``x2`` and ``horizontal`` (``sqrt(mean(e1^2 + e2^2))``), each (T+1,).
     """
     E = np.asarray(errors, dtype=float)
-    return {"x1": np.sqrt(np.mean(E[..., 0] ** 2, axis=0)),
-            "x2": np.sqrt(np.mean(E[..., 1] ** 2, axis=0)),
-            "horizontal": np.sqrt(np.mean(E[..., 0] ** 2 + E[..., 1] ** 2, axis=0))}
+    i, j = horizontal
+    return {"x1": np.sqrt(np.mean(E[..., i] ** 2, axis=0)),
+            "x2": np.sqrt(np.mean(E[..., j] ** 2, axis=0)),
+            "horizontal": np.sqrt(np.mean(E[..., i] ** 2 + E[..., j] ** 2, axis=0))}
 
 
 def _policy_summary(runs: list[RunResult], models=None) -> dict[str, Any]:
-    E = np.stack([r.error for r in runs])                         # (K, T+1, 6)
-    rmse = rmse_over_runs(E)
+    lay = runs[0].layout
+    i, j = lay.horizontal
+    E = np.stack([r.error for r in runs])                         # (K, T+1, n_x)
+    rmse = rmse_over_runs(E, lay.horizontal)
     rmse_x1, rmse_x2, rmse_h = rmse["x1"], rmse["x2"], rmse["horizontal"]
-    pcrb = np.stack([r.pcrb_std for r in runs])                   # (K, T+1, 6)
+    pcrb = np.stack([r.pcrb_std for r in runs])                   # (K, T+1, n_x)
     jinv = np.stack([np.linalg.inv(r.J) for r in runs])
-    pcrb_h = np.mean(np.sqrt(jinv[..., 0, 0] + jinv[..., 1, 1]), axis=0)
+    pcrb_h = np.mean(np.sqrt(jinv[..., i, i] + jinv[..., j, j]), axis=0)
     miss = np.array([r.target_miss for r in runs])
     miss_h = np.array([r.target_miss_horizontal for r in runs])
     nit = np.concatenate([r.scp_nit for r in runs]).astype(float)
@@ -148,11 +157,11 @@ def _policy_summary(runs: list[RunResult], models=None) -> dict[str, Any]:
     steps = np.concatenate([r.step_time for r in runs])
     scp_t = np.concatenate([r.scp_time for r in runs])
     solver_t = np.concatenate([r.solver_time for r in runs])
-    return {
+    out = {
         "runs": len(runs),
         "run_indices": [r.run_index for r in runs],
         "rmse": {"x1": rmse_x1, "x2": rmse_x2, "horizontal": rmse_h},
-        "pcrb_std": {"x1": pcrb[:, :, 0].mean(axis=0), "x2": pcrb[:, :, 1].mean(axis=0),
+        "pcrb_std": {"x1": pcrb[:, :, i].mean(axis=0), "x2": pcrb[:, :, j].mean(axis=0),
                      "horizontal": pcrb_h},
         "pcrb_mc_std": _mc_pcrb(runs, models),
         "pcrb_definitions": _PCRB_DEFINITIONS,
@@ -191,6 +200,10 @@ def _policy_summary(runs: list[RunResult], models=None) -> dict[str, Any]:
             "solver_total": float(np.nansum(solver_t)),
         },
     }
+    if not lay.is_default():    # another state: the RMSE of every named component
+        out["rmse_by_component"] = {name: np.sqrt(np.mean(E[..., c] ** 2, axis=0))
+                                    for c, name in enumerate(lay.names)}
+    return out
 
 
 def _estimator_summary(runs: list[RunResult], events: dict) -> dict[str, Any]:
@@ -303,11 +316,14 @@ def summarize(run_files: Iterable, scenario: dict | None = None, *,
         if p in policies:
             policies[p]["converged"] = block
     summary: dict[str, Any] = {"scenario": scen, "policies": policies}
+    if first.state:      # a state other than the 6-state one: its names and units
+        summary["state"] = dict(first.state)
     alarms = _health_warnings(policies)
     from ..world.model import implausible_speed
 
     try:
-        fast = implausible_speed(scen["m0"], scen["target"], scen["T"], scen["dt"])
+        fast = implausible_speed(scen["m0"], scen["target"], scen["T"], scen["dt"],
+                                 first.layout)
     except (KeyError, TypeError, ValueError):  # a foreign scenario dict: nothing to say
         fast = None
     if fast is not None:

@@ -59,24 +59,26 @@ def _cmd_infomap(args) -> int:
             from ..campaign.summary import load_runs
 
             groups = load_runs(sorted((camp / "runs").glob("*.npz")))
-            paths = {p: [r.x_true[:, :2] for r in rs] for p, rs in groups.items()}
+            paths = {p: [r.x_true[:, r.layout.horizontal_index] for r in rs]
+                     for p, rs in groups.items()}
         else:
             sc = load_scenario(args.config, terrain=args.terrain, start=args.start,
                                target_xy=args.target, start_lonlat=args.start_lonlat,
                                target_lonlat=args.target_lonlat)
         ter = sc.terrain_model()
         R = sc.R if args.R is None else args.R
+        i, j = sc.layout.horizontal
         scale = args.scale if args.scale is not None else \
-            float(np.sqrt(0.5 * (sc.P0[0, 0] + sc.P0[1, 1])))
+            float(np.sqrt(0.5 * (sc.P0[i, i] + sc.P0[j, j])))
         extent = getattr(ter, "extent", None)
         if extent is None:   # analytic map: a box around start and target
-            pts = np.array([sc.m0[:2], sc.target[:2]])
+            pts = np.array([sc.m0[[i, j]], sc.target[[i, j]]])
             lo, hi = pts.min(axis=0), pts.max(axis=0)
             pad = 0.3 * max(float(np.max(hi - lo)), 1000.0)
             extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
         imap = information_map(ter, R, scale, extent=extent, resolution=args.resolution)
-        plot_information_map(imap, out_png, quantity=args.quantity, start=sc.m0[:2],
-                             target=sc.target[:2], paths=paths, caption=frame_caption(ter),
+        plot_information_map(imap, out_png, quantity=args.quantity, start=sc.m0[[i, j]],
+                             target=sc.target[[i, j]], paths=paths, caption=frame_caption(ter),
                              title=f"information map of {Path(str(sc.terrain)).name}: "
                                    f"R = {R:g} m$^2$, smoothed at {scale:g} m")
     except (SqpTanError, ValueError, OSError, KeyError) as exc:

@@ -23,7 +23,8 @@ def _whiten(x: np.ndarray, C: np.ndarray) -> np.ndarray:
 
 
 def local_moments(x: np.ndarray, w: np.ndarray, C: np.ndarray, parents: np.ndarray,
-                  k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                  k: int, hor=slice(0, 2)
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Weighted moments of the ``k`` nearest neighbours of each parent.
 
     The neighbours are searched in the horizontal position ``x[:, :2]`` only, in
@@ -34,7 +35,7 @@ def local_moments(x: np.ndarray, w: np.ndarray, C: np.ndarray, parents: np.ndarr
     Parameters
     ----------
     x : numpy.ndarray (N, d)
-        The cloud before resampling, position first.
+        The cloud before resampling.
     w : numpy.ndarray (N,)
         Its normalised weights.
     C : numpy.ndarray (d, d)
@@ -43,6 +44,9 @@ def local_moments(x: np.ndarray, w: np.ndarray, C: np.ndarray, parents: np.ndarr
         The resampled indices.
     k : int
         Neighbours per parent (the parent included), at most ``N``.
+    hor : slice or list of int
+        Index of the horizontal position in ``x`` (the model's layout; default
+        ``x[:, :2]``).
 
     Returns
     -------
@@ -59,7 +63,8 @@ def local_moments(x: np.ndarray, w: np.ndarray, C: np.ndarray, parents: np.ndarr
 
     k = min(int(k), x.shape[0])
     uniq, inverse = np.unique(parents, return_inverse=True)
-    y = _whiten(x[:, :2], C[:2, :2])
+    Ch = C[hor, hor] if isinstance(hor, slice) else C[np.ix_(hor, hor)]
+    y = _whiten(x[:, hor], Ch)
     _, nbr = cKDTree(y).query(y[uniq], k=k)
     nbr = np.asarray(nbr).reshape(uniq.size, k)
     wn = w[nbr]

@@ -9,6 +9,7 @@ import numpy as np
 
 from .._validation import as_array
 from ..errors import ParameterError, ShapeError
+from ..world.state_layout import state_layout
 from ._local_kernel import batched_sqrt_psd, local_cov, local_moments
 from ._weights import TemperingStages
 from ._weights import ess_of as _ess_of
@@ -29,6 +30,12 @@ def pinv_psd(C: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
 def check_linear(dynamics) -> tuple[np.ndarray, np.ndarray]:
     """``(F, B)`` of linear dynamics, or a ParameterError saying why not."""
     name = type(dynamics).__name__
+    lay = state_layout(dynamics)
+    if not lay.is_default():
+        raise ParameterError(
+            "the marginalised particle filter needs the 6-state position-velocity layout "
+            f"(x1, x2, x3, v1, v2, v3); {name} has the state {', '.join(lay.names)}. Use the "
+            "regularised particle filter (estimator 'pf') for this model.")
     if not bool(getattr(dynamics, "is_linear", False)):
         raise ParameterError(
             f"the marginalised particle filter needs dynamics that are linear in the "

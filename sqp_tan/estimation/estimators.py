@@ -68,19 +68,19 @@ class Estimator(Protocol):
         """Measurement update (a non-finite ``z`` is skipped)."""
 
     def mean(self) -> np.ndarray:
-        """State estimate, shape ``(6,)``."""
+        """State estimate, shape ``(n_x,)``."""
 
     def cov(self) -> np.ndarray:
-        """Covariance of the estimate, shape ``(6, 6)``."""
+        """Covariance of the estimate, shape ``(n_x, n_x)``."""
 
     def planning_set(self, ns: int, rng, rule: str = "most_likely"
                      ) -> tuple[np.ndarray, np.ndarray]:
-        """The ``(ns, 6)`` particles and ``(ns,)`` weights the planner optimises over,
+        """The ``(ns, n_x)`` particles and ``(ns,)`` weights the planner optimises over,
         chosen by a planning-set ``rule`` (:mod:`sqp_tan.planning_set`)."""
 
     @property
     def particles(self) -> np.ndarray:
-        """Particles ``(N, 6)``."""
+        """Particles ``(N, n_x)``."""
 
     @property
     def weights(self) -> np.ndarray:

@@ -1,6 +1,7 @@
 """Regularised particle filter with progressive correction for terrain-aided navigation.
 
-The filter keeps ``N`` particles ``x_i`` (shape ``(N, 6)``) and normalised
+The filter keeps ``N`` particles ``x_i`` (shape ``(N, n_x)``, 6 for the built-in
+models) and normalised
 log-weights ``l_i`` (``logsumexp(l) = 0``; weights are never formed as 0/0).
 One cycle is :meth:`ParticleFilter.predict` (``x <- f(x, u) + xi``,
 ``xi ~ N(0, Q)``) then :meth:`ParticleFilter.update` with a height
@@ -56,6 +57,7 @@ from ..errors import (
     FilterCollapseError,
     ShapeError,
 )
+from ..world.state_layout import state_layout, state_size
 from ._local_kernel import batched_sqrt_psd, local_cov, local_moments
 from ._weights import TemperingStages, WeightedCloud, floor_cov, normalized_log_weights
 from ._weights import ess_of as _ess_of
@@ -113,7 +115,7 @@ class ParticleFilter(WeightedCloud):
     def __init__(self, dynamics, measurement, n_particles: int, rng: np.random.Generator,
                  options: FilterOptions | None = None) -> None:
         self._init_cloud(dynamics, measurement, n_particles, rng, options, FilterOptions)
-        self.nx = int(getattr(dynamics, "nx", 6))
+        self.nx = state_size(dynamics)
         self.nu = int(getattr(dynamics, "nu", 3))
         Q = covariance("dynamics.Q", dynamics.Q, self.nx)
         self._Lq = _sqrt_psd(Q)  # (nx, rank Q): draw only rank-many normals
@@ -420,7 +422,8 @@ class ParticleFilter(WeightedCloud):
         """Shrink and jitter each copy with its parent's neighbourhood moments
         (``bandwidth="local"``, :mod:`sqp_tan.estimation._local_kernel`)."""
         opt = self.options
-        inv, nbr, wn, mu = local_moments(x, w, C, idx, opt.local_k)
+        inv, nbr, wn, mu = local_moments(x, w, C, idx, opt.local_k,
+                                         state_layout(self.dynamics).horizontal_index)
         xs = x[nbr]
         Cl = local_cov(xs, xs, wn, mu, mu)
         Cl[:, np.arange(self.nx), np.arange(self.nx)] += (opt.jitter_floor * scale) ** 2

@@ -41,6 +41,7 @@ import numpy as np
 
 from .._validation import as_array, compact_repr, covariance
 from ..errors import ParameterError, ShapeError
+from ..world.state_layout import POSITION_VELOCITY_LAYOUT, measured_blocks
 
 __all__ = [
     "FisherInformation",
@@ -54,6 +55,18 @@ __all__ = [
 
 def _sym(A):
     return 0.5 * (A + np.swapaxes(A, -1, -2))
+
+
+def _layout(measurement):
+    """The state layout the altimeter reads (the 6-state one for a measurement model
+    that declares none)."""
+    return getattr(measurement, "layout", POSITION_VELOCITY_LAYOUT)
+
+
+def _blocks(lay):
+    """``(hor, mm, mh, hm)``: the horizontal index and the
+    :func:`~sqp_tan.world.state_layout.measured_blocks` of the layout."""
+    return (lay.horizontal_index, *measured_blocks(lay.measured))
 
 
 def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = True):
@@ -83,7 +96,8 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
     """
     n, ns = noise.shape[0], noise.shape[1]
     nu = u.shape[1]
-    X = np.empty((n + 1, ns, 6))
+    nx = particles.shape[-1]
+    X = np.empty((n + 1, ns, nx))
     X[0] = particles
     linear = getattr(dynamics, "is_linear", False)
     if linear:
@@ -100,7 +114,7 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
     if linear:
         S = linear_sensitivities(F, B, n)
     else:
-        S = np.zeros((n + 1, ns, 6, p))
+        S = np.zeros((n + 1, ns, nx, p))
         for k in range(n):
             A = dynamics.jac_x(X[k], u[k])
             Bk = dynamics.jac_u(X[k], u[k])
@@ -170,11 +184,13 @@ def measurement_information(measurement, X, weights, order: int = 1):
     tuple
         ``(M (6, 6), H (Ns, 6), hess (Ns, 2, 2) or None)``.
     """
-    out = measurement.terrain.evaluate(X[:, :2], order=1 + (order >= 2))
+    lay = _layout(measurement)
+    hor = lay.horizontal_index
+    out = measurement.terrain.evaluate(X[:, hor], order=1 + (order >= 2))
     g = out[1]
-    H = np.zeros((X.shape[0], 6))
-    H[:, :2] = -g
-    H[:, 2] = 1.0
+    H = np.zeros((X.shape[0], lay.n_x))
+    H[:, hor] = -g
+    H[:, list(lay.measured[2:])] = 1.0
     M = (H.T * weights) @ H / measurement.R
     return M, H, (out[2] if order >= 2 else None)
 
@@ -218,7 +234,7 @@ class FisherInformation:
 
 
 def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
-                       fisher_weights=(1.0, 1.0, 0.0, 0.0, 0.0, 0.0), *,
+                       fisher_weights=None, *,
                        derivatives: bool = True, check: bool = True) -> FisherInformation:
     """Fisher information matrices along the horizon and (optionally) their derivatives.
 
@@ -239,8 +255,9 @@ def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
         Candidate controls.
     J0 : array (6, 6)
         Information at the first step (e.g. the inverse particle covariance).
-    fisher_weights : array (6,)
-        Diagonal ``w`` of the weighted trace ``tr(diag(w) J)``.
+    fisher_weights : array (n_x,) or None
+        Diagonal ``w`` of the weighted trace ``tr(diag(w) J)``; ``None``: 1 on the
+        horizontal position, 0 elsewhere (``(1, 1, 0, 0, 0, 0)`` for the 6-state models).
     derivatives : bool
         Compute ``dJ`` and the trace Jacobian.
     check : bool
@@ -250,48 +267,54 @@ def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
     -------
     FisherInformation
     """
+    lay = _layout(measurement)
+    nx = lay.n_x
     if check:
-        particles = as_array("particles", particles, (None, 6))
+        particles = as_array("particles", particles, (None, nx))
         ns = particles.shape[0]
         weights = as_array("weights", weights, (ns,))
         if np.any(weights < 0) or abs(weights.sum() - 1.0) > 1e-8:
             raise ShapeError("weights must be non-negative and sum to 1")
-        noise = as_array("noise", noise, (None, ns, 6))
+        noise = as_array("noise", noise, (None, ns, nx))
         u = as_array("u", u, (noise.shape[0], 3))
-        J0 = covariance("J0", J0, 6, allow_singular=False)
-        fisher_weights = as_array("fisher_weights", fisher_weights, (6,))
-    w6 = np.asarray(fisher_weights, dtype=float)
+        J0 = covariance("J0", J0, nx, allow_singular=False)
+        fisher_weights = lay.fisher_weights() if fisher_weights is None else fisher_weights
+        fisher_weights = as_array("fisher_weights", fisher_weights, (nx,))
+    w6 = np.asarray(lay.fisher_weights() if fisher_weights is None else fisher_weights,
+                    dtype=float)
     n = noise.shape[0]
     p = 3 * n
     X, S = propagate_particles(dynamics, particles, noise, u, sensitivities=derivatives)
     linear = getattr(dynamics, "is_linear", False)
     Q = dynamics.Q
-    J = np.empty((n + 1, 6, 6))
+    J = np.empty((n + 1, nx, nx))
     J[0] = J0
-    dJ = np.zeros((n + 1, p, 6, 6)) if derivatives else None
+    dJ = np.zeros((n + 1, p, nx, nx)) if derivatives else None
     # terrain at every particle of every step at once (one vectorised call)
-    ter = measurement.terrain.evaluate(X[1:, :, :2], order=2 if derivatives else 1)
+    hor, mm, mh, hm = _blocks(lay)
+    nm = len(lay.measured)
+    ter = measurement.terrain.evaluate(X[1:, :, hor], order=2 if derivatives else 1)
     g = ter[1]                                    # (n, Ns, 2)
-    H3 = np.empty((n, X.shape[1], 3))
+    H3 = np.empty((n, X.shape[1], nm))           # H on the measured components
     H3[..., :2] = -g
-    H3[..., 2] = 1.0
+    H3[..., 2:] = 1.0
     wR = weights / measurement.R
-    M = np.zeros((n, 6, 6))
-    M[:, :3, :3] = np.swapaxes(H3 * wR[:, None], 1, 2) @ H3
+    M = np.zeros((n, nx, nx))
+    M[(slice(None), *mm)] = np.swapaxes(H3 * wR[:, None], 1, 2) @ H3
     if derivatives:
         hess = ter[2]                             # (n, Ns, 2, 2)
         # dM: dH[:, :2] = -hess @ dpos, dpos = S[k+1][:2]
         if linear:
-            D = hess @ S[1:, None, :2]            # (n, Ns, 2, p)
+            D = hess @ S[1:, None, hor]           # (n, Ns, 2, p)
         else:
-            D = hess @ S[1:, :, :2]
+            D = hess @ S[1:, :, hor]
         ns_ = X.shape[1]
-        Hw = np.swapaxes(H3 * wR[:, None], 1, 2)  # (n, 3, Ns)
-        Tm = -(Hw @ D.reshape(n, ns_, 2 * p)).reshape(n, 3, 2, p)
-        Tm = np.moveaxis(Tm, 3, 1)                # (n, p, 3, 2)
-        dM = np.zeros((n, p, 6, 6))
-        dM[:, :, :3, :2] += Tm
-        dM[:, :, :2, :3] += np.swapaxes(Tm, -1, -2)
+        Hw = np.swapaxes(H3 * wR[:, None], 1, 2)  # (n, nm, Ns)
+        Tm = -(Hw @ D.reshape(n, ns_, 2 * p)).reshape(n, nm, 2, p)
+        Tm = np.moveaxis(Tm, 3, 1)                # (n, p, nm, 2)
+        dM = np.zeros((n, p, nx, nx))
+        dM[(slice(None), slice(None), *mh)] += Tm
+        dM[(slice(None), slice(None), *hm)] += np.swapaxes(Tm, -1, -2)
     for k in range(n):
         if linear:
             Fb = dynamics.F
@@ -308,8 +331,8 @@ def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
         q = 3 * k
         dJ[k + 1, :q] = G @ dJ[k, :q] @ G.T
         if not linear:
-            T3 = dynamics.jac_x_dx(X[k], u[k])      # (Ns, 6, 6, 6)
-            Tu = dynamics.jac_x_du(X[k], u[k])      # (Ns, 6, 6, 3)
+            T3 = dynamics.jac_x_dx(X[k], u[k])      # (Ns, nx, nx, nx)
+            Tu = dynamics.jac_x_du(X[k], u[k])      # (Ns, nx, nx, 3)
             dF = np.einsum("i,iabc,icp->pab", weights, T3, S[k])
             dF[q:q + 3] += np.einsum("i,iabc->cab", weights, Tu)
             Y = Phi @ dF @ G.T
@@ -385,7 +408,10 @@ def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fish
     Z = K @ F.T @ Phi @ F @ K - K
     # terrain at every particle of steps 1..n, and the particle sums the adjoint
     # pass needs, for all steps at once (the loop below only does 6 x 6 algebra)
-    pos = X[1:, :, :2]
+    lay = _layout(measurement)
+    hor, mm, _, _ = _blocks(lay)
+    nm = len(lay.measured)
+    pos = X[1:, :, hor]
     if info.terrain_hess is not None and info.terrain_grad is not None:
         g, hess = info.terrain_grad, info.terrain_hess
     else:
@@ -396,18 +422,21 @@ def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fish
     Q4 = np.einsum("s,ksab,kscd->kabcd", wR, hess, hess)
     T0 = np.einsum("s,ksadc->kadc", wR, T3)
     T1 = np.einsum("s,ksadc,kse->kadce", wR, T3, g)
-    # Y[k, c] = sum_s 2 w_s/R h3_s e_sc^T with h3 = (-g, 1), e_sc = (-hess[:, c], 0)
-    Y = np.zeros((n, 2, 3, 3))
+    # Y[k, c] = sum_s 2 w_s/R h3_s e_sc^T with h3 = (-g, 1[, 1]), e_sc = (-hess[:, c], 0)
+    Y = np.zeros((n, 2, nm, nm))
     Y[:, :, :2, :2] = 2.0 * np.einsum("s,ksa,ksbc->kcab", wR, g, hess)
     Y[:, :, 2, :2] = 2.0 * np.einsum("s,ksbc->kcb", wR, -hess)
-    C = S[1:, :2]                                      # (n, 2, p)
+    Y[:, :, 3:, :2] = Y[:, :, 2:3, :2]                 # an altimeter bias reads as the height
+    C = S[1:, hor]                                     # (n, 2, p)
     H = np.zeros((p, p))
     grad = np.zeros(p)
     lam = beta * dpsi(s_[n]) * W
     dlam = beta * d2psi(s_[n]) * ds[n][:, None, None] * W   # (p, 6, 6)
     for k in range(n, 0, -1):
         i = k - 1                                      # index into the (n, ...) arrays
-        Lm, lv = lam[:2, :2], lam[:2, 2]
+        Lmm = lam[mm]                                  # lambda on the measured components
+        Lm = Lmm[:2, :2]
+        lv = Lmm[:2, 2] if nm == 3 else Lmm[:2, 2:].sum(axis=1)
         # m(delta) = sum_s w_s/R h3^T Lambda h3: gradient and Hessian in delta_k
         dm = 2.0 * (np.einsum("bc,abc->a", Lm, P1[i]) - P0[i] @ lv)
         d2m = 2.0 * (np.einsum("bc,abcd->ad", Lm, Q4[i])
@@ -415,7 +444,8 @@ def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fish
         grad += C[i].T @ dm
         H += C[i].T @ d2m @ C[i]
         # tr(dlam[a] dM_k[b]) with dM_k[b] = sum_c dM/d(delta_c) C[c, b]
-        V = dlam[:, :3, :3].reshape(p, 9) @ Y[i].reshape(2, 9).T           # (p, 2)
+        V = dlam[(slice(None), *mm)].reshape(p, nm * nm) @ Y[i].reshape(2, nm * nm).T
+
         H += V @ C[i]
         if k == 1:
             break

@@ -49,6 +49,7 @@ import numpy as np
 
 from .._validation import as_array, covariance
 from ..errors import ShapeError
+from ..world.state_layout import state_size
 from .fisher import measurement_information
 
 __all__ = ["PCRBTracker", "monte_carlo_pcrb", "predict_information"]
@@ -67,18 +68,18 @@ def predict_information(J, Q, F, weights=None) -> np.ndarray:
 
     Parameters
     ----------
-    J : array (6, 6)
+    J : array (n_x, n_x)
         Information at ``k``.
-    Q : array (6, 6)
+    Q : array (n_x, n_x)
         Process-noise covariance.
-    F : array (6, 6) or (M, 6, 6)
+    F : array (n_x, n_x) or (M, n_x, n_x)
         The dynamics Jacobian, shared (linear dynamics) or one per sample.
     weights : array (M,), optional
         Weights of the samples of ``F`` (default equal), summing to 1.
 
     Returns
     -------
-    numpy.ndarray (6, 6)
+    numpy.ndarray (n_x, n_x)
         ``(Q + F J^{-1} F^T)^{-1}`` for a shared ``F``; the general
         ``Q^{-1} - Q^{-1} E[F] (J + E[F^T Q^{-1} F])^{-1} E[F]^T Q^{-1}`` for
         per-sample ``F`` with invertible ``Q``; the information form at ``E[F]``
@@ -110,9 +111,9 @@ def monte_carlo_pcrb(dynamics, measurement, P0, x_true, u, measured=None) -> np.
         The flight's dynamics (``Q``, ``jac_x``; ``is_linear`` and ``F`` when linear).
     measurement : Altimeter
         Terrain and noise variance ``R``.
-    P0 : array (6, 6)
+    P0 : array (n_x, n_x)
         Prior covariance.
-    x_true : array (runs, T+1, 6)
+    x_true : array (runs, T+1, n_x)
         True states of each run.
     u : array (runs, T, 3)
         Applied controls (for the Jacobians of nonlinear dynamics).
@@ -122,10 +123,11 @@ def monte_carlo_pcrb(dynamics, measurement, P0, x_true, u, measured=None) -> np.
 
     Returns
     -------
-    numpy.ndarray (T+1, 6, 6)
+    numpy.ndarray (T+1, n_x, n_x)
         ``J_k``; ``sqrt(diag(J_k^{-1}))`` is the bound on each coordinate's RMSE.
     """
-    X = as_array("x_true", x_true, (None, None, 6))
+    nx = state_size(dynamics)
+    X = as_array("x_true", x_true, (None, None, nx))
     runs, T1 = X.shape[:2]
     if runs < 1 or T1 < 1:
         raise ShapeError(f"x_true must hold at least one run and one step; got {X.shape}")
@@ -134,7 +136,7 @@ def monte_carlo_pcrb(dynamics, measurement, P0, x_true, u, measured=None) -> np.
          else np.asarray(measured, dtype=bool))
     if m.shape != (runs, T1):
         raise ShapeError(f"measured must have shape {(runs, T1)}; got {m.shape}")
-    P0 = covariance("P0", P0, 6, allow_singular=False)
+    P0 = covariance("P0", P0, nx, allow_singular=False)
     Q = np.asarray(dynamics.Q, dtype=np.float64)
     linear = bool(getattr(dynamics, "is_linear", False))
 
@@ -142,7 +144,7 @@ def monte_carlo_pcrb(dynamics, measurement, P0, x_true, u, measured=None) -> np.
         M, _, _ = measurement_information(measurement, X[:, k], m[:, k] / runs)
         return M
 
-    J = np.empty((T1, 6, 6))
+    J = np.empty((T1, nx, nx))
     J[0] = _sym(np.linalg.inv(P0) + info(0))
     for k in range(T1 - 1):
         F = dynamics.F if linear else dynamics.jac_x(X[:, k], U[:, k])
@@ -165,14 +167,14 @@ class PCRBTracker:
     ----------
     dynamics : Dynamics
     measurement : Altimeter
-    P0 : array (6, 6)
+    P0 : array (n_x, n_x)
         Prior covariance (positive definite).
     """
 
     def __init__(self, dynamics, measurement, P0) -> None:
         self.dynamics = dynamics
         self.measurement = measurement
-        self.P0 = covariance("P0", P0, 6, allow_singular=False)
+        self.P0 = covariance("P0", P0, state_size(dynamics), allow_singular=False)
         self.J = None
 
     def initialize(self, particles, weights, measured: bool = True) -> np.ndarray:

@@ -80,6 +80,7 @@ from ..estimation.estimators import estimator_record, planning_set_rule
 from ..planning.policies import Plan, PlanRequest, make_planner
 from ..world.geo import georef_record
 from ..world.measurement import Altimeter
+from ..world.state_layout import state_layout
 from .options import ClosedLoopOptions
 from .parts import MeasurementGate, Recorder, World, choose_control, plan_is_finite
 from .provenance import (
@@ -112,7 +113,7 @@ def _rms_slope(dynamics, terrain, particles, weights, noise, u) -> float:
     from ..estimation.fisher import propagate_particles
 
     X, _ = propagate_particles(dynamics, particles, noise, u, sensitivities=False)
-    g = terrain.gradient(X[1:, :, :2])                 # (n, Ns, 2)
+    g = terrain.gradient(X[1:, :, state_layout(dynamics).horizontal_index])   # (n, Ns, 2)
     s2 = np.einsum("kic,kic,i->", g, g, weights) / max(1, u.shape[0])
     return float(np.sqrt(s2))
 
@@ -196,11 +197,12 @@ class ClosedLoop:
         self._seeding_ok = (bool(getattr(self.planner, "supports_seeding", False))
                             and sc.seeded_starts and options.seeding != "never")
         self._dyn, self._ter = sc.dynamics_model(), scenario_terrain(sc)
-        meas = Altimeter(self._ter, sc.R)
+        lay = state_layout(self._dyn)
+        meas = Altimeter(self._ter, sc.R, lay)
         self.estimator = (filter_factory or _default_filter_factory(sc))(
             self._dyn, meas, filter_rng)
         self._world = World(self.truth, self._dyn, meas, sc.T)
-        self._rec = Recorder(sc.T, sc.N, options)
+        self._rec = Recorder(sc.T, sc.N, options, lay)
         self._gate = MeasurementGate(self.estimator, meas, options, sc.P0, self._rec.events)
         self._tracker = PCRBTracker(self._dyn, meas, sc.P0)
         self._rule = planning_set_rule(sc)

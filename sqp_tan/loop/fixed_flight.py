@@ -39,6 +39,7 @@ from ..errors import ParameterError, ShapeError
 from ..estimation.estimators import make_estimator
 from ..estimation.options import FilterOptions
 from ..world.measurement import Altimeter
+from ..world.state_layout import state_layout
 from .closed_loop import ClosedLoopOptions, run_streams
 from .parts import MeasurementGate, Recorder
 
@@ -64,11 +65,11 @@ class EstimateResult:
 
     Attributes
     ----------
-    mean : numpy.ndarray (T+1, 6)
+    mean : numpy.ndarray (T+1, n_x)
         State estimate at step k: the update's weighted mean before any
         resampling (:attr:`UpdateInfo.mean <sqp_tan.filter.UpdateInfo.mean>`),
         ``estimator.mean()`` when there was no update.
-    cov : numpy.ndarray (T+1, 6, 6)
+    cov : numpy.ndarray (T+1, n_x, n_x)
         Its covariance.
     ess : numpy.ndarray (T+1,)
         ESS after the update at step k, before any resampling (the ESS of the
@@ -195,10 +196,11 @@ def estimate(scenario, controls, measurements, *, estimator: str | None = None,
     name = getattr(scenario, "estimator", "pf") if estimator is None else estimator
     options = options or ClosedLoopOptions()
     dyn = scenario.dynamics_model()
-    meas = Altimeter(scenario.terrain_model(), scenario.R)
+    lay = state_layout(dyn)
+    meas = Altimeter(scenario.terrain_model(), scenario.R, lay)
     est = make_estimator(scenario, dyn, meas, rng, name=name, n_particles=n_particles,
                          options=fopts)
-    rec = Recorder(T, est.n_particles, options)
+    rec = Recorder(T, est.n_particles, options, lay)
     gate = MeasurementGate(est, meas, options, scenario.P0, rec.events)
     times = np.empty(T + 1)
 
@@ -361,7 +363,7 @@ def converged_errors(scenario, run, n_particles: int, *, options=None) -> np.nda
 
     Returns
     -------
-    numpy.ndarray (T+1, 6)
+    numpy.ndarray (T+1, n_x)
         The re-run's estimate minus the true state, ``k = 0..T``.
     """
     res = estimate(scenario, run.u, run.z[1:], z0=float(run.z[0]), n_particles=n_particles,

@@ -146,7 +146,7 @@ class World:
         self.truth = truth
         self.dynamics = dynamics
         self.measurement = measurement
-        self.x = np.empty((T + 1, 6))
+        self.x = np.empty((T + 1, np.shape(truth.x0)[-1]))
         self.x[0] = truth.x0
 
     def move(self, l: int, u) -> None:
@@ -233,16 +233,21 @@ class Recorder:
     N : int
         Number of filter particles (for the snapshot subset).
     options : ClosedLoopOptions
+    layout : StateLayout or None
+        The model's state layout (sizes the state arrays; the horizontal position of
+        the NEES); ``None``: the 6-state one.
     """
 
     #: the planner's timings -> the run-record array they go in
     _PLAN_TIMES = {"total_s": "scp_time", "solver_s": "solver_time", "cvxpy_s": "cvxpy_time",
                    "linearize_s": "linearize_time"}
 
-    def __init__(self, T: int, N: int, options) -> None:
+    def __init__(self, T: int, N: int, options, layout=None) -> None:
+        from ..world.state_layout import POSITION_VELOCITY_LAYOUT
         from .record import RUN_ARRAYS, RUN_FIELDS
 
         self.T = T
+        self.layout = POSITION_VELOCITY_LAYOUT if layout is None else layout
         self.events = dict.fromkeys(EVENT_NAMES, 0)
         self.snapshot_steps = _snapshot_steps(T, options.n_snapshots)
         m = min(options.snapshot_particles, N)
@@ -252,7 +257,7 @@ class Recorder:
         self._fields = [f.name for f in RUN_ARRAYS
                         if f.source == "recorder" and f.name != "snapshot_steps"]
         for name in self._fields:
-            setattr(self, name, RUN_FIELDS[name].allocate(T, S, M))
+            setattr(self, name, RUN_FIELDS[name].allocate(T, S, M, self.layout.n_x))
 
     def measurement(self, k: int, z: float, info, estimator) -> None:
         """Record step ``k``'s reading, the update (``None``: rejected) and the estimate:
@@ -284,7 +289,8 @@ class Recorder:
 
     def consistency(self, k: int, x_true) -> None:
         """The horizontal NEES of step ``k`` against the true state."""
-        self.nees[k] = _nees_horizontal(self.x_est[k] - x_true, self.P[k])
+        self.nees[k] = _nees_horizontal(self.x_est[k] - x_true, self.P[k],
+                                        self.layout.horizontal_index)
 
     def plan(self, l: int, plan, used_fallback: Fallback, seeded: bool, finite: bool) -> None:
         """Record the planner's answer at step ``l`` and the fallback taken."""
@@ -319,13 +325,15 @@ class Recorder:
             **kw, **{name: getattr(self, name) for name in self._fields},
             process_noise=np.asarray(truth.process_noise, float),
             measurement_noise=np.asarray(truth.measurement_noise, float),
-            snapshot_steps=self.snapshot_steps, events=self.events)
+            snapshot_steps=self.snapshot_steps, events=self.events,
+            state={} if self.layout.is_default() else self.layout.to_dict())
 
 
-def _nees_horizontal(err: np.ndarray, P: np.ndarray) -> float:
+def _nees_horizontal(err: np.ndarray, P: np.ndarray, hor=slice(0, 2)) -> float:
     """``e^T P^{-1} e / 2`` of the horizontal position (1 on average when consistent)."""
     try:
-        return float(err[:2] @ np.linalg.solve(P[:2, :2], err[:2])) / 2.0
+        e, Ph = err[hor], (P[hor, hor] if isinstance(hor, slice) else P[np.ix_(hor, hor)])
+        return float(e @ np.linalg.solve(Ph, e)) / 2.0
     except np.linalg.LinAlgError:
         return float("inf")
 

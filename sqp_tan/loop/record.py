@@ -21,7 +21,8 @@ class RecordField:
 
     ``shape`` names its axes (``"T+1"``: the filter's steps ``k = 0..T``; ``"T"``:
     the receding steps ``l = 0..T-1``; ``"S"``, ``"M"``: snapshots and particles per
-    snapshot; integers: fixed sizes). ``source`` says who fills it: the loop's
+    snapshot; ``"n_x"``: the state components of the model's layout, 6 for the
+    built-in models; integers: fixed sizes). ``source`` says who fills it: the loop's
     :class:`~sqp_tan.loop.parts.Recorder` (``"recorder"``, which allocates it with
     ``fill``) or the simulated world and the scenario (``"world"``).
     """
@@ -41,9 +42,10 @@ class RecordField:
         head = self.shape[0] if self.shape else None
         return {"T+1": "k", "T": "l"}.get(head)
 
-    def allocate(self, T: int, S: int = 0, M: int = 0) -> np.ndarray:
-        """A new array of this field for ``T`` steps (``S`` snapshots of ``M``)."""
-        sizes = {"T+1": T + 1, "T": T, "S": S, "M": M}
+    def allocate(self, T: int, S: int = 0, M: int = 0, n_x: int = 6) -> np.ndarray:
+        """A new array of this field for ``T`` steps (``S`` snapshots of ``M``) of a state
+        of ``n_x`` components."""
+        sizes = {"T+1": T + 1, "T": T, "S": S, "M": M, "n_x": n_x}
         shape = tuple(sizes.get(d, d) for d in self.shape)
         return np.full(shape, self.fill, dtype=self.dtype)
 
@@ -55,14 +57,14 @@ _NAN = float("nan")
 #: the writer and reader (:meth:`RunResult.save`, :meth:`RunResult.load`), the xarray
 #: view (:func:`sqp_tan.campaign.analysis.open_campaign`) and the contracts page use
 RUN_ARRAYS: tuple[RecordField, ...] = (
-    RecordField("x_true", ("T+1", 6), _F, "m, m/s", "true states", "world"),
-    RecordField("x_est", ("T+1", 6), _F, "m, m/s",
+    RecordField("x_true", ("T+1", "n_x"), _F, "state", "true states", "world"),
+    RecordField("x_est", ("T+1", "n_x"), _F, "state",
                 "filter estimates: the weighted mean of the updated cloud, before "
                 "resampling and jitter", fill=_NAN),
-    RecordField("P", ("T+1", 6, 6), _F, "m^2, m^2/s, m^2/s^2",
+    RecordField("P", ("T+1", "n_x", "n_x"), _F, "state x state",
                 "covariance of the estimate (weighted covariance of the same cloud)",
                 fill=_NAN),
-    RecordField("J", ("T+1", 6, 6), _F, "1/m^2, s/m^2, s^2/m^2",
+    RecordField("J", ("T+1", "n_x", "n_x"), _F, "1 / (state x state)",
                 "filter-conditioned information matrices: the PCRB recursion over this "
                 "run's filter particles (not the bound itself)", fill=_NAN),
     RecordField("u", ("T", 3), _F, "m/s^2", "applied controls", fill=_NAN),
@@ -83,8 +85,8 @@ RUN_ARRAYS: tuple[RecordField, ...] = (
     RecordField("collapse_detected", ("T+1",), _B, "1",
                 "the filter's collapse detector fired", fill=False),
     RecordField("nees", ("T+1",), _F, "1",
-                "horizontal NEES divided by 2, e^T P[:2,:2]^-1 e / 2 (1 on average when "
-                "consistent)", fill=_NAN),
+                "horizontal NEES divided by 2, e^T P[h,h]^-1 e / 2 over the horizontal "
+                "position h (1 on average when consistent)", fill=_NAN),
     RecordField("scp_nit", ("T",), _I, "1", "SCP iterations of each receding step"),
     RecordField("scp_success", ("T",), _B, "1", "whether the SCP solve reported success",
                 fill=False),
@@ -109,16 +111,16 @@ RUN_ARRAYS: tuple[RecordField, ...] = (
     RecordField("linearize_time", ("T",), _F, "s",
                 "time evaluating the cost and its derivatives (NaN where not reported)",
                 fill=_NAN),
-    RecordField("process_noise", ("T", 6), _F, "m, m/s",
+    RecordField("process_noise", ("T", "n_x"), _F, "state",
                 "the true process noise (shared by the policies of one run index)",
                 "world"),
     RecordField("measurement_noise", ("T+1",), _F, "m", "the true measurement noise",
                 "world"),
-    RecordField("target", (6,), _F, "m, m/s", "the target state", "world"),
+    RecordField("target", ("n_x",), _F, "state", "the target state", "world"),
     RecordField("snapshot_steps", ("S",), _I, "1",
                 "steps at which a particle subsample was kept (5 by default, including 0 "
                 "and T)"),
-    RecordField("snapshot_particles", ("S", "M", 6), _F, "m, m/s",
+    RecordField("snapshot_particles", ("S", "M", "n_x"), _F, "state",
                 "a deterministic particle subsample (300 by default)", fill=_NAN),
     RecordField("snapshot_weights", ("S", "M"), _F, "1", "their weights, as in the filter",
                 fill=_NAN),
@@ -128,7 +130,9 @@ _ARRAY_FIELDS = tuple(RUN_FIELDS)
 
 
 def run_arrays_table() -> str:
-    """The markdown table of :data:`RUN_ARRAYS` (the contracts page shows it)."""
+    """The markdown table of :data:`RUN_ARRAYS` (the contracts page shows it). A unit
+    ``state`` is each component's own unit (the run's ``state`` record: ``m`` and ``m/s``
+    for the 6-state models)."""
     rows = ["| array | shape, dtype | unit | meaning |", "|---|---|---|---|"]
     kind = {_F: "float", _I: "int", _B: "bool"}
     for f in RUN_ARRAYS:
@@ -155,12 +159,12 @@ class RunResult:
         :func:`scenario_hash` of the scenario that produced it.
     wall_time : float
         Wall time of the whole run (s).
-    x_true, x_est : array (T+1, 6)
+    x_true, x_est : array (T+1, n_x)
         True states and filter estimates: the weighted mean of the updated cloud
         before any resampling and jitter.
-    P : array (T+1, 6, 6)
+    P : array (T+1, n_x, n_x)
         The estimate's covariance (weighted covariance of the same cloud).
-    J : array (T+1, 6, 6)
+    J : array (T+1, n_x, n_x)
         Filter-conditioned information matrices: the PCRB recursion with its
         expectations over this run's filter particles (not the PCRB itself, see
         :func:`sqp_tan.pcrb.monte_carlo_pcrb`).
@@ -180,7 +184,8 @@ class RunResult:
         Intermediate likelihood-tempering stages of each update (0: one step).
     nees : array (T+1,)
         Horizontal-position NEES normalised by the dimension,
-        ``e^T P[:2,:2]^{-1} e / 2`` (1 on average for a consistent filter).
+        ``e^T P[h,h]^{-1} e / 2`` over the horizontal position ``h`` (1 on average for
+        a consistent filter).
     scp_nit : int array (T,)
     scp_success : bool array (T,)
     scp_status : str array (T,)
@@ -195,12 +200,12 @@ class RunResult:
         Wall time of each receding step (planning + filter), s.
     scp_time, solver_time, cvxpy_time, linearize_time : array (T,)
         The planner's time split (s; NaN where the planner does not report it).
-    process_noise : array (T, 6)
+    process_noise : array (T, n_x)
     measurement_noise : array (T+1,)
         The true noise sequences (shared across the policies of one run index).
-    target : array (6,)
+    target : array (n_x,)
     snapshot_steps : int array (S,)
-    snapshot_particles : array (S, M, 6)
+    snapshot_particles : array (S, M, n_x)
     snapshot_weights : array (S, M)
         A deterministic particle subsample (weights as in the filter) at a few steps.
     events : dict
@@ -220,6 +225,13 @@ class RunResult:
         :func:`~sqp_tan.estimators.estimator_record`: the estimator's name,
         class, particles, planning-set rule, options and end-of-run counters
         (empty for a file written by a version that did not record them).
+    state : dict
+        The model's :class:`~sqp_tan.world.state_layout.StateLayout` (``to_dict``: the
+        components' names, units, and which are the horizontal position, the height
+        and an altimeter bias); empty for the 6-state
+        :data:`~sqp_tan.world.state_layout.POSITION_VELOCITY_LAYOUT`, which a file then
+        does not record (every file written before layouts existed). :attr:`layout`
+        reads it.
     """
 
     policy: str
@@ -262,8 +274,16 @@ class RunResult:
     provenance: dict = field(default_factory=dict)
     versions: dict = field(default_factory=dict)
     estimator: dict = field(default_factory=dict)
+    state: dict = field(default_factory=dict)
 
     # -------------------------------------------------------------- derived
+    @property
+    def layout(self):
+        """The :class:`~sqp_tan.world.state_layout.StateLayout` of the run's state."""
+        from ..world.state_layout import POSITION_VELOCITY_LAYOUT, StateLayout
+
+        return StateLayout.from_dict(self.state) if self.state else POSITION_VELOCITY_LAYOUT
+
     @property
     def T(self) -> int:
         """Number of control steps."""
@@ -271,12 +291,12 @@ class RunResult:
 
     @property
     def error(self) -> np.ndarray:
-        """Estimation error ``x_est - x_true`` (T+1, 6)."""
+        """Estimation error ``x_est - x_true`` (T+1, n_x)."""
         return self.x_est - self.x_true
 
     @property
     def pcrb_std(self) -> np.ndarray:
-        """``sqrt(diag(J_k^{-1}))`` (T+1, 6) of the filter-conditioned recursion
+        """``sqrt(diag(J_k^{-1}))`` (T+1, n_x) of the filter-conditioned recursion
         :attr:`J` (not the PCRB of the policy: see
         :func:`sqp_tan.pcrb.monte_carlo_pcrb`)."""
         return np.sqrt(np.diagonal(np.linalg.inv(self.J), axis1=1, axis2=2))
@@ -284,12 +304,14 @@ class RunResult:
     @property
     def target_miss(self) -> float:
         """3-D distance (m) of the true final position to the target position."""
-        return float(np.linalg.norm(self.x_true[-1, :3] - self.target[:3]))
+        pos = list(self.layout.position)
+        return float(np.linalg.norm(self.x_true[-1, pos] - self.target[pos]))
 
     @property
     def target_miss_horizontal(self) -> float:
         """Horizontal distance (m) of the true final position to the target."""
-        return float(np.linalg.norm(self.x_true[-1, :2] - self.target[:2]))
+        hor = self.layout.horizontal_index
+        return float(np.linalg.norm(self.x_true[-1, hor] - self.target[hor]))
 
     # -------------------------------------------------------------- I/O
     def save(self, path) -> str:
@@ -307,6 +329,8 @@ class RunResult:
         arrays["provenance_json"] = np.array(json.dumps(self.provenance, sort_keys=True))
         arrays["versions_json"] = np.array(json.dumps(self.versions, sort_keys=True))
         arrays["estimator_json"] = np.array(json.dumps(self.estimator, sort_keys=True))
+        if self.state:     # the 6-state default is not recorded (files as they always were)
+            arrays["state_json"] = np.array(json.dumps(self.state, sort_keys=True))
         arrays["complete"] = np.array(True)
         atomic_write(path, lambda fh: np.savez(fh, **arrays), binary=True, suffix=".npz")
         return path
@@ -361,6 +385,12 @@ class RunResult:
                               if "versions_json" in f.files else {})
             kw["estimator"] = (json.loads(str(f["estimator_json"]))
                                if "estimator_json" in f.files else {})
+            kw["state"] = (json.loads(str(f["state_json"]))
+                           if "state_json" in f.files else {})
+        n_x = len(kw["state"].get("names", ())) if kw["state"] else 6
+        if np.shape(kw["x_true"])[-1:] != (n_x,):
+            raise RunFileError(f"{path}: x_true has shape {np.shape(kw['x_true'])}, its state "
+                               f"record {n_x} components")
         return cls(**kw)
 
     def __repr__(self) -> str:

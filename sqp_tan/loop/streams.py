@@ -25,9 +25,9 @@ class Truth:
 
     Attributes
     ----------
-    x0 : array (6,)
+    x0 : array (n_x,)
         True initial state, drawn from ``N(m0, P0)``.
-    process_noise : array (T, 6)
+    process_noise : array (T, n_x)
         True process noise ``xi_k ~ N(0, Q)``, k = 0..T-1.
     measurement_noise : array (T+1,)
         True altimeter noise ``eta_k ~ N(0, R)``, k = 0..T.
@@ -52,7 +52,7 @@ def draw_truth(sc, rng) -> Truth:
     """
     rng = as_generator(rng)
     L = np.linalg.cholesky(np.asarray(sc.P0))
-    x0 = np.asarray(sc.m0) + L @ rng.standard_normal(6)
+    x0 = np.asarray(sc.m0) + L @ rng.standard_normal(np.shape(sc.m0)[-1])
     xi = sc.dynamics_model().sample_noise(rng, sc.T)
     eta = np.sqrt(sc.R) * rng.standard_normal(sc.T + 1)
     return Truth(x0=x0, process_noise=xi, measurement_noise=eta)

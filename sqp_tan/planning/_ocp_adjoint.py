@@ -29,68 +29,74 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..world.state_layout import measured_blocks
+
 __all__ = ["particle_sums", "forward", "adjoint_gradient", "tangents", "linear_ocp_numpy"]
 
 
-def particle_sums(wR, g, hess):
-    """``M3 (m, 3, 3)``, the height block of ``M_k``, and ``T (m, 3, 2, 2)``."""
+def particle_sums(wR, g, hess, nm: int = 3):
+    """``M3 (m, nm, nm)``, the block of ``M_k`` on the ``nm`` measured components, and
+    ``T (m, nm, 2, 2)``."""
     m, ns = g.shape[:2]
-    h3 = np.empty((m, ns, 3))
+    h3 = np.empty((m, ns, nm))
     h3[..., :2] = -g
-    h3[..., 2] = 1.0
-    hw = np.swapaxes(h3 * wR[:, None], 1, 2)                            # (m, 3, Ns)
+    h3[..., 2:] = 1.0
+    hw = np.swapaxes(h3 * wR[:, None], 1, 2)                            # (m, nm, Ns)
     M3 = hw @ h3
-    T = -(hw @ hess.reshape(m, ns, 4)).reshape(m, 3, 2, 2)
+    T = -(hw @ hess.reshape(m, ns, 4)).reshape(m, nm, 2, 2)
     return M3, T
 
 
-def forward(F, Q, J0, M3):
+def forward(F, Q, J0, M3, midx=(0, 1, 2)):
     """``J (m+1, d, d)`` and ``G (m, d, d)`` of the information recursion."""
     m, d = M3.shape[0], F.shape[0]
     J = np.empty((m + 1, d, d))
     G = np.empty((m, d, d))
     J[0] = J0
+    mm = measured_blocks(midx)[0]
     for k in range(m):
         K = np.linalg.inv(J[k])
         Phi = np.linalg.inv(Q + F @ K @ F.T)
         Phi = 0.5 * (Phi + Phi.T)
         J[k + 1] = Phi
-        J[k + 1, :3, :3] += M3[k]
+        J[k + 1][mm] += M3[k]
         J[k + 1] = 0.5 * (J[k + 1] + J[k + 1].T)
         G[k] = Phi @ F @ K
     return J, G
 
 
-def adjoint_gradient(G, T, C, seeds):
+def adjoint_gradient(G, T, C, seeds, midx=(0, 1, 2)):
     """Gradient of ``sum_k beta psi(s_k)`` in the first ``3m`` controls (one backward pass)."""
     m = G.shape[0]
+    mh = measured_blocks(midx)[1]
     grad = np.zeros(C.shape[2])
     lam = seeds[m - 1].copy()
     for k in range(m, 0, -1):
         i = k - 1
-        a = 2.0 * np.einsum("ab,abc->c", lam[:3, :2], T[i])
+        a = 2.0 * np.einsum("ab,abc->c", lam[mh], T[i])
         grad += C[i].T @ a
         if k > 1:
             lam = seeds[i - 1] + G[i].T @ lam @ G[i]
     return grad
 
 
-def tangents(G, T, C):
+def tangents(G, T, C, midx=(0, 1, 2)):
     """Forward tangents ``dJ (m+1, 3m, d, d)`` along every control direction."""
     m, d = G.shape[0], G.shape[1]
+    _, mh, hm = measured_blocks(midx)
     p = C.shape[2]
     dJ = np.zeros((m + 1, p, d, d))
     for k in range(m):
         q = 3 * k
         dJ[k + 1, :q] = G[k] @ dJ[k, :q] @ G[k].T
-        E = np.einsum("abc,cp->pab", T[k], C[k])          # (p, 3, 2)
-        dJ[k + 1, :, :3, :2] += E
-        dJ[k + 1, :, :2, :3] += np.swapaxes(E, 1, 2)
+        E = np.einsum("abc,cp->pab", T[k], C[k])          # (p, nm, 2)
+        dJ[k + 1][(slice(None), *mh)] += E
+        dJ[k + 1][(slice(None), *hm)] += np.swapaxes(E, 1, 2)
     return dJ
 
 
 def linear_ocp_numpy(F, Q, J0, w6, fc, beta, wR, g, hess, C, u, alpha, gamma, weights,
-                     res, Sn, want_grad, want_ds):
+                     res, Sn, want_grad, want_ds, midx=(0, 1, 2)):
     """The particle OCP under linear dynamics (arrays as in
     :func:`sqp_tan.planning._ocp_kernel.linear_ocp_kernel`; ``fc`` a
     :class:`~sqp_tan.planning.problem.FisherCost`).
@@ -112,17 +118,17 @@ def linear_ocp_numpy(F, Q, J0, w6, fc, beta, wR, g, hess, C, u, alpha, gamma, we
         J = J0[None].copy()
         return (np.zeros(0), 0.0, control, terminal, grad,
                 np.zeros((0, p)) if want_ds else None, J, None)
-    M3, T = particle_sums(wR, g, hess)
-    J, G = forward(F, Q, J0, M3)
+    M3, T = particle_sums(wR, g, hess, len(midx))
+    J, G = forward(F, Q, J0, M3, midx)
     s = np.asarray(fc.scalar(J[1:], w6), dtype=float)
     fisher = float(beta * np.sum(fc.psi(s)))
     if want_grad or want_ds:
         sg = np.asarray(fc.scalar_grad(J[1:], w6), dtype=float)
     if want_grad:
         seeds = beta * np.asarray(fc.dpsi(s), dtype=float)[:, None, None] * sg
-        grad[:pm] += adjoint_gradient(G, T, C, seeds)
+        grad[:pm] += adjoint_gradient(G, T, C, seeds, midx)
     if want_ds:
-        dJ = tangents(G, T, C)
+        dJ = tangents(G, T, C, midx)
         ds = np.zeros((m, p))
         ds[:, :pm] = np.einsum("kab,kpab->kp", sg, dJ[1:])
     return s, fisher, control, terminal, grad, ds, J, dJ

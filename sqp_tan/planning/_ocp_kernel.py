@@ -9,7 +9,9 @@ terminal terms (forward over reverse, the algorithm of
 run that never asks for the Hessian (the default ``hessian`` model) compiles only
 the first.
 
-Under linear dynamics every particle has the same sensitivity ``C_k = dx_k[:2]/du``,
+Under linear dynamics every particle has the same sensitivity ``C_k = dx_k[:2]/du``
+(of the horizontal position; the components the altimeter reads, ``midx``, follow the
+model's :class:`~sqp_tan.world.state_layout.StateLayout`),
 so the particle sums are formed first: a shift ``delta`` of every particle's
 position changes ``M_k = E[H^T H] / R`` by ``sum_c dM_k/d delta_c delta_c``, and
 only these 2 matrices (and, for the Hessian, a few more particle sums) enter
@@ -111,21 +113,22 @@ def _mmt(A, B, out):
 
 
 @njit(cache=True)
-def _particle_sums(wR, g, hess):
-    """Per step: ``M_k`` (3, 3) block and ``T[k, a, b, c] = -sum_s wR h3_a hess_bc``,
-    so that ``dM_k / d delta_c = E_c + E_c^T`` with ``E_c[:3, :2] = T[k, :, :, c]``."""
+def _particle_sums(wR, g, hess, nm):
+    """Per step: ``M_k`` (nm, nm) block on the measured components and
+    ``T[k, a, b, c] = -sum_s wR h3_a hess_bc``, so that ``dM_k / d delta_c = E_c + E_c^T``
+    with ``E_c[midx, midx[:2]] = T[k, :, :, c]`` (``h3 = (-g, 1[, 1])``: 3 components,
+    or 4 with an altimeter bias)."""
     m, ns = g.shape[0], g.shape[1]
-    M3 = np.zeros((m, 3, 3))
-    T = np.zeros((m, 3, 2, 2))
-    h3 = np.empty(3)
+    M3 = np.zeros((m, nm, nm))
+    T = np.zeros((m, nm, 2, 2))
+    h3 = np.ones(nm)
     for k in range(m):
         for s in range(ns):
             h3[0] = -g[k, s, 0]
             h3[1] = -g[k, s, 1]
-            h3[2] = 1.0
             w = wR[s]
-            for a in range(3):
-                for b in range(3):
+            for a in range(nm):
+                for b in range(nm):
                     M3[k, a, b] += w * h3[a] * h3[b]
                 for b in range(2):
                     for c in range(2):
@@ -180,7 +183,7 @@ def _scalar(kind, J, w6, sel, sg):
 
 
 @njit(cache=True)
-def _forward(F, Q, J0, M3):
+def _forward(F, Q, J0, M3, midx):
     """``J_k`` (k = 0..m), ``G_k = Phi_k F J_k^{-1}`` and ``Z_k = G_k^T F K_k - K_k``."""
     m, d = M3.shape[0], F.shape[0]
     J = np.zeros((m + 1, d, d))
@@ -206,9 +209,9 @@ def _forward(F, Q, J0, M3):
         for a in range(d):
             for b in range(d):
                 J[k + 1, a, b] = Phi[a, b]
-        for a in range(3):
-            for b in range(3):
-                J[k + 1, a, b] += M3[k, a, b]
+        for a in range(midx.shape[0]):
+            for b in range(midx.shape[0]):
+                J[k + 1, midx[a], midx[b]] += M3[k, a, b]
         _mm(Phi, FK, G[k])
         _mtm(G[k], FK, A)
         for a in range(d):
@@ -218,7 +221,7 @@ def _forward(F, Q, J0, M3):
 
 
 @njit(cache=True)
-def _tangents(G, T, C):
+def _tangents(G, T, C, midx):
     """Forward tangents ``dJ[k, p]`` (k = 0..m) of every control direction."""
     m, d, p = G.shape[0], G.shape[1], C.shape[2]
     dJ = np.zeros((m + 1, p, d, d))
@@ -228,16 +231,16 @@ def _tangents(G, T, C):
             _mm(G[k], dJ[k, q], tmp)
             _mmt(tmp, G[k], dJ[k + 1, q])
         for q in range(min(3 * (k + 1), p)):
-            for a in range(3):
+            for a in range(midx.shape[0]):
                 for b in range(2):
                     v = T[k, a, b, 0] * C[k, 0, q] + T[k, a, b, 1] * C[k, 1, q]
-                    dJ[k + 1, q, a, b] += v
-                    dJ[k + 1, q, b, a] += v
+                    dJ[k + 1, q, midx[a], midx[b]] += v
+                    dJ[k + 1, q, midx[b], midx[a]] += v
     return dJ
 
 
 @njit(cache=True)
-def _adjoint_gradient(G, T, C, seeds):
+def _adjoint_gradient(G, T, C, seeds, midx):
     """Gradient of ``sum_k beta psi(s_k)``: one backward pass
     ``lambda_k = seed_k + G_k^T lambda_{k+1} G_k`` and
     ``grad += C_k^T (2 sum_ab lambda_k[a, b] T_k[a, b, :])``."""
@@ -249,9 +252,9 @@ def _adjoint_gradient(G, T, C, seeds):
         i = k - 1
         for c in range(2):
             a_c = 0.0
-            for a in range(3):
+            for a in range(midx.shape[0]):
                 for b in range(2):
-                    a_c += lam[a, b] * T[i, a, b, c]
+                    a_c += lam[midx[a], midx[b]] * T[i, a, b, c]
             for q in range(p):
                 grad[q] += 2.0 * a_c * C[i, c, q]
         if k > 1:
@@ -290,7 +293,7 @@ def _curvature_sums(wR, g, hess, T3):
 
 
 @njit(cache=True)
-def _second_order(lam, sums, i):
+def _second_order(lam, sums, i, midx):
     """``d2m (2, 2)``: the Hessian in the position shift of ``tr(lambda M_k)``."""
     P0, P1, Q4, T0, T1 = sums
     d2m = np.zeros((2, 2))
@@ -299,8 +302,10 @@ def _second_order(lam, sums, i):
             v = 0.0
             for b in range(2):
                 for c in range(2):
-                    v += lam[b, c] * Q4[i, a, b, c, e] + lam[b, c] * T1[i, a, e, b, c]
-                v -= T0[i, a, e, b] * lam[b, 2]
+                    lbc = lam[midx[b], midx[c]]
+                    v += lbc * Q4[i, a, b, c, e] + lbc * T1[i, a, e, b, c]
+                for j in range(2, midx.shape[0]):
+                    v -= T0[i, a, e, b] * lam[midx[b], midx[j]]
             d2m[a, e] = 2.0 * v
     return d2m
 
@@ -330,7 +335,7 @@ def _dlam_step(dlam, lam, Gk, Zk, dJk, nz, b2, dsk, w6):
 
 
 @njit(cache=True)
-def _fisher_hessian(G, Z, T, C, dJ, ds, b2, seeds, w6, sums):
+def _fisher_hessian(G, Z, T, C, dJ, ds, b2, seeds, w6, sums, midx):
     """Exact Hessian of ``beta sum_k 1 / tr(W J_k)`` in the first ``3m`` controls
     (forward over reverse; ``b2[k] = beta psi''(s_k)``)."""
     m, d, p = G.shape[0], G.shape[1], C.shape[2]
@@ -343,13 +348,13 @@ def _fisher_hessian(G, Z, T, C, dJ, ds, b2, seeds, w6, sums):
     Wq = np.empty((p, 2))
     for k in range(m, 0, -1):
         i = k - 1
-        d2m = _second_order(lam, sums, i)
+        d2m = _second_order(lam, sums, i, midx)
         for q in range(p):
             for c in range(2):
                 v = C[i, 0, q] * d2m[0, c] + C[i, 1, q] * d2m[1, c]
-                for a in range(3):
+                for a in range(midx.shape[0]):
                     for b in range(2):
-                        v += 2.0 * dlam[q, a, b] * T[i, a, b, c]
+                        v += 2.0 * dlam[q, midx[a], midx[b]] * T[i, a, b, c]
                 Wq[q, c] = v
         for q in range(p):
             for r in range(p):
@@ -404,8 +409,8 @@ def _quadratic_terms(u, alpha, gamma, weights, res, Sn, want_grad, want_hess):
 
 
 @njit(cache=True)
-def _first_order(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma, weights,
-                 res, Sn, want_grad, want_tangents):
+def _first_order(F, Q, J0, w6, sel, midx, kind, beta, wR, g, hess, C, u, alpha, gamma,
+                 weights, res, Sn, want_grad, want_tangents):
     """Everything but the Hessian: ``(status, s, fisher, control, terminal, grad, J, G, Z,
     T, seeds, b2, dJ, dsl)`` (``dJ``, ``dsl = ds[:, :3m]`` with ``want_tangents``)."""
     m, d, pm = g.shape[0], F.shape[0], C.shape[2]
@@ -420,11 +425,11 @@ def _first_order(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma,
     J[0] = J0
     G = np.zeros((m, d, d))
     Z = np.zeros((m, d, d))
-    T = np.zeros((m, 3, 2, 2))
+    T = np.zeros((m, midx.shape[0], 2, 2))
     if m == 0:
         return 0, s, 0.0, control, terminal, grad, J, G, Z, T, seeds, b2, dJ, dsl
-    M3, T = _particle_sums(wR, g, hess)
-    ok, J, G, Z = _forward(F, Q, J0, M3)
+    M3, T = _particle_sums(wR, g, hess, midx.shape[0])
+    ok, J, G, Z = _forward(F, Q, J0, M3, midx)
     if not ok:
         return 1, s, 0.0, control, terminal, grad, J, G, Z, T, seeds, b2, dJ, dsl
     sg = np.zeros((m, d, d))
@@ -439,11 +444,11 @@ def _first_order(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma,
             for b in range(d):
                 seeds[k, a, b] = beta * dpsi * sg[k, a, b]
     if want_grad:
-        gf = _adjoint_gradient(G, T, C, seeds)
+        gf = _adjoint_gradient(G, T, C, seeds, midx)
         for q in range(pm):
             grad[q] += gf[q]
     if want_tangents:
-        dJ = _tangents(G, T, C)
+        dJ = _tangents(G, T, C, midx)
         dsl = np.zeros((m, pm))
         for k in range(m):
             for q in range(pm):
@@ -456,7 +461,7 @@ def _first_order(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma,
 
 
 @njit(cache=True)
-def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma,
+def linear_ocp_kernel(F, Q, J0, w6, sel, midx, kind, beta, wR, g, hess, C, u, alpha, gamma,
                       weights, res, Sn, want_grad, want_ds):
     """The particle OCP under linear dynamics without the Hessian, in one call.
 
@@ -466,6 +471,10 @@ def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, g
         Dynamics, process noise and ``J_0 = P_l^{-1}``.
     w6 : array (d,)
         Fisher weights; ``sel`` (int64) the indices with ``w6 > 0`` (``logdet``).
+    midx : int64 array (3,) or (4,)
+        The state components the altimeter reads, ``horizontal, height[, bias]``
+        (:attr:`~sqp_tan.world.state_layout.StateLayout.measured`; ``(0, 1, 2)`` for the
+        6-state models). The state size ``d`` is that of ``F``.
     kind : int
         :data:`KINDS` code of the Fisher cost; ``beta`` its weight.
     wR : array (Ns,)
@@ -474,7 +483,7 @@ def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, g
         Terrain gradients and Hessians at the particles of steps 1..m; ``m = 0`` skips
         the Fisher term.
     C : array (m, 2, 3m)
-        Position sensitivities ``dx_k[:2] / du`` of steps 1..m.
+        Horizontal-position sensitivities ``dx_k[midx[:2]] / du`` of steps 1..m.
     u : array (3n,); alpha, gamma : floats
     weights : array (Ns,); res : array (Ns, d)
         Particle weights and terminal residuals ``x_n - target``.
@@ -489,16 +498,16 @@ def linear_ocp_kernel(F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, g
         J (m+1, d, d))``
     """
     st, s, value, control, terminal, grad, J, _, _, _, _, _, _, dsl = _first_order(
-        F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma, weights, res, Sn,
-        want_grad, want_ds)
+        F, Q, J0, w6, sel, midx, kind, beta, wR, g, hess, C, u, alpha, gamma, weights, res,
+        Sn, want_grad, want_ds)
     ds = np.zeros((dsl.shape[0], u.shape[0]))
     ds[:, :dsl.shape[1]] = dsl
     return st, s, value, control, terminal, grad, ds, J
 
 
 @njit(cache=True)
-def linear_ocp_hessian(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, u, alpha, gamma,
-                       weights, res, Sn):
+def linear_ocp_hessian(F, Q, J0, w6, sel, midx, kind, beta, wR, g, hess, T3, C, u, alpha,
+                       gamma, weights, res, Sn):
     """As :func:`linear_ocp_kernel` (gradient and ``ds`` always) plus the exact Hessian
     of the Fisher term (``kind`` 0, the trace) and of the terminal term; ``T3
     (m, Ns, 2, 2, 2)`` the terrain's third derivatives at the particles.
@@ -511,8 +520,8 @@ def linear_ocp_hessian(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, u, alp
     """
     p = u.shape[0]
     st, s, value, control, terminal, grad, J, G, Z, T, seeds, b2, dJ, dsl = _first_order(
-        F, Q, J0, w6, sel, kind, beta, wR, g, hess, C, u, alpha, gamma, weights, res, Sn,
-        True, True)
+        F, Q, J0, w6, sel, midx, kind, beta, wR, g, hess, C, u, alpha, gamma, weights, res,
+        Sn, True, True)
     _, _, _, Ht = _quadratic_terms(u, alpha, gamma, weights, res, Sn, False, True)
     ds = np.zeros((dsl.shape[0], p))
     ds[:, :dsl.shape[1]] = dsl
@@ -520,5 +529,5 @@ def linear_ocp_hessian(F, Q, J0, w6, sel, kind, beta, wR, g, hess, T3, C, u, alp
     if st == 0 and g.shape[0] > 0:
         pm = C.shape[2]
         sums = _curvature_sums(wR, g, hess, T3)
-        H[:pm, :pm] = _fisher_hessian(G, Z, T, C, dJ, dsl, b2, seeds, w6, sums)
+        H[:pm, :pm] = _fisher_hessian(G, Z, T, C, dJ, dsl, b2, seeds, w6, sums, midx)
     return st, s, value, control, terminal, grad, ds, H, Ht, J

@@ -94,7 +94,10 @@ class LinearEvaluator:
         n, m = ocp.n, ocp.fisher_steps
         self.S = linear_sensitivities(self.F, self.B, n)
         self.Sm = self.S if m == n else linear_sensitivities(self.F, self.B, m)
-        self.C = _c(self.S[1:m + 1, :2, :3 * m])
+        lay = ocp.layout
+        self.hor = lay.horizontal_index
+        self.midx = np.asarray(lay.measured, dtype=np.int64)
+        self.C = _c(self.S[1:m + 1, self.hor, :3 * m])
         self.Sn = _c(self.S[-1])
         self.sel = np.flatnonzero(ocp.fisher_weights > 0).astype(np.int64)
         self._last: tuple | None = None
@@ -110,7 +113,7 @@ class LinearEvaluator:
             return last[1], (last[2] if derivatives else np.zeros((mk, ns, 2, 2)))
         if mk == 0:
             return np.zeros((0, ns, 2)), np.zeros((0, ns, 2, 2))
-        out = ocp.measurement.terrain.evaluate(X[1:mk + 1, :, :2],
+        out = ocp.measurement.terrain.evaluate(X[1:mk + 1, :, self.hor],
                                                order=2 if derivatives else 1)
         g = _c(out[1])
         hess = _c(out[2]) if derivatives else None
@@ -165,13 +168,13 @@ class LinearEvaluator:
         from . import _ocp_kernel as kernel
 
         ocp = self.ocp
-        head = (*args, self.sel, kernel.KINDS[ocp.fisher_cost.name], float(ocp.beta), wR, g,
-                hess)
+        head = (*args, self.sel, self.midx, kernel.KINDS[ocp.fisher_cost.name],
+                float(ocp.beta), wR, g, hess)
         tail = (_c(u.ravel()), float(ocp.alpha), float(ocp.gamma), _c(ocp.weights), _c(res),
                 self.Sn)
         H = None
         if hessian:
-            T3 = (_c(ocp.measurement.terrain.third_derivatives(X[1:g.shape[0] + 1, :, :2]))
+            T3 = (_c(ocp.measurement.terrain.third_derivatives(X[1:g.shape[0] + 1, :, self.hor]))
                   if g.shape[0] else np.zeros((0, X.shape[1], 2, 2, 2)))
             st, s, fisher, control, terminal, grad, ds, H, _, J = kernel.linear_ocp_hessian(
                 *head, T3, C, *tail)
@@ -189,7 +192,7 @@ class LinearEvaluator:
         ocp = self.ocp
         return linear_ocp_numpy(*args, ocp.fisher_cost, float(ocp.beta), wR, g, hess, C,
                                 u.ravel(), float(ocp.alpha), float(ocp.gamma), ocp.weights,
-                                res, self.Sn, derivatives, derivatives)
+                                res, self.Sn, derivatives, derivatives, self.midx)
 
     def _numpy_hessian(self, info) -> np.ndarray:
         return numpy_fisher_hessian(self.ocp, info)

@@ -23,6 +23,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..registry import Registry
 from ..world.measurement import Altimeter
+from ..world.state_layout import state_layout
 from .status import SOLVER_INACCURATE, solution_usable
 
 __all__ = ["PlanRequest", "Plan", "Planner", "SCPPlanner", "register_policy",
@@ -146,8 +147,8 @@ class SCPPlanner:
             sc = costs  # a Scenario: its parts and its models
             costs, scp = sc.costs, sc.scp
             dynamics = sc.dynamics_model() if dynamics is None else dynamics
-            measurement = (Altimeter(sc.terrain_model(), sc.R) if measurement is None
-                           else measurement)
+            measurement = (Altimeter(sc.terrain_model(), sc.R, state_layout(dynamics))
+                           if measurement is None else measurement)
             fisher_steps = sc.campaign.fisher_steps if fisher_steps is None else fisher_steps
         if not isinstance(costs, Costs):
             raise ParameterError("SCPPlanner needs a Costs (or a Scenario) as its first "

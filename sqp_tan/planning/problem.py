@@ -37,8 +37,6 @@ from typing import Any
 import numpy as np
 
 from .._validation import (
-    MAX_POSITION,
-    MAX_SPEED,
     MAX_STD,
     as_array,
     compact_repr,
@@ -47,6 +45,7 @@ from .._validation import (
     frozen_array,
     limited,
     one_of,
+    plausible_states,
     positive,
     positive_int,
     state_vector,
@@ -59,6 +58,7 @@ from ..estimation.fisher import (
 )
 from ..registry import Registry
 from ..world.measurement import Altimeter
+from ..world.state_layout import state_layout
 from ._ocp_linear import LinearEvaluator, numpy_fisher_hessian, resolve_backend
 
 __all__ = [
@@ -213,17 +213,6 @@ class OCPEvaluation:
         return compact_repr(self, ["cost", "control", "terminal", "fisher", "u"])
 
 
-def _plausible_states(name: str, X: np.ndarray) -> np.ndarray:
-    """Refuse states beyond the plausible positions and speeds (they overflow the costs)."""
-    if X.size and (np.abs(X[..., :3]).max() > MAX_POSITION
-                   or np.abs(X[..., 3:]).max() > MAX_SPEED):
-        raise ParameterError(
-            f"{name} must have |position| <= {MAX_POSITION:g} m and |velocity| <= "
-            f"{MAX_SPEED:g} m/s; the largest entries are {np.abs(X[..., :3]).max():.3g} m "
-            f"and {np.abs(X[..., 3:]).max():.3g} m/s")
-    return X
-
-
 #: physically plausible ranges ``(low, high, unit)`` of the scalar fields of
 #: :class:`Costs`; a value outside is refused with a message naming the range
 COST_LIMITS: dict[str, tuple[float, float, str]] = {
@@ -251,13 +240,15 @@ class Costs:
         error.
     gamma : float
         Terminal weight of ``gamma |x_T - target|^2`` (1/m^2).
-    target : array (6,)
-        Target state (position and velocity) of the terminal cost.
+    target : array (6,) or (n_x,)
+        Target state (position and velocity) of the terminal cost; for a model with
+        another :class:`~sqp_tan.world.state_layout.StateLayout`, one entry per state
+        component (the scenario checks the size).
     u_max : float
         Bound on each acceleration component (m/s^2).
-    fisher_weights : array (6,)
+    fisher_weights : array (6,) or (n_x,)
         Diagonal ``w`` of the Fisher cost; default horizontal position ``(1,1,0,0,0,0)``;
-        all ones is the paper-literal ``tr(J)``.
+        all ones is the paper-literal ``tr(J)``; one per state component.
     fisher_cost : str
         Fisher-cost variant, a name of :data:`FISHER_COSTS`: ``"trace"`` (beta/tr,
         the paper), ``"inv_trace"``, ``"logdet"``, or a registered one.
@@ -275,8 +266,11 @@ class Costs:
         s = object.__setattr__
         for name in ("alpha", "gamma", "beta", "u_max"):
             s(self, name, limited(name, getattr(self, name), COST_LIMITS))
-        s(self, "target", frozen_array(state_vector("target", self.target)))
-        w = as_array("fisher_weights", self.fisher_weights, (6,))
+        if np.ndim(self.target) != 1 or np.shape(self.target) == (6,):
+            s(self, "target", frozen_array(state_vector("target", self.target)))
+        else:   # another state size: the scenario checks it against the model's layout
+            s(self, "target", frozen_array(as_array("target", self.target, (None,))))
+        w = as_array("fisher_weights", self.fisher_weights, (None,))
         if np.any(w < 0) or not np.any(w > 0):
             raise ParameterError(
                 f"fisher_weights must be >= 0 with at least one > 0; got {w.tolist()}")
@@ -333,7 +327,7 @@ class ParticleOCP:
             if dynamics is None:
                 dynamics = sc.dynamics_model()
             if measurement is None:
-                measurement = Altimeter(sc.terrain_model(), sc.R)
+                measurement = Altimeter(sc.terrain_model(), sc.R, state_layout(dynamics))
         if not isinstance(costs, Costs):
             raise ParameterError("ParticleOCP needs a Costs (or a Scenario) as its first "
                                  f"argument; got {type(costs).__name__}")
@@ -341,8 +335,16 @@ class ParticleOCP:
             raise ParameterError("ParticleOCP built from a Costs needs dynamics= and "
                                  "measurement=")
         self.costs = costs
-        self.particles = _plausible_states("particles", as_array("particles", particles,
-                                                                 (None, 6)))
+        self.layout = lay = state_layout(dynamics)
+        nx = lay.n_x
+        units = None if lay.is_default() else lay.units
+        for name, value in (("target", costs.target), ("fisher_weights",
+                                                       costs.fisher_weights)):
+            if np.shape(value) != (nx,):
+                raise ShapeError(f"{name} must have shape ({nx}); got shape "
+                                 f"{np.shape(value)} (state {', '.join(lay.names)})")
+        self.particles = plausible_states("particles", as_array("particles", particles,
+                                                                 (None, nx)), units)
         ns = self.particles.shape[0]
         self.weights = as_array("weights", weights, (ns,))
         if np.any(self.weights < 0):
@@ -351,16 +353,18 @@ class ParticleOCP:
         if abs(self.weights.sum() - 1.0) > 1e-8:
             raise ParameterError(
                 f"weights must sum to 1; they sum to {float(self.weights.sum()):.12g}")
-        self.noise = _plausible_states("noise", as_array("noise", noise, (None, ns, 6)))
+        self.noise = plausible_states("noise", as_array("noise", noise, (None, ns, nx)),
+                                      units)
         self.n = self.noise.shape[0]
         if self.n < 1:
-            raise ShapeError("noise must have at least one step (shape (n, Ns, 6), n >= 1)")
-        self.P_l = as_array("P_l", P_l, (6, 6))
+            raise ShapeError(f"noise must have at least one step (shape (n, Ns, {nx}), "
+                             "n >= 1)")
+        self.P_l = as_array("P_l", P_l, (nx, nx))
         if np.abs(self.P_l).max() > MAX_STD ** 2:
             raise ParameterError(f"P_l must have entries <= {MAX_STD ** 2:g} (a standard "
                                  f"deviation of {MAX_STD:g}); its largest is "
                                  f"{np.abs(self.P_l).max():.3g}")
-        self.P_l = covariance("P_l", self.P_l, 6, allow_singular=False)
+        self.P_l = covariance("P_l", self.P_l, nx, allow_singular=False)
         self.J0 = np.linalg.inv(self.P_l)
         self.J0 = 0.5 * (self.J0 + self.J0.T)
         self.dynamics = dynamics
@@ -521,9 +525,9 @@ class ParticleOCP:
             return self._position_jac
         _, S = propagate_particles(self.dynamics, self.particles, self.noise, u)
         if self.linear:
-            G = np.array(S[1:, :2, :])
+            G = np.array(S[1:, self.layout.horizontal_index, :])
         else:
-            G = np.einsum("i,kiap->kap", self.weights, S[1:, :, :2, :])
+            G = np.einsum("i,kiap->kap", self.weights, S[1:, :, self.layout.horizontal_index, :])
         G = G.reshape(2 * self.n, 3 * self.n)
         G.flags.writeable = False
         if self.linear:
@@ -567,7 +571,8 @@ class ParticleOCP:
             raise ParameterError(f"side must be +1 or -1; got {side!r}")
         base = self.straight_guidance()
         mean = self.weights @ self.particles
-        d = self.target[:2] - mean[:2]
+        hor = list(self.layout.horizontal)
+        d = self.target[hor] - mean[hor]
         dist = float(np.linalg.norm(d))
         if dist <= 0:
             return base

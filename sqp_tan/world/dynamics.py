@@ -1,12 +1,14 @@
 """Vehicle dynamics ``x[k+1] = f(x[k], u[k]) + xi[k]``, ``xi ~ N(0, Q)``.
 
-Two models ship with the toolbox:
+Three models ship with the toolbox:
 
 * :class:`DoubleIntegrator`: the paper's linear 3-D double integrator with step
   ``dt`` (state ``(x1, x2, x3, v1, v2, v3)``, control a 3-D acceleration);
 * :class:`DragDoubleIntegrator`: the same with quadratic aerodynamic drag,
   ``v' = u - c |v| v``, a genuinely nonlinear model that exercises the
-  linearisation of particle trajectories.
+  linearisation of particle trajectories;
+* :class:`BiasedDoubleIntegrator`: the double integrator and an altimeter bias, a
+  7-state model (its :class:`StateLayout` says which component the altimeter adds).
 
 Any object following the :class:`Dynamics` protocol can be used instead: it is
 evaluated on stacks of particles, shape ``(..., nx)``, and provides the
@@ -29,11 +31,20 @@ import numpy as np
 from .._validation import as_array, covariance, positive
 from ..errors import ParameterError, ShapeError
 from ..registry import Registry
+from .state_layout import POSITION_VELOCITY_LAYOUT, StateLayout, state_layout, state_size
 
 __all__ = [
     "Dynamics",
+    "StateLayout",
+    "POSITION_VELOCITY_LAYOUT",
+    "state_layout",
+    "state_size",
+    "control_size",
     "DoubleIntegrator",
     "DragDoubleIntegrator",
+    "BiasedDoubleIntegrator",
+    "BIASED_ALTIMETER_LAYOUT",
+    "DEFAULT_BIAS_WALK",
     "acceleration_noise_cov",
     "double_integrator_matrices",
     "DYNAMICS",
@@ -89,6 +100,15 @@ class Dynamics(Protocol):
 
     Every method takes stacks: ``x`` of shape ``(..., nx)`` and ``u`` of shape
     ``(nu,)`` or ``(..., nu)``, and broadcasts.
+
+    A model declares its state with three more attributes: ``layout`` (a
+    :class:`StateLayout`: the components' names and units, and which are the
+    horizontal position and the height the altimeter reads), ``n_x`` and ``n_u`` (the
+    state and control sizes; ``nx``/``nu`` are their older spellings). They are
+    optional, not members of the protocol, so that a model written before layouts
+    existed still passes ``isinstance(model, Dynamics)``: read them through
+    :func:`state_layout`, :func:`state_size` and :func:`control_size`, which give such a
+    model the 6-state :data:`POSITION_VELOCITY_LAYOUT`.
     """
 
     nx: int
@@ -116,9 +136,15 @@ class Dynamics(Protocol):
         """Process noise ``xi ~ N(0, Q)`` of shape ``size + (nx,)`` from ``rng``."""
 
 
+def control_size(model) -> int:
+    """``n_u`` of a dynamics model (``n_u``, else ``nu``, else 3)."""
+    return int(getattr(model, "n_u", getattr(model, "nu", NU)))
+
+
 class _Base:
-    nx = NX
-    nu = NU
+    layout = POSITION_VELOCITY_LAYOUT
+    n_x = nx = NX
+    n_u = nu = NU
 
     def __init__(self, dt: float, Q) -> None:
         self.dt = positive("dt", dt)
@@ -128,38 +154,38 @@ class _Base:
     def _check(self, x, u):
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
-        if x.shape[-1:] != (NX,):
-            raise ShapeError(f"x must have shape (..., {NX}); got {x.shape}")
-        if u.shape[-1:] != (NU,):
-            raise ShapeError(f"u must have shape (..., {NU}); got {u.shape}")
+        if x.shape[-1:] != (self.n_x,):
+            raise ShapeError(f"x must have shape (..., {self.n_x}); got {x.shape}")
+        if u.shape[-1:] != (self.n_u,):
+            raise ShapeError(f"u must have shape (..., {self.n_u}); got {u.shape}")
         return x, u
 
     def _add_noise(self, y, noise):
         if noise is None:
             return y
         noise = np.asarray(noise, dtype=float)
-        if noise.shape[-1:] != (NX,):
-            raise ShapeError(f"noise must have shape (..., {NX}); got {noise.shape}")
+        if noise.shape[-1:] != (self.n_x,):
+            raise ShapeError(f"noise must have shape (..., {self.n_x}); got {noise.shape}")
         return y + noise
 
     def jac_u(self, x, u) -> np.ndarray:
         """``df/du = B`` (the control enters both models linearly), ``(..., nx, nu)``."""
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-        return np.broadcast_to(self.B, shape + (NX, NU))
+        return np.broadcast_to(self.B, shape + (self.n_x, self.n_u))
 
     def jac_x_du(self, x, u) -> np.ndarray:
         """``d(df/dx)/du = 0`` for both models, ``(..., nx, nx, nu)``."""
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-        return np.zeros(shape + (NX, NX, NU))
+        return np.zeros(shape + (self.n_x, self.n_x, self.n_u))
 
     def sample_noise(self, rng: np.random.Generator, size) -> np.ndarray:
         """Draw process noise ``xi ~ N(0, Q)`` of shape ``size + (nx,)`` (Q may be singular)."""
         size = (size,) if np.isscalar(size) else tuple(size)
         w, V = np.linalg.eigh(self.Q)
         L = V * np.sqrt(np.clip(w, 0.0, None))
-        return rng.standard_normal(size + (NX,)) @ L.T
+        return rng.standard_normal(size + (self.n_x,)) @ L.T
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dt={self.dt})"
@@ -186,12 +212,12 @@ class DoubleIntegrator(_Base):
     def jac_x(self, x, u) -> np.ndarray:
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-        return np.broadcast_to(self.F, shape + (NX, NX))
+        return np.broadcast_to(self.F, shape + (self.n_x, self.n_x))
 
     def jac_x_dx(self, x, u) -> np.ndarray:
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-        return np.zeros(shape + (NX, NX, NX))
+        return np.zeros(shape + (self.n_x, self.n_x, self.n_x))
 
 
 
@@ -268,6 +294,75 @@ class DragDoubleIntegrator(_Base):
 
 
 
+#: the layout of :class:`BiasedDoubleIntegrator`: the 6 states and the bias ``b``
+BIASED_ALTIMETER_LAYOUT = StateLayout(
+    POSITION_VELOCITY_LAYOUT.names + ("b",), POSITION_VELOCITY_LAYOUT.units + ("m",),
+    POSITION_VELOCITY_LAYOUT.labels + ("altimeter bias",), bias=6)
+
+#: standard deviation (m per step) of the bias random walk of the registered model
+DEFAULT_BIAS_WALK = 0.05
+
+_NX7 = 7
+
+
+class BiasedDoubleIntegrator(DoubleIntegrator):
+    """The double integrator with an altimeter bias as a 7th state (linear).
+
+    The state is ``(x1, x2, x3, v1, v2, v3, b)``: position and velocity move as in
+    :class:`DoubleIntegrator`, and ``b`` (m) is an additive bias of the altimeter, which
+    reads ``x3 - h_map(x1, x2) + b + eta`` (:data:`BIASED_ALTIMETER_LAYOUT`). The bias
+    is a random walk, ``b' = b + xi_b`` with ``xi_b ~ N(0, bias_walk^2)``
+    (``bias_walk = 0``: a constant bias, known only through its prior variance
+    ``P0[6, 6]``). The filter and the controller estimate it with the position: a
+    terrain that varies tells a bias, which shifts every reading alike, from a height
+    error. Registered as ``dynamics = "biased-altimeter"`` (with
+    :data:`DEFAULT_BIAS_WALK`); the scenario then needs ``m0`` (7,), ``P0`` (7, 7),
+    ``target`` (7,) and ``fisher_weights`` (7,), and ``Q`` either (7, 7) or the 6 x 6 of
+    the position and velocity (``sigma_a`` by default), to which the walk is appended.
+
+    >>> dyn = BiasedDoubleIntegrator(10.0, acceleration_noise_cov(10.0, 0.03), bias_walk=0.5)
+    >>> dyn.n_x, dyn.layout.names[-1], dyn.layout.bias, float(dyn.Q[6, 6])
+    (7, 'b', 6, 0.25)
+    >>> dyn.step(np.array([0.0, 0, 1000, 50, 0, 0, 3.0]), np.zeros(3)).tolist()
+    [500.0, 0.0, 1000.0, 50.0, 0.0, 0.0, 3.0]
+
+    Parameters
+    ----------
+    dt : float
+        Time step (s).
+    Q : array_like (6, 6) or (7, 7)
+        Process noise: of position and velocity (the bias walk is then appended), or of
+        the whole state.
+    bias_walk : float
+        Standard deviation (m) of the bias's step ``xi_b``, >= 0; used when ``Q`` is
+        6 x 6.
+    """
+
+    layout = BIASED_ALTIMETER_LAYOUT
+    n_x = nx = _NX7
+    n_u = nu = NU
+    is_linear = True
+
+    def __init__(self, dt: float, Q, bias_walk: float = DEFAULT_BIAS_WALK) -> None:
+        Q = np.asarray(Q, dtype=float)
+        self.bias_walk = positive("bias_walk", bias_walk, allow_zero=True)
+        if Q.shape == (6, 6):
+            Q7 = np.zeros((_NX7, _NX7))
+            Q7[:6, :6] = Q
+            Q7[6, 6] = self.bias_walk ** 2
+            Q = Q7
+        super().__init__(dt, np.eye(6))
+        self.Q = covariance("Q", Q, _NX7)
+        F6, B6 = self.F, self.B
+        self.F = np.eye(_NX7)
+        self.F[:6, :6] = F6
+        self.B = np.zeros((_NX7, NU))
+        self.B[:6] = B6
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(dt={self.dt}, bias_walk={self.bias_walk})"
+
+
 #: dynamics registry: name -> factory(world) -> Dynamics (``Scenario.dynamics``; the
 #: factory gets the scenario's :class:`~sqp_tan.world.WorldModel`)
 DYNAMICS = Registry("dynamics")
@@ -301,8 +396,11 @@ def dynamics_names() -> list[str]:
 register_dynamics("double-integrator")(lambda world: DoubleIntegrator(world.dt, world.Q))
 register_dynamics("drag")(
     lambda world: DragDoubleIntegrator(world.dt, world.Q, drag=world.drag))
+register_dynamics("biased-altimeter")(
+    lambda world: BiasedDoubleIntegrator(world.dt, world.Q, DEFAULT_BIAS_WALK))
 
 
-def check_state(name: str, x, n: int | None = None) -> np.ndarray:
-    """Check an array of states of shape ``(n, 6)`` (internal helper)."""
-    return as_array(name, x, (n, NX))
+def check_state(name: str, x, n: int | None = None, n_x: int = NX) -> np.ndarray:
+    """Check an array of states of shape ``(n, n_x)`` (internal helper)."""
+    return as_array(name, x, (n, n_x))
+

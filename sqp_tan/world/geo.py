@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError, TerrainFileError
+from .state_layout import POSITION_VELOCITY_LAYOUT
 
 __all__ = [
     "LocalFrame",
@@ -300,7 +301,9 @@ def terrain_window(sc):
 
     A window is used for raster files read with rasterio once the scenario's
     start and target are placed (``sc.start`` and ``sc.target_xy`` set): the
-    :func:`flight_window` of its prior, ``u_max`` and ``T dt``.
+    :func:`flight_window` of its prior, ``u_max`` and ``T dt``. A state whose first
+    six components are not the position and velocity (``x1 .. v3``) reads the whole
+    file.
 
     Parameters
     ----------
@@ -315,4 +318,7 @@ def terrain_window(sc):
         return None
     if not all(importlib.util.find_spec(m) for m in ("rasterio", "pyproj")):
         return None            # the tifffile fallback reads whole files
+    lay = sc.layout
+    if lay.names[:6] != POSITION_VELOCITY_LAYOUT.names or lay.horizontal != (0, 1):
+        return None            # the reachable set needs the position and its velocity
     return flight_window(sc.m0, sc.P0, sc.target, sc.u_max, sc.T * sc.dt)

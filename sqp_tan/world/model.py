@@ -29,8 +29,9 @@ from .._validation import (
     state_cov,
     state_vector,
 )
-from ..errors import ParameterError
+from ..errors import ParameterError, ShapeError
 from .dynamics import DYNAMICS, acceleration_noise_cov, dynamics_names
+from .state_layout import state_layout
 
 __all__ = ["WorldModel", "WORLD_LIMITS", "MAX_CRUISE", "implausible_speed"]
 
@@ -60,19 +61,25 @@ class WorldModel:
         Time step (s).
     R : float
         Altimeter noise variance (m^2).
-    m0 : array (6,)
+    m0 : array (6,) or (n_x,)
         Prior mean of the initial state; the true initial state is drawn from N(m0, P0).
-    P0 : array (6, 6)
+        One entry per state component of the dynamics model's
+        :class:`~sqp_tan.world.state_layout.StateLayout` (6 for the built-in 6-state
+        models, 7 for ``"biased-altimeter"``); a wrong size is refused naming it.
+    P0 : array (6, 6) or (n_x, n_x)
         Prior covariance (positive definite).
-    Q : array (6, 6) or None
+    Q : array (6, 6), (n_x, n_x) or None
         Process-noise covariance (positive semi-definite, may be singular); ``None``
         derives it from ``sigma_a``: ``acceleration_noise_cov(dt, sigma_a, "discrete")``.
+        A model with more states may extend a 6 x 6 ``Q`` (``"biased-altimeter"``
+        appends its bias walk); the model's own ``Q`` must be ``(n_x, n_x)``.
     sigma_a : float
         Acceleration-noise standard deviation (m/s^2) used when ``Q`` is not given.
     terrain : str
         ``"default"``, a registered map name (``"jacksboro"``, ``"flat"``) or a file path.
     start, target_xy : (float, float) or None
-        Horizontal start and target positions (m): ``start`` overrides ``m0[0:2]``
+        Horizontal start and target positions (m): ``start`` overrides ``m0[0:2]`` (the
+        layout's horizontal components)
         (applied here), ``target_xy`` the target's (applied by the scenario to the
         target of its :class:`~sqp_tan.problem.Costs`).
     start_lonlat, target_lonlat : (float, float) or None
@@ -106,24 +113,54 @@ class WorldModel:
         s = object.__setattr__
         for name in ("dt", "R", "drag"):
             s(self, name, limited(name, getattr(self, name), WORLD_LIMITS))
-        m0 = state_vector("m0", self.m0)
+        if np.shape(self.m0) == (6,):
+            state_vector("m0", self.m0)       # a 6-state checked first, as it always was
+        one_of("dynamics", self.dynamics, dynamics_names())
         self._lonlat_geometry()
         for name in ("start", "target_xy"):
             if getattr(self, name) is not None:
                 s(self, name, position_xy(name, getattr(self, name)))
-        if self.start is not None:
-            m0[:2] = self.start
-        s(self, "m0", frozen_array(m0))
-        s(self, "P0", frozen_array(state_cov("P0", self.P0, allow_singular=False)))
         s(self, "sigma_a", limited("sigma_a", self.sigma_a, WORLD_LIMITS))
-        if self.Q is None:
-            s(self, "Q", acceleration_noise_cov(self.dt, self.sigma_a, "discrete"))
-        s(self, "Q", frozen_array(state_cov("Q", self.Q)))
-        one_of("dynamics", self.dynamics, dynamics_names())
+        layout, m0, P0 = self._state_arrays()
+        if self.start is not None:
+            m0[list(layout.horizontal)] = self.start
+        s(self, "m0", frozen_array(m0))
+        s(self, "P0", frozen_array(P0))
         if not isinstance(self.terrain, (str, os.PathLike)):
             raise ParameterError(
                 f"terrain must be a name or a file path; got {type(self.terrain).__name__}")
         s(self, "terrain", os.fspath(self.terrain))
+
+    def _state_arrays(self):
+        """Validate ``Q``, then ``m0`` and ``P0`` against the state size of the dynamics
+        model (its :class:`~sqp_tan.world.state_layout.StateLayout`); returns
+        ``(layout, m0, P0)``."""
+        s = object.__setattr__
+        if self.Q is None:
+            s(self, "Q", acceleration_noise_cov(self.dt, self.sigma_a, "discrete"))
+        q = np.shape(self.Q)
+        s(self, "Q", frozen_array(state_cov(
+            "Q", self.Q, n=q[0] if len(q) == 2 and q[0] == q[1] else 6)))
+        model = self.dynamics_model()
+        layout = state_layout(model)
+        n = layout.n_x
+        if layout.is_default():      # the 6-state arrays checked as they always were
+            m0 = state_vector("m0", self.m0)
+            P0 = state_cov("P0", self.P0, allow_singular=False)
+        else:
+            where = f" (dynamics {self.dynamics!r}: state {', '.join(layout.names)})"
+            for name, shape in (("m0", f"({n})"), ("P0", f"({n}, {n})")):
+                got = np.shape(getattr(self, name))
+                if str(got).replace(",)", ")") != shape:
+                    raise ShapeError(f"{name} must have shape {shape}; got shape {got}{where}")
+            m0 = state_vector("m0", self.m0, layout.units)
+            P0 = state_cov("P0", self.P0, allow_singular=False, n=n)
+        if np.shape(model.Q) != (n, n):
+            raise ParameterError(
+                f"Q {np.shape(self.Q)} gives dynamics {self.dynamics!r} a process noise of "
+                f"shape {np.shape(model.Q)}; it needs ({n}, {n}) (state "
+                f"{', '.join(layout.names)})")
+        return layout, m0, P0
 
     def _lonlat_geometry(self) -> None:
         """Convert ``start_lonlat``/``target_lonlat`` into ``start``/``target_xy`` (metres)."""
@@ -163,15 +200,18 @@ class WorldModel:
         return acceleration_noise_cov(self.dt, self.sigma_a, "discrete")
 
 
-def implausible_speed(m0, target, T: int, dt: float) -> str | None:
+def implausible_speed(m0, target, T: int, dt: float, layout=None) -> str | None:
     """:meth:`Scenario.implausible_speed <sqp_tan.campaign.scenario.Scenario.implausible_speed>`
     from the plain values (e.g. of a run file).
 
     Parameters
     ----------
-    m0, target : array (6,)
+    m0, target : array (n_x,)
     T : int
     dt : float
+    layout : StateLayout or None
+        Which components are the position (and, by their unit ``m/s``, the velocity);
+        ``None``: the 6-state position and velocity.
 
     Returns
     -------
@@ -179,8 +219,13 @@ def implausible_speed(m0, target, T: int, dt: float) -> str | None:
     """
     m0, target = np.asarray(m0, dtype=float), np.asarray(target, dtype=float)
     span = T * dt
-    line = float(np.linalg.norm(target[:3] - m0[:3])) / span
-    v0 = float(np.linalg.norm(m0[3:]))
+    if layout is None or layout.is_default():
+        pos, vel = slice(0, 3), slice(3, None)
+    else:
+        pos = list(layout.position)
+        vel = [i for i, u in enumerate(layout.units) if u == "m/s"]
+    line = float(np.linalg.norm(target[pos] - m0[pos])) / span
+    v0 = float(np.linalg.norm(m0[vel]))
     if max(line, v0) <= MAX_CRUISE:
         return None
     what = (f"the straight line from start to target needs {line:.4g} m/s over T dt = "
