@@ -16,7 +16,10 @@ over the horizon with ``Phi(J) = (Q + F J^{-1} F^T)^{-1}``::
     dPhi = G dJ G^T - Phi dF G^T - G dF^T Phi,   G = Phi F J^{-1}
     dM   = E[ dH^T H + H^T dH ] / R,             dH[:2] = -hess(h) dx[:2]
 
-(the ``dF`` terms vanish for linear dynamics).
+(the ``dF`` terms vanish for linear dynamics). ``H`` is written for the 6-state models;
+in general it is ``-grad h`` on the horizontal position, 1 on the height (and on an
+altimeter bias) and 0 elsewhere, in the components the altimeter's
+:class:`~sqp_tan.world.state_layout.StateLayout` names.
 
 >>> import numpy as np
 >>> from sqp_tan import DoubleIntegrator, Altimeter, DefaultTerrain, acceleration_noise_cov
@@ -76,9 +79,9 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
     ----------
     dynamics : Dynamics
         The model ``x' = f(x, u) + noise``.
-    particles : array (Ns, 6)
+    particles : array (Ns, n_x)
         States at the first step of the horizon.
-    noise : array (n, Ns, 6)
+    noise : array (n, Ns, n_x)
         Fixed noise samples: ``x[k+1, i] = f(x[k, i], u[k]) + noise[k, i]``.
     u : array (n, 3)
         Controls.
@@ -87,7 +90,7 @@ def propagate_particles(dynamics, particles, noise, u, *, sensitivities: bool = 
 
     Returns
     -------
-    X : array (n+1, Ns, 6)
+    X : array (n+1, Ns, n_x)
         Trajectories, ``X[0] = particles``.
     S : array or None
         ``(n+1, 6, 3n)`` for linear dynamics (the same for every particle and every
@@ -172,7 +175,7 @@ def measurement_information(measurement, X, weights, order: int = 1):
     ----------
     measurement : Altimeter
         Terrain and noise variance ``R``.
-    X : array (Ns, 6)
+    X : array (Ns, n_x)
         Particle states.
     weights : array (Ns,)
         Weights summing to one.
@@ -182,7 +185,7 @@ def measurement_information(measurement, X, weights, order: int = 1):
     Returns
     -------
     tuple
-        ``(M (6, 6), H (Ns, 6), hess (Ns, 2, 2) or None)``.
+        ``(M (n_x, n_x), H (Ns, n_x), hess (Ns, 2, 2) or None)``.
     """
     lay = _layout(measurement)
     hor = lay.horizontal_index
@@ -201,15 +204,15 @@ class FisherInformation:
 
     Attributes
     ----------
-    J : array (n+1, 6, 6)
+    J : array (n+1, n_x, n_x)
         ``J[0] = J0`` and ``J[k]`` for k = 1..n.
     trace : array (n+1,)
         ``tr(diag(w) J[k])`` with the Fisher weights ``w``.
-    dJ : array (n+1, 3n, 6, 6) or None
+    dJ : array (n+1, 3n, n_x, n_x) or None
         ``dJ[k, p] = dJ[k] / du.ravel()[p]``.
     trace_jac : array (n+1, n, 3) or None
         ``d tr(diag(w) J[k]) / du``.
-    X : array (n+1, Ns, 6)
+    X : array (n+1, Ns, n_x)
         The particle trajectories used.
     S : array or None
         Their sensitivities ``dx[k] / du`` (:func:`propagate_particles`), when the
@@ -245,15 +248,15 @@ def fisher_information(dynamics, measurement, particles, weights, noise, u, J0,
         ``jac_x_du`` when nonlinear).
     measurement : Altimeter
         Terrain and noise variance ``R``.
-    particles : array (Ns, 6)
+    particles : array (Ns, n_x)
         Weighted particles at the first step of the horizon.
     weights : array (Ns,)
         Non-negative weights summing to one.
-    noise : array (n, Ns, 6)
+    noise : array (n, Ns, n_x)
         Fixed process-noise samples.
     u : array (n, 3)
         Candidate controls.
-    J0 : array (6, 6)
+    J0 : array (n_x, n_x)
         Information at the first step (e.g. the inverse particle covariance).
     fisher_weights : array (n_x,) or None
         Diagonal ``w`` of the weighted trace ``tr(diag(w) J)``; ``None``: 1 on the
@@ -431,7 +434,7 @@ def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fish
     H = np.zeros((p, p))
     grad = np.zeros(p)
     lam = beta * dpsi(s_[n]) * W
-    dlam = beta * d2psi(s_[n]) * ds[n][:, None, None] * W   # (p, 6, 6)
+    dlam = beta * d2psi(s_[n]) * ds[n][:, None, None] * W   # (p, n_x, n_x)
     for k in range(n, 0, -1):
         i = k - 1                                      # index into the (n, ...) arrays
         Lmm = lam[mm]                                  # lambda on the measured components
@@ -450,7 +453,7 @@ def fisher_hessian(dynamics, measurement, weights, info: FisherInformation, fish
         if k == 1:
             break
         Gk, Zk = G[k - 1], Z[k - 1]
-        dG = Gk @ dJ[k - 1] @ Zk                                            # (p, 6, 6)
+        dG = Gk @ dJ[k - 1] @ Zk                                            # (p, n_x, n_x)
         lam_next = lam
         lam = beta * dpsi(s_[k - 1]) * W + Gk.T @ lam_next @ Gk
         dlam = (beta * d2psi(s_[k - 1]) * ds[k - 1][:, None, None] * W

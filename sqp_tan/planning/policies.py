@@ -38,14 +38,14 @@ class PlanRequest:
     ----------
     step : int
         The receding step ``l``.
-    particles : array (Ns, 6)
+    particles : array (Ns, n_x)
         The planning set: the filter's ``Ns`` particles chosen by the scenario's
         ``planning_set`` rule (:mod:`sqp_tan.planning_set`).
     weights : array (Ns,)
         Their weights, renormalised to sum to one.
-    noise : array (n, Ns, 6)
+    noise : array (n, Ns, n_x)
         Fixed process-noise samples over the horizon ``n``.
-    P : array (6, 6)
+    P : array (n_x, n_x)
         Covariance of the current estimate: all the filter's particles after the
         update, before resampling (``J_l^{-1}`` of the controller).
     warm_start : array (n, 3) or None

@@ -190,9 +190,9 @@ class OCPEvaluation:
         Jacobian of ``s`` in ``u.ravel()``.
     grad : array (3n,) or None
         Gradient of the total cost in ``u.ravel()``.
-    terminal_residual : array (Ns, 6)
+    terminal_residual : array (Ns, n_x)
         ``x_n^(i) - target``.
-    terminal_jac : array (6, 3n) or (Ns, 6, 3n)
+    terminal_jac : array (n_x, 3n) or (Ns, n_x, 3n)
         ``dx_n / du`` (shared by all particles for linear dynamics).
     info : FisherInformation
     """
@@ -293,13 +293,13 @@ class ParticleOCP:
         :class:`~sqp_tan.campaign.scenario.Scenario` is accepted as a convenience: its
         ``costs``, and its dynamics and altimeter unless given (it is then kept as
         ``ocp.scenario``; ``None`` otherwise).
-    particles : array (Ns, 6)
+    particles : array (Ns, n_x)
         The ``N_s`` most likely particles at step ``l``.
     weights : array (Ns,)
         Their weights, non-negative, summing to 1.
-    noise : array (n, Ns, 6)
+    noise : array (n, Ns, n_x)
         Fixed process-noise samples; the horizon is ``n = noise.shape[0]``.
-    P_l : array (6, 6)
+    P_l : array (n_x, n_x)
         Covariance at step ``l`` (positive definite); ``J_0 = P_l^{-1}``.
     dynamics, measurement : optional
         The dynamics and the altimeter (:class:`~sqp_tan.world.measurement.Altimeter`);
