@@ -346,3 +346,24 @@ def test_a_six_state_run_file_records_no_state_and_reads_as_before(tmp_path):
     back = RunResult.load(path)
     assert back.layout is POSITION_VELOCITY_LAYOUT
     np.testing.assert_array_equal(back.x_est, r.x_est)
+
+
+def test_the_trajectory_figure_draws_the_horizontal_components():
+    """Every mark of the trajectory panel sits at the run's horizontal position (x1, x2):
+    the true path, the estimate, the start, the target and the step labels."""
+    pytest.importorskip("matplotlib")
+    from sqp_tan.campaign.plots import plot_trajectories
+    from sqp_tan.loop.closed_loop import run_closed_loop
+
+    sc = Scenario(T=3, N=100, Ns=5)
+    r = run_closed_loop(sc, "straight", rng=2)
+    fig = plot_trajectories({"straight": r}, sc.terrain_model(), resolution=20)
+    a = fig.axes[0]
+    lines = {ln.get_label(): np.column_stack(ln.get_data()) for ln in a.get_lines()}
+    np.testing.assert_allclose(lines["true path"], r.x_true[:, :2] * 1e-3)
+    np.testing.assert_allclose(lines["estimate"], r.x_est[:, :2] * 1e-3)
+    np.testing.assert_allclose(lines["start"][0], r.x_true[0, :2] * 1e-3)
+    np.testing.assert_allclose(lines["target"][0], r.target[:2] * 1e-3)
+    for text in a.texts:
+        k = int(text.get_text().split("=")[1])
+        np.testing.assert_allclose(text.xy, r.x_true[k, :2] * 1e-3)

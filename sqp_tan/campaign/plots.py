@@ -132,21 +132,21 @@ def plot_trajectories(runs: Mapping, terrain, path=None, *, resolution: int = 30
                       sharex=True, sharey=True)
     km = 1e-3
     for a, name, r in zip(axes, names, rs, strict=True):
-        i, j = r.layout.horizontal
+        ix, iy = r.layout.horizontal            # the horizontal components
         a.imshow(rgb, origin="lower", extent=(x0 * km, x1 * km, y0 * km, y1 * km),
                   aspect="equal", interpolation="bilinear")
         for j, k in enumerate(r.snapshot_steps):
             p = r.snapshot_particles[j]
-            a.scatter(p[:, i] * km, p[:, j] * km, s=3, c="tab:red", alpha=0.35,
+            a.scatter(p[:, ix] * km, p[:, iy] * km, s=3, c="tab:red", alpha=0.35,
                        linewidths=0, label="particles" if j == 0 else None, rasterized=True)
-            a.annotate(f"k={int(k)}", (r.x_true[k, i] * km, r.x_true[k, j] * km),
+            a.annotate(f"k={int(k)}", (r.x_true[k, ix] * km, r.x_true[k, iy] * km),
                         textcoords="offset points", xytext=(4, 6), fontsize=7)
-        a.plot(r.x_true[:, i] * km, r.x_true[:, j] * km, "k.-", lw=1.5, ms=4,
+        a.plot(r.x_true[:, ix] * km, r.x_true[:, iy] * km, "k.-", lw=1.5, ms=4,
                 label="true path")
-        a.plot(r.x_est[:, i] * km, r.x_est[:, j] * km, "--", color="tab:cyan", lw=1.3,
+        a.plot(r.x_est[:, ix] * km, r.x_est[:, iy] * km, "--", color="tab:cyan", lw=1.3,
                 label="estimate")
-        a.plot(*(r.x_true[0, [i, j]] * km), "ko", ms=6, mfc="white", label="start")
-        a.plot(*(r.target[[i, j]] * km), "k*", ms=12, mfc="gold", label="target")
+        a.plot(*(r.x_true[0, [ix, iy]] * km), "ko", ms=6, mfc="white", label="start")
+        a.plot(*(r.target[[ix, iy]] * km), "k*", ms=12, mfc="gold", label="target")
         a.set_xlim(x0 * km, x1 * km)
         a.set_ylim(y0 * km, y1 * km)
         a.set_title(f"{name} (run {r.run_index})")
