@@ -79,7 +79,7 @@ def split_rows(ocp: ParticleOCP, repeats: int) -> None:
     _, g, hess = ter.evaluate(pos, order=2)
     T3 = np.ascontiguousarray(ter.third_derivatives(pos))
     fe = ocp._fast
-    head = (fe.F, fe.Q, ocp.J0, ocp.fisher_weights, fe.sel, 0, float(ocp.beta),
+    head = (fe.F, fe.Q, ocp.J0, ocp.fisher_weights, fe.sel, fe.midx, 0, float(ocp.beta),
             ocp.weights / ocp.measurement.R, np.ascontiguousarray(g),
             np.ascontiguousarray(hess))
     tail = (fe.C, u.ravel().copy(), float(ocp.alpha), float(ocp.gamma), ocp.weights,

@@ -117,22 +117,30 @@ def _particle_sums(wR, g, hess, nm):
     """Per step: ``M_k`` (nm, nm) block on the measured components and
     ``T[k, a, b, c] = -sum_s wR h3_a hess_bc``, so that ``dM_k / d delta_c = E_c + E_c^T``
     with ``E_c[midx, midx[:2]] = T[k, :, :, c]`` (``h3 = (-g, 1[, 1])``: 3 components,
-    or 4 with an altimeter bias)."""
+    or 4 with an altimeter bias, whose row is the height's)."""
     m, ns = g.shape[0], g.shape[1]
     M3 = np.zeros((m, nm, nm))
     T = np.zeros((m, nm, 2, 2))
-    h3 = np.ones(nm)
+    h3 = np.empty(3)
     for k in range(m):
         for s in range(ns):
             h3[0] = -g[k, s, 0]
             h3[1] = -g[k, s, 1]
+            h3[2] = 1.0
             w = wR[s]
-            for a in range(nm):
-                for b in range(nm):
+            for a in range(3):
+                for b in range(3):
                     M3[k, a, b] += w * h3[a] * h3[b]
                 for b in range(2):
                     for c in range(2):
                         T[k, a, b, c] -= w * h3[a] * hess[k, s, b, c]
+        for a in range(3, nm):        # a component read like the height (a bias)
+            for b in range(3):
+                M3[k, a, b] = M3[k, 2, b]
+                M3[k, b, a] = M3[k, b, 2]
+            for b in range(3, nm):
+                M3[k, a, b] = M3[k, 2, 2]
+            T[k, a] = T[k, 2]
     return M3, T
 
 
@@ -230,12 +238,17 @@ def _tangents(G, T, C, midx):
         for q in range(min(3 * k, p)):
             _mm(G[k], dJ[k, q], tmp)
             _mmt(tmp, G[k], dJ[k + 1, q])
-        for q in range(min(3 * (k + 1), p)):
-            for a in range(midx.shape[0]):
-                for b in range(2):
-                    v = T[k, a, b, 0] * C[k, 0, q] + T[k, a, b, 1] * C[k, 1, q]
-                    dJ[k + 1, q, midx[a], midx[b]] += v
-                    dJ[k + 1, q, midx[b], midx[a]] += v
+        # (a, b) outside, the directions q inside: each entry gets its terms in the
+        # same order as with q outside, and the index lookups leave the inner loop
+        for a in range(midx.shape[0]):
+            ia = midx[a]
+            for b in range(2):
+                ib = midx[b]
+                t0, t1 = T[k, a, b, 0], T[k, a, b, 1]
+                for q in range(min(3 * (k + 1), p)):
+                    v = t0 * C[k, 0, q] + t1 * C[k, 1, q]
+                    dJ[k + 1, q, ia, ib] += v
+                    dJ[k + 1, q, ib, ia] += v
     return dJ
 
 
