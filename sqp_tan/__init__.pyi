@@ -106,8 +106,10 @@ from .world.derivative_check import check_dynamics as check_dynamics
 from .world.dynamics import DoubleIntegrator as DoubleIntegrator
 from .world.dynamics import DragDoubleIntegrator as DragDoubleIntegrator
 from .world.dynamics import Dynamics as Dynamics
+from .world.dynamics import StateLayout as StateLayout
 from .world.dynamics import acceleration_noise_cov as acceleration_noise_cov
 from .world.dynamics import register_dynamics as register_dynamics
+from .world.dynamics import state_layout as state_layout
 from .world.grid_files import save_terrain_asc as save_terrain_asc
 from .world.grid_files import save_terrain_npz as save_terrain_npz
 from .world.infomap import InformationMap as InformationMap
@@ -127,6 +129,8 @@ __all__ = [
     "acceleration_noise_cov",
     "register_dynamics",
     "check_dynamics",
+    "StateLayout",
+    "state_layout",
     "Terrain",
     "DefaultTerrain",
     "PlanarTerrain",

@@ -14,12 +14,15 @@ Dimensions:
 * ``k = 0..T``: the filter's steps (measurement ``z[k]``, estimate after it);
 * ``l = 0..T-1``: the receding steps (the control applied between ``k = l``
   and ``k = l + 1``, and the SCP solve that chose it);
-* ``state = x1, x2, x3, v1, v2, v3`` (the run records' declared layout, if any:
-  :func:`~sqp_tan.campaign.cf.state_layout`); ``control = u1, u2, u3``; ``event``;
+* ``state``: the components of the model's state layout
+  (:class:`~sqp_tan.world.state_layout.StateLayout`, recorded in the run files):
+  ``x1, x2, x3, v1, v2, v3`` for the 6-state models (or the run records' declared
+  layout, if any: :func:`~sqp_tan.campaign.cf.state_layout`); ``control = u1, u2, u3``;
+  ``event``;
 * ``component = x1, x2, horizontal`` and ``interval = low, high`` (the statistics).
 
 Coordinates besides the dimensions: ``time`` over ``k`` (``k dt``, seconds),
-``control_time`` over ``l``, ``state_units`` and ``state_long_name`` over
+``control_time`` over ``l``, ``state_units`` (UDUNITS) and ``state_long_name`` over
 ``state``; for a geo-referenced terrain ``lon``, ``lat``, ``x``, ``y`` over
 ``(policy, run, k)`` (the true positions).
 
@@ -59,6 +62,7 @@ import numpy as np
 
 from .._typing import PathLike
 from ..errors import ParameterError
+from ..world.state_layout import POSITION_VELOCITY_LAYOUT
 
 if TYPE_CHECKING:
     from types import ModuleType
@@ -66,6 +70,8 @@ if TYPE_CHECKING:
     import xarray
 
     from ..loop.record import RunResult
+    from ..world.state_layout import StateLayout
+    from .cf import StateComponent
 
 __all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "check_export_target",
            "default_engine",
@@ -74,8 +80,9 @@ __all__ = ["open_campaign", "write_netcdf", "check_netcdf_target", "check_export
 #: the first bytes of a netCDF-3 and of a netCDF-4 (HDF5) file
 _NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
 
-#: labels of the ``state`` dimension (positions in m, velocities in m/s)
-STATE_NAMES = ("x1", "x2", "x3", "v1", "v2", "v3")
+#: labels of the ``state`` dimension of the 6-state models (positions in m, velocities
+#: in m/s); another model's come from its layout
+STATE_NAMES = POSITION_VELOCITY_LAYOUT.names
 #: labels of the ``control`` dimension (accelerations, m/s^2)
 CONTROL_NAMES = ("u1", "u2", "u3")
 #: their units (UDUNITS)
@@ -96,9 +103,40 @@ def _variables(names: Iterable[str]) -> dict[str, tuple[tuple[Any, ...], str, st
     out = {}
     for name in names:
         f = RUN_FIELDS[name]
-        inner = {6: ("state",), 3: ("control",)}.get(f.shape[1], ()) if len(f.shape) > 1 else ()
+        inner = ({"n_x": ("state",), 3: ("control",)}.get(f.shape[1], ())
+                 if len(f.shape) > 1 else ())
         out[name] = ((f.axis, *inner), f.meaning, f.unit)
     return out
+
+
+def _layout(records: Sequence[RunResult], runs_dir: Path) -> StateLayout:
+    """The state layout the records share (refused when they differ)."""
+    layouts = {json.dumps(r.layout.to_dict(), sort_keys=True): r.layout for r in records}
+    if len(layouts) > 1:
+        names = " and ".join(", ".join(lay.names) for lay in layouts.values())
+        raise ParameterError(f"{runs_dir} holds runs of different state layouts ({names})")
+    return next(iter(layouts.values()))
+
+
+def _udunits(unit: str) -> str:
+    """A layout's unit (``"m/s"``, ``"rad/s^2"``) as UDUNITS (``"m s-1"``, ``"rad s-2"``)."""
+    if "/" not in unit:
+        return unit
+    num, den = unit.split("/", 1)
+    base, _, power = den.partition("^")
+    return f"{num} {base}-{power or 1}"
+
+
+def _components(layout: StateLayout, record: RunResult) -> tuple[StateComponent, ...]:
+    """The CF description of the state components: a 6-state record's declared layout
+    or :data:`~sqp_tan.campaign.cf.DEFAULT_STATE_LAYOUT`; another model's from its
+    :class:`~sqp_tan.world.state_layout.StateLayout` (units in UDUNITS)."""
+    from .cf import StateComponent, state_layout
+
+    if layout.is_default():
+        return state_layout(record, n=layout.n_x)
+    return tuple(StateComponent(n, _udunits(u), ln)
+                 for n, u, ln in zip(layout.names, layout.units, layout.labels, strict=True))
 
 
 def _xarray() -> ModuleType:
@@ -257,8 +295,9 @@ def _coords(policies, runs, T: int, dt: float, layout, events) -> dict:
     }
 
 
-def _add_geo(data_vars, coords, attrs, records, get) -> None:
-    """lon/lat coordinates and the ``crs`` grid mapping, for a geo-referenced terrain."""
+def _add_geo(data_vars, coords, attrs, records, get, hor=slice(0, 2)) -> None:
+    """lon/lat coordinates and the ``crs`` grid mapping, for a geo-referenced terrain
+    (``hor``: the horizontal position's index in the state)."""
     import warnings
 
     from ..errors import SqpTanError, SqpTanWarning
@@ -269,8 +308,9 @@ def _add_geo(data_vars, coords, attrs, records, get) -> None:
     if frame is None:
         return
     try:
-        c, d, a = geo_variables(frame, get(lambda r: r.x_true), get(lambda r: r.x_est),
-                                get(lambda r: r.target),
+        c, d, a = geo_variables(frame, get(lambda r: r.x_true[..., hor]),
+                                get(lambda r: r.x_est[..., hor]),
+                                get(lambda r: r.target[..., hor]),
                                 (records[0].scenario.get("terrain_georef") or {}).get("crs"))
     except SqpTanError as exc:   # pyproj missing: the Dataset without lon/lat
         warnings.warn(f"no lon/lat coordinates: {exc}", SqpTanWarning, stacklevel=3)
@@ -318,7 +358,6 @@ def open_campaign(out_dir: PathLike) -> xarray.Dataset:
         CONVENTIONS,
         flag_attributes,
         history_line,
-        state_layout,
         statistics_variables,
     )
 
@@ -337,6 +376,7 @@ def open_campaign(out_dir: PathLike) -> xarray.Dataset:
     if any(r.T != T for r in records):
         raise ParameterError(f"{runs_dir}: runs of different lengths T")
     by_key = {(r.policy, r.run_index): r for r in records}
+    layout = _layout(records, runs_dir)
 
     def get(fn: Callable[[RunResult], Any]) -> np.ndarray:
         vals = {key: np.asarray(fn(rec)) for key, rec in by_key.items()}
@@ -347,8 +387,8 @@ def open_campaign(out_dir: PathLike) -> xarray.Dataset:
             ) -> tuple[tuple[str, ...], np.ndarray, dict[str, Any]]:
         return (("policy", "run", *dims), get(fn), attrs)
 
-    layout = state_layout(records[0], n=records[0].x_true.shape[1])
-    data_vars, events = _record_variables(var, layout, records)
+    components = _components(layout, records[0])
+    data_vars, events = _record_variables(var, components, records)
     present = np.zeros((len(policies), len(runs)), dtype=bool)
     for p, r in by_key:
         present[policies.index(p), runs.index(r)] = True
@@ -370,9 +410,9 @@ def open_campaign(out_dir: PathLike) -> xarray.Dataset:
     }
     if from_file:
         attrs["summary_sqp_tan_version"] = str(summary.get("sqp_tan_version", "unknown"))
-    coords = _coords(policies, runs, T, float(records[0].scenario["dt"]), layout,
+    coords = _coords(policies, runs, T, float(records[0].scenario["dt"]), components,
                      events)
-    _add_geo(data_vars, coords, attrs, records, get)
+    _add_geo(data_vars, coords, attrs, records, get, layout.horizontal_index)
     return xr.Dataset(data_vars, coords=coords, attrs=attrs)
 
 

@@ -18,13 +18,13 @@ On a gridded map (one with an ``extent``):
   position that controls ``|u| <= u_max`` can reach from 5 standard deviations,
   and is for reading, not for judging a map.)
 
-On every map, the prior's height ``m0[2]`` must be above the ground at the start
-and at most :data:`MAX_ALTIMETER_CLEARANCE` (15 km) above it: an altimeter reads
-the height above the ground only within its range, and the longest-range radar
-altimeters of aircraft read to about 50,000 ft. The measurement model has no range
-(its information, from the terrain's gradient, does not depend on the clearance),
-so a flight higher than any altimeter reads would be simulated with readings no
-instrument gives.
+On every map, the prior's height (``m0[2]`` for the 6-state models) must be above the
+ground at the start and at most :data:`MAX_ALTIMETER_CLEARANCE` (15 km) above it: an
+altimeter reads the height above the ground only within its range, and the
+longest-range radar altimeters of aircraft read to about 50,000 ft. The measurement
+model has no range (its information, from the terrain's gradient, does not depend on
+the clearance), so a flight higher than any altimeter reads would be simulated with
+readings no instrument gives.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import warnings
 import numpy as np
 
 from ..errors import ParameterError, SqpTanWarning
+from ..world.state_layout import POSITION_VELOCITY_LAYOUT
 
 __all__ = ["check_on_map", "flown_region", "off_map_share", "MAX_ALTIMETER_CLEARANCE",
            "OFF_MAP_WARN_SHARE", "OFF_MAP_REFUSE_SHARE"]
@@ -50,6 +51,8 @@ OFF_MAP_REFUSE_SHARE = 0.5
 
 # times sampled along the flight
 _SAMPLES = 41
+# the names of a state that starts with the position and its velocity
+_XV_NAMES = POSITION_VELOCITY_LAYOUT.names
 
 
 def flown_region(sc) -> tuple[np.ndarray, np.ndarray]:
@@ -63,13 +66,19 @@ def flown_region(sc) -> tuple[np.ndarray, np.ndarray]:
     -------
     centre, half : ndarray (41, 2)
         At 41 times from 0 to ``T dt``: the point of the line from the start to the
-        target, and the prior's 1-standard-deviation spread about it (m).
+        target, and the prior's 1-standard-deviation spread about it (m) (the
+        position's alone for a state whose first six components are not the position
+        and velocity ``x1 .. v3``).
     """
     tf = float(sc.T * sc.dt)
     s = np.linspace(0.0, 1.0, _SAMPLES)[:, None]
-    start, target = np.asarray(sc.m0[:2], float), np.asarray(sc.target[:2], float)
+    lay = sc.layout
+    hor = lay.horizontal_index
+    start, target = np.asarray(sc.m0[hor], float), np.asarray(sc.target[hor], float)
     sd = np.sqrt(np.diag(np.asarray(sc.P0, float)))
-    half = np.sqrt(sd[:2] ** 2 + (sd[3:5] * s * tf) ** 2)
+    # the velocity spread where the state holds the horizontal velocity (x1 .. v3 first)
+    sd_v = sd[3:5] if lay.names[:6] == _XV_NAMES and lay.horizontal == (0, 1) else 0.0
+    half = np.sqrt(sd[hor] ** 2 + (sd_v * s * tf) ** 2)
     return start + s * (target - start), half
 
 
@@ -115,21 +124,24 @@ def _check_region(sc, ext) -> None:
 
 
 def _check_height(sc, ter) -> None:
-    ground = float(np.asarray(ter.height(np.asarray(sc.m0[:2], dtype=float))).ravel()[0])
+    lay = sc.layout
+    h = lay.height
+    ground = float(np.asarray(ter.height(np.asarray(sc.m0[lay.horizontal_index],
+                                                    dtype=float))).ravel()[0])
     if not np.isfinite(ground):
         return
-    if sc.m0[2] <= ground:
+    if sc.m0[h] <= ground:
         # an altimeter measures height above the ground: a start in the ground is no
         # flight (the filter would weigh readings of a negative clearance)
         raise ParameterError(
-            f"m0 starts at height {sc.m0[2]:g} m, at or below the ground ({ground:.6g} m "
-            f"at the start on {sc.terrain!r}); give m0[2] above the terrain")
-    if sc.m0[2] - ground > MAX_ALTIMETER_CLEARANCE:
+            f"m0 starts at height {sc.m0[h]:g} m, at or below the ground ({ground:.6g} m "
+            f"at the start on {sc.terrain!r}); give m0[{h}] above the terrain")
+    if sc.m0[h] - ground > MAX_ALTIMETER_CLEARANCE:
         raise ParameterError(
-            f"m0 starts {sc.m0[2] - ground:.6g} m above the ground (height {sc.m0[2]:g} m, "
+            f"m0 starts {sc.m0[h] - ground:.6g} m above the ground (height {sc.m0[h]:g} m, "
             f"ground {ground:.6g} m at the start on {sc.terrain!r}), beyond the range of an "
             f"altimeter: the longest-range radar altimeters read to about "
-            f"{MAX_ALTIMETER_CLEARANCE:g} m (50,000 ft); give m0[2] at most "
+            f"{MAX_ALTIMETER_CLEARANCE:g} m (50,000 ft); give m0[{h}] at most "
             f"{ground + MAX_ALTIMETER_CLEARANCE:.6g} m")
 
 
@@ -151,15 +163,16 @@ def check_on_map(sc, ter) -> None:
         map, a start in the ground or beyond an altimeter's range.
     """
     ext = getattr(ter, "extent", None)
+    hor = sc.layout.horizontal_index
     if ext is not None:
         x0, x1, y0, y1 = ext
-        two_sd = 2.0 * np.sqrt(np.diag(sc.P0)[:2])
+        two_sd = 2.0 * np.sqrt(np.diag(sc.P0)[hor])
         if x1 - x0 < two_sd[0] or y1 - y0 < two_sd[1]:  # most particles off the map
             raise ParameterError(
                 f"the map {sc.terrain!r} covers {x1 - x0:.4g} x {y1 - y0:.4g} m, less "
                 f"than the prior's +-1 standard deviation ({two_sd[0]:.4g} x "
                 f"{two_sd[1]:.4g} m); use a larger map or a smaller P0")
-        for name, p in (("start", sc.m0[:2]), ("target", sc.target[:2])):
+        for name, p in (("start", sc.m0[hor]), ("target", sc.target[hor])):
             if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
                 raise ParameterError(
                     f"{name} ({p[0]:g}, {p[1]:g}) is off the map {sc.terrain!r}, which "

@@ -37,26 +37,29 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._validation import short
-from ..errors import ParameterError, TerrainFileError
+from .._validation import short, state_vector
+from ..errors import ParameterError, ShapeError, TerrainFileError
 from ..estimation.filter import FilterOptions
 from ..planning.options import SCPOptions
 from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
 from ..world.model import WORLD_LIMITS, WorldModel, implausible_speed
+from ..world.state_layout import state_layout
 from .config import HORIZONS, Campaign
-from .toml_file import read_toml, toml_string
+from .toml_file import read_toml
+from .toml_file import resolve_relative_paths as _resolve_relative_paths
+from .toml_file import terrain_for_toml as _terrain_for_toml
+from .toml_file import toml_value as _toml_value
 
 if TYPE_CHECKING:
     from .._typing import PathLike
     from ..world.dynamics import Dynamics
+    from ..world.state_layout import StateLayout
     from ..world.terrain import Terrain
 
 __all__ = ["Scenario", "load_scenario", "FISHER_COSTS", "HORIZONS", "KEYS", "RECORDED_KEYS"]
@@ -180,10 +183,24 @@ class Scenario:
     def _join(self) -> None:
         """The rules that join parts."""
         w = self.world
-        if w.target_xy is not None and tuple(self.costs.target[:2]) != w.target_xy:
+        lay = self.layout
+        for name in ("target", "fisher_weights"):
+            got = np.shape(getattr(self.costs, name))
+            if got != (lay.n_x,):
+                where = ("" if lay.is_default() else
+                         f" (dynamics {w.dynamics!r}: state {', '.join(lay.names)})")
+                raise ShapeError(f"{name} must have shape ({lay.n_x}); got shape {got}{where}")
+        if not lay.is_default():
+            state_vector("target", self.costs.target, lay.units)
+        hor = list(lay.horizontal)
+        if w.target_xy is not None and tuple(self.costs.target[hor]) != w.target_xy:
             target = np.array(self.costs.target)
-            target[:2] = w.target_xy
+            target[hor] = w.target_xy
             object.__setattr__(self, "costs", dataclasses.replace(self.costs, target=target))
+        if self.campaign.estimator == "mpf" and not lay.is_default():
+            raise ParameterError(
+                f"estimator 'mpf' needs the 6-state position-velocity layout; dynamics "
+                f"{w.dynamics!r} has the state {', '.join(lay.names)}: use estimator 'pf'")
         if self.campaign.estimator == "mpf" and not bool(  # ("auto" picks pf for these)
                 getattr(w.dynamics_model(), "is_linear", False)):
             raise ParameterError(
@@ -260,6 +277,11 @@ class Scenario:
         """The :class:`~sqp_tan.dynamics.Dynamics` of this scenario: ``self.world.dynamics_model()``
         (the factory registered under ``dynamics`` gets the world)."""
         return self.world.dynamics_model()
+
+    @property
+    def layout(self) -> StateLayout:
+        """The :class:`~sqp_tan.world.state_layout.StateLayout` of the dynamics model."""
+        return state_layout(self.world.dynamics_model())
 
     def terrain_model(self) -> Terrain:
         """The :class:`~sqp_tan.terrain.Terrain` of this scenario (loaded once, cached).
@@ -388,7 +410,7 @@ class Scenario:
         -------
         str or None
         """
-        return implausible_speed(self.m0, self.target, self.T, self.dt)
+        return implausible_speed(self.m0, self.target, self.T, self.dt, self.layout)
 
     def placed_on(self, terrain: Terrain) -> Scenario:
         """Start and target placed from a map's extent (unless given explicitly).
@@ -406,9 +428,21 @@ class Scenario:
         start = self.start if self.start is not None else (x0 + 0.1 * w, ym)
         tgt = self.target_xy if self.target_xy is not None else (x1 - 0.1 * w, ym)
         vel = (np.asarray(tgt) - np.asarray(start)) / (self.T * self.dt)
-        zmax = float(np.max(terrain.z)) if hasattr(terrain, "z") else float(self.m0[2])
-        m0 = np.array([start[0], start[1], zmax + 500.0, vel[0], vel[1], 0.0])
-        target = np.array([tgt[0], tgt[1], zmax + 500.0, vel[0], vel[1], 0.0])
+        lay = self.layout
+        zmax = (float(np.max(terrain.z)) if hasattr(terrain, "z")
+                else float(self.m0[lay.height]))
+        if lay.is_default():
+            m0 = np.array([start[0], start[1], zmax + 500.0, vel[0], vel[1], 0.0])
+            target = np.array([tgt[0], tgt[1], zmax + 500.0, vel[0], vel[1], 0.0])
+        else:   # another layout: the position placed, the other components kept
+            m0, target = np.array(self.m0), np.array(self.target)
+            for x, xy in ((m0, start), (target, tgt)):
+                x[list(lay.horizontal)] = xy
+                x[lay.height] = zmax + 500.0
+            vel_idx = [lay.names.index(v) for v in ("v1", "v2") if v in lay.names]
+            if len(vel_idx) == 2:
+                m0[vel_idx] = vel
+                target[vel_idx] = vel
         return self.replace(m0=m0, target=target, start=tuple(start), target_xy=tuple(tgt))
 
 
@@ -449,53 +483,7 @@ _OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
 _ADDED_KEYS = {"bandwidth_scale": 1.0}
 
 
-
-
-def _toml_value(v: object) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise ParameterError(f"cannot write non-finite {v} to TOML")
-        return repr(v)
-    if isinstance(v, str):
-        return toml_string(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise ParameterError(f"cannot write {type(v).__name__} to TOML")
-
-
 _FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy", "start_lonlat", "target_lonlat")
-
-
-def _terrain_for_toml(terrain: str, path: PathLike | None) -> str:
-    """``terrain`` as a TOML at ``path`` should name it (see :func:`load_scenario`)."""
-    from ..world import terrain_io  # noqa: F401 - registers the file-based named maps
-    from ..world.terrain import terrain_names
-
-    if terrain in terrain_names():
-        return terrain
-    full = os.path.abspath(os.path.expanduser(terrain))
-    if path is None:
-        return full
-    return os.path.relpath(full, os.path.dirname(os.path.abspath(os.fspath(path))))
-
-
-def _resolve_relative_paths(data: dict, folder: Path) -> None:
-    """Make a relative terrain file in a TOML relative to the TOML's folder (in place).
-
-    A registered map name (``"default"``, ``"jacksboro"``, ...) is left as it is.
-    """
-    from ..world import terrain_io  # noqa: F401 - registers the file-based named maps
-    from ..world.terrain import terrain_names
-
-    ter = data.get("terrain")
-    if isinstance(ter, str) and ter not in terrain_names():
-        tp = Path(ter).expanduser()
-        if not tp.is_absolute():
-            data["terrain"] = str(folder / tp)
 
 
 def load_scenario(path: PathLike | None = None, **overrides: Any) -> Scenario:

@@ -15,10 +15,13 @@ against the reader for arbitrary text.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ..errors import ParameterError
 
@@ -27,7 +30,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["read_toml", "toml_string", "tomllib"]
+__all__ = ["read_toml", "toml_string", "tomllib", "toml_value", "terrain_for_toml",
+           "resolve_relative_paths"]
 
 
 def read_toml(path: str | os.PathLike[str], what: str = "scenario file") -> dict[str, Any]:
@@ -98,3 +102,48 @@ def toml_string(text: str) -> str:
         else:
             out.append(ch)
     return '"' + "".join(out) + '"'
+
+
+def toml_value(v: object) -> str:
+    """``v`` (bool, int, float, str or a list of them) as a TOML value."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ParameterError(f"cannot write non-finite {v} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return toml_string(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise ParameterError(f"cannot write {type(v).__name__} to TOML")
+
+
+def terrain_for_toml(terrain: str, path: str | os.PathLike[str] | None) -> str:
+    """``terrain`` as a TOML at ``path`` should name it (see :func:`load_scenario`)."""
+    from ..world import terrain_io  # noqa: F401 - registers the file-based named maps
+    from ..world.terrain import terrain_names
+
+    if terrain in terrain_names():
+        return terrain
+    full = os.path.abspath(os.path.expanduser(terrain))
+    if path is None:
+        return full
+    return os.path.relpath(full, os.path.dirname(os.path.abspath(os.fspath(path))))
+
+
+def resolve_relative_paths(data: dict[str, Any], folder: Path) -> None:
+    """Make a relative terrain file in a TOML relative to the TOML's folder (in place).
+
+    A registered map name (``"default"``, ``"jacksboro"``, ...) is left as it is.
+    """
+    from ..world import terrain_io  # noqa: F401 - registers the file-based named maps
+    from ..world.terrain import terrain_names
+
+    ter = data.get("terrain")
+    if isinstance(ter, str) and ter not in terrain_names():
+        tp = Path(ter).expanduser()
+        if not tp.is_absolute():
+            data["terrain"] = str(folder / tp)

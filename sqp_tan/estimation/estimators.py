@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike
 
 from .._validation import positive_int
 from ..registry import Registry
+from ..world.state_layout import state_layout
 from .filter import FilterOptions, ParticleFilter, UpdateInfo
 
 if TYPE_CHECKING:
@@ -78,19 +79,19 @@ class Estimator(Protocol):
         """Measurement update (a non-finite ``z`` is skipped)."""
 
     def mean(self) -> np.ndarray:
-        """State estimate, shape ``(6,)``."""
+        """State estimate, shape ``(n_x,)``."""
 
     def cov(self) -> np.ndarray:
-        """Covariance of the estimate, shape ``(6, 6)``."""
+        """Covariance of the estimate, shape ``(n_x, n_x)``."""
 
     def planning_set(self, ns: int, rng: np.random.Generator | None, rule: str = "most_likely"
                      ) -> tuple[np.ndarray, np.ndarray]:
-        """The ``(ns, 6)`` particles and ``(ns,)`` weights the planner optimises over,
+        """The ``(ns, n_x)`` particles and ``(ns,)`` weights the planner optimises over,
         chosen by a planning-set ``rule`` (:mod:`sqp_tan.planning_set`)."""
 
     @property
     def particles(self) -> np.ndarray:
-        """Particles ``(N, 6)``."""
+        """Particles ``(N, n_x)``."""
 
     @property
     def weights(self) -> np.ndarray:
@@ -205,13 +206,15 @@ def _make_mpf(dynamics: Dynamics, measurement: Altimeter, n_particles: int,
 #: the ``Scenario.planning_set`` value that means "the estimator's own rule"
 AUTO_PLANNING_SET = "auto"
 #: the ``Scenario.estimator`` value that means "the better filter the dynamics allow":
-#: ``"mpf"`` for linear dynamics, ``"pf"`` otherwise (:func:`estimator_name`)
+#: ``"mpf"`` for linear 6-state dynamics, ``"pf"`` otherwise (:func:`estimator_name`)
 AUTO_ESTIMATOR = "auto"
 
 
 def estimator_name(sc: Any) -> str:
     """The registered estimator a scenario flies: ``sc.estimator``, or for ``"auto"``
-    (the default) ``"mpf"`` when its dynamics are linear and ``"pf"`` otherwise.
+    (the default) ``"mpf"`` when its dynamics are linear with the 6-state
+    position-velocity layout (the one the marginalised filter splits) and ``"pf"``
+    otherwise (e.g. the 7-state ``"biased-altimeter"``).
 
     The marginalised filter is the better estimator wherever it applies: closer to
     the exact posterior at the same ``N`` and a lower fisher/straight ratio in the
@@ -237,7 +240,10 @@ def estimator_name(sc: Any) -> str:
     name = getattr(sc, "estimator", "pf")
     if name != AUTO_ESTIMATOR:
         return name
-    return "mpf" if bool(getattr(sc.dynamics_model(), "is_linear", False)) else "pf"
+    model = sc.dynamics_model()
+    mpf_applies = (bool(getattr(model, "is_linear", False))
+                   and state_layout(model).is_default())
+    return "mpf" if mpf_applies else "pf"
 
 
 def planning_set_rule(sc: Any) -> str:

@@ -41,6 +41,7 @@ if TYPE_CHECKING:
     from ..planning.policies import Plan
     from ..world.dynamics import Dynamics
     from ..world.measurement import Altimeter
+    from ..world.state_layout import StateLayout
     from .options import ClosedLoopOptions
     from .record import RunResult
     from .streams import Truth
@@ -158,7 +159,7 @@ class World:
         self.truth = truth
         self.dynamics = dynamics
         self.measurement = measurement
-        self.x = np.empty((T + 1, 6))
+        self.x = np.empty((T + 1, np.shape(truth.x0)[-1]))
         self.x[0] = truth.x0
 
     def move(self, l: int, u: np.ndarray) -> None:
@@ -246,6 +247,9 @@ class Recorder:
     N : int
         Number of filter particles (for the snapshot subset).
     options : ClosedLoopOptions
+    layout : StateLayout or None
+        The model's state layout (sizes the state arrays; the horizontal position of
+        the NEES); ``None``: the 6-state one.
     """
 
     #: the planner's timings -> the run-record array they go in
@@ -256,10 +260,13 @@ class Recorder:
         # the per-step arrays, set from the run record's schema (RUN_FIELDS)
         def __getattr__(self, name: str) -> np.ndarray: ...
 
-    def __init__(self, T: int, N: int, options: ClosedLoopOptions) -> None:
+    def __init__(self, T: int, N: int, options: ClosedLoopOptions,
+                 layout: StateLayout | None = None) -> None:
+        from ..world.state_layout import POSITION_VELOCITY_LAYOUT
         from .record import RUN_ARRAYS, RUN_FIELDS
 
         self.T = T
+        self.layout = POSITION_VELOCITY_LAYOUT if layout is None else layout
         self.events = dict.fromkeys(EVENT_NAMES, 0)
         self.snapshot_steps = _snapshot_steps(T, options.n_snapshots)
         m = min(options.snapshot_particles, N)
@@ -269,7 +276,7 @@ class Recorder:
         self._fields = [f.name for f in RUN_ARRAYS
                         if f.source == "recorder" and f.name != "snapshot_steps"]
         for name in self._fields:
-            setattr(self, name, RUN_FIELDS[name].allocate(T, S, M))
+            setattr(self, name, RUN_FIELDS[name].allocate(T, S, M, self.layout.n_x))
 
     def measurement(self, k: int, z: float, info: UpdateInfo | None,
                     estimator: Estimator) -> None:
@@ -302,7 +309,8 @@ class Recorder:
 
     def consistency(self, k: int, x_true: np.ndarray) -> None:
         """The horizontal NEES of step ``k`` against the true state."""
-        self.nees[k] = _nees_horizontal(self.x_est[k] - x_true, self.P[k])
+        self.nees[k] = _nees_horizontal(self.x_est[k] - x_true, self.P[k],
+                                        self.layout.horizontal_index)
 
     def plan(self, l: int, plan: Plan, used_fallback: Fallback, seeded: bool,
              finite: bool) -> None:
@@ -338,13 +346,16 @@ class Recorder:
             **kw, **{name: getattr(self, name) for name in self._fields},
             process_noise=np.asarray(truth.process_noise, float),
             measurement_noise=np.asarray(truth.measurement_noise, float),
-            snapshot_steps=self.snapshot_steps, events=self.events)
+            snapshot_steps=self.snapshot_steps, events=self.events,
+            state={} if self.layout.is_default() else self.layout.to_dict())
 
 
-def _nees_horizontal(err: np.ndarray, P: np.ndarray) -> float:
+def _nees_horizontal(err: np.ndarray, P: np.ndarray,
+                     hor: slice | list[int] = slice(0, 2)) -> float:
     """``e^T P^{-1} e / 2`` of the horizontal position (1 on average when consistent)."""
     try:
-        return float(err[:2] @ np.linalg.solve(P[:2, :2], err[:2])) / 2.0
+        e, Ph = err[hor], (P[hor, hor] if isinstance(hor, slice) else P[np.ix_(hor, hor)])
+        return float(e @ np.linalg.solve(Ph, e)) / 2.0
     except np.linalg.LinAlgError:
         return float("inf")
 
