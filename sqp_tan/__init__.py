@@ -62,7 +62,8 @@ _NAMES = {
     "world.symbolic": ("SymbolicDynamics",),
     "world.fixed_wing": ("FixedWing",),
     "world.dynamics": ("DoubleIntegrator", "DragDoubleIntegrator", "Dynamics",
-                 "acceleration_noise_cov", "register_dynamics"),
+                 "acceleration_noise_cov", "register_dynamics", "StateLayout",
+                 "state_layout"),
     "errors": ("FilterCollapseError", "FilterWarning", "MeasurementWarning", "OffMapError",
                "ParameterError", "ShapeError", "SolverFailure", "SolverWarning",
                "SqpTanError", "SqpTanWarning", "TerrainError", "TerrainFileError",
@@ -98,6 +99,7 @@ __all__ = [
     # models
     "Dynamics", "DoubleIntegrator", "DragDoubleIntegrator", "acceleration_noise_cov",
     "register_dynamics", "check_dynamics", "SymbolicDynamics", "FixedWing",
+    "StateLayout", "state_layout",
     "Terrain", "DefaultTerrain", "PlanarTerrain", "QuadraticTerrain", "GridTerrain",
     "load_terrain", "save_terrain_npz", "save_terrain_asc", "Altimeter",
     "information_map", "InformationMap",

@@ -14,6 +14,7 @@ from sqp_tan.campaign.scenario import Scenario, load_scenario
 from sqp_tan.errors import ParameterError, ShapeError, UnknownNameError
 from sqp_tan.estimation.estimators import (
     Estimator,
+    estimator_name,
     estimator_names,
     get_estimator,
     make_estimator,
@@ -43,6 +44,25 @@ def test_registry_names_and_classes():
     mpf.initialize(SC.m0, SC.P0)  # (python 3.11 isinstance reads the properties)
     assert isinstance(mpf, Estimator)
     assert make_estimator(SC, dyn, meas, 0, name="mpf", n_particles=17).n_particles == 17
+
+
+def test_auto_picks_the_pf_for_a_linear_model_of_another_state_layout():
+    """The mpf splits the 6-state position-velocity layout only: ``"auto"`` flies the pf
+    for the linear 7-state ``biased-altimeter`` (which refuses ``"mpf"``)."""
+    kw = dict(dynamics="biased-altimeter", m0=(0.0, 0.0, 1500.0, 50.0, 0.0, 0.0, 2.0),
+              P0=np.diag([300.0, 300, 20, 2, 2, 0.5, 10]) ** 2,
+              target=(10000.0, 0.0, 1500.0, 50.0, 0.0, 0.0, 0.0),
+              fisher_weights=(1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0), T=3, N=200, Ns=8)
+    sc = Scenario(**kw)
+    dyn = sc.dynamics_model()
+    assert dyn.is_linear and not sc.layout.is_default()
+    assert sc.estimator == "auto" and estimator_name(sc) == "pf"
+    meas = Altimeter(sc.terrain_model(), sc.R, sc.layout)
+    assert type(make_estimator(sc, dyn, meas, 0)) is ParticleFilter
+    assert estimator_name(SC) == "mpf"                   # linear, the 6-state layout
+    assert estimator_name(SC.replace(dynamics="drag")) == "pf"
+    with pytest.raises(ParameterError, match="6-state position-velocity layout"):
+        Scenario(**kw, estimator="mpf")
 
 
 def test_unknown_estimator_lists_the_names():

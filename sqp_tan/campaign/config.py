@@ -61,11 +61,11 @@ class Campaign:
         paper's rule, ties broken at random) or ``"systematic"`` (a systematic
         draw from the weights).
     estimator : str
-        State estimator: ``"auto"`` (default: ``"mpf"`` for linear dynamics,
+        State estimator: ``"auto"`` (default: ``"mpf"`` for linear 6-state dynamics,
         ``"pf"`` otherwise, :func:`~sqp_tan.estimators.estimator_name`) or a name
         of :func:`~sqp_tan.estimators.estimator_names`: ``"pf"`` (the regularised
         particle filter) or ``"mpf"`` (the marginalised particle filter, linear
-        dynamics only).
+        6-state dynamics only).
     converged_n : int or None
         A campaign option, not part of a run: ``None`` (default) or the
         particles ``N`` of the converged-filter yardstick, the scenario's
@@ -116,7 +116,7 @@ class Campaign:
                 get_estimator(self.estimator)  # UnknownNameError listing the valid names
             except UnknownNameError as exc:
                 raise UnknownNameError(
-                    f"{exc} (or 'auto': mpf for linear dynamics, pf otherwise)") from None
+                    f"{exc} (or 'auto': mpf for linear 6-state dynamics, pf otherwise)") from None
         if self.converged_n is not None:
             s(self, "converged_n", positive_int("converged_n", self.converged_n))
 

@@ -99,15 +99,16 @@ def _number(v: float) -> float | None:
 
 
 def _feature(rec: RunResult, frame: LocalFrame) -> dict[str, Any]:
-    true = _positions(frame, rec.x_true[:, :2])
-    est = _positions(frame, rec.x_est[:, :2])
-    e = rec.error[:, :2]
+    hor = rec.layout.horizontal_index        # the horizontal position in the state
+    true = _positions(frame, rec.x_true[:, hor])
+    est = _positions(frame, rec.x_est[:, hor])
+    e = rec.error[:, hor]
     sq = e[:, 0] ** 2 + e[:, 1] ** 2
     sc = rec.scenario
     geoms = [{"type": "LineString", "coordinates": true},
              {"type": "LineString", "coordinates": est},
              {"type": "Point", "coordinates": true[0]},
-             {"type": "Point", "coordinates": _positions(frame, rec.target[:2])[0]}]
+             {"type": "Point", "coordinates": _positions(frame, rec.target[hor])[0]}]
     props = {
         "policy": rec.policy, "run": int(rec.run_index),
         "seed": sc.get("seed"), "spawn_key": int(rec.run_index),

@@ -23,6 +23,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..registry import Registry
 from ..world.measurement import Altimeter
+from ..world.state_layout import state_layout
 from .status import SOLVER_INACCURATE, solution_usable
 
 if TYPE_CHECKING:
@@ -42,14 +43,14 @@ class PlanRequest:
     ----------
     step : int
         The receding step ``l``.
-    particles : array (Ns, 6)
+    particles : array (Ns, n_x)
         The planning set: the filter's ``Ns`` particles chosen by the scenario's
         ``planning_set`` rule (:mod:`sqp_tan.planning_set`).
     weights : array (Ns,)
         Their weights, renormalised to sum to one.
-    noise : array (n, Ns, 6)
+    noise : array (n, Ns, n_x)
         Fixed process-noise samples over the horizon ``n``.
-    P : array (6, 6)
+    P : array (n_x, n_x)
         Covariance of the current estimate: all the filter's particles after the
         update, before resampling (``J_l^{-1}`` of the controller).
     warm_start : array (n, 3) or None
@@ -152,8 +153,8 @@ class SCPPlanner:
             sc = costs  # a Scenario: its parts and its models
             costs, scp = sc.costs, sc.scp
             dynamics = sc.dynamics_model() if dynamics is None else dynamics
-            measurement = (Altimeter(sc.terrain_model(), sc.R) if measurement is None
-                           else measurement)
+            measurement = (Altimeter(sc.terrain_model(), sc.R, state_layout(dynamics))
+                           if measurement is None else measurement)
             fisher_steps = sc.campaign.fisher_steps if fisher_steps is None else fisher_steps
         if not isinstance(costs, Costs):
             raise ParameterError("SCPPlanner needs a Costs (or a Scenario) as its first "
