@@ -108,12 +108,14 @@ from .world.dynamics import DragDoubleIntegrator as DragDoubleIntegrator
 from .world.dynamics import Dynamics as Dynamics
 from .world.dynamics import acceleration_noise_cov as acceleration_noise_cov
 from .world.dynamics import register_dynamics as register_dynamics
+from .world.fixed_wing import FixedWing as FixedWing
 from .world.grid_files import save_terrain_asc as save_terrain_asc
 from .world.grid_files import save_terrain_npz as save_terrain_npz
 from .world.infomap import InformationMap as InformationMap
 from .world.infomap import information_map as information_map
 from .world.measurement import Altimeter as Altimeter
 from .world.model import WorldModel as WorldModel
+from .world.symbolic import SymbolicDynamics as SymbolicDynamics
 from .world.terrain import DefaultTerrain as DefaultTerrain
 from .world.terrain import PlanarTerrain as PlanarTerrain
 from .world.terrain import QuadraticTerrain as QuadraticTerrain
@@ -127,6 +129,8 @@ __all__ = [
     "acceleration_noise_cov",
     "register_dynamics",
     "check_dynamics",
+    "SymbolicDynamics",
+    "FixedWing",
     "Terrain",
     "DefaultTerrain",
     "PlanarTerrain",

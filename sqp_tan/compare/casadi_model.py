@@ -346,7 +346,8 @@ def _problem_key(ocp: ParticleOCP, formulation: str, hessian: str,
                  ipopt_options: dict[str, Any] | None, fc: str,
                  dscale: np.ndarray) -> tuple[Any, ...]:
     """The cache key: everything that the built problem does not take as a parameter."""
-    dyn = ocp.dynamics
+    # F, B (linear) and step_function (SymbolicDynamics) are outside the Dynamics protocol
+    dyn: Any = ocp.dynamics
     opts_key = tuple(sorted((ipopt_options or {}).items()))
     model = ((tuple(np.asarray(dyn.F).ravel()), tuple(np.asarray(dyn.B).ravel()))
              if getattr(dyn, "is_linear", False) else (dyn.step_function.serialize(),))
@@ -381,7 +382,7 @@ def _symbols(ca: Any, ocp: ParticleOCP, lay: dict[str, tuple[int, int]], fc: str
                 J0=par("J0", (6, 6)), target=par("target"), w6=par("w6"), Q=par("Q", (6, 6)))
     for k in ("alpha", "beta", "gamma", "R", "scale"):
         pars[k] = par(k)
-    dyn = ocp.dynamics
+    dyn: Any = ocp.dynamics  # F and B (when linear) are outside the Dynamics protocol
     step, jac = _nonlinear_step(ca, dyn, ns)
     F = None if step is not None else ca.sparsify(ca.DM(np.asarray(dyn.F)))
     B = None if step is not None else ca.sparsify(ca.DM(np.asarray(dyn.B)))

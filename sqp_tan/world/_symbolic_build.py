@@ -26,12 +26,18 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .._io import atomic_save, atomic_write
+from .._typing import FloatArray
 from ..errors import ParameterError
+
+if TYPE_CHECKING:  # the symbolic extra; imported where it is used
+    import casadi
 
 BACKENDS = ("auto", "compiled", "casadi")
 
@@ -71,7 +77,7 @@ def resolve_backend(backend: str) -> str:
     return backend
 
 
-def _wrapper(name: str, fun, nx: int) -> str:
+def _wrapper(name: str, fun: casadi.Function, nx: int) -> str:
     """C source of ``batch_<name>(n, X, U, u_stride, out)``: ``fun`` on ``n`` particles."""
     size = int(fun.nnz_out(0))
     return f"""
@@ -92,7 +98,7 @@ int batch_{name}(long long n, const double* X, const double* U, long long us,
 """
 
 
-def _source(funs: dict, nx: int) -> str:
+def _source(funs: dict[str, casadi.Function], nx: int) -> str:
     import casadi as ca
 
     cg = ca.CodeGenerator("sqp_tan_symbolic", {"with_header": False, "casadi_real": "double",
@@ -124,9 +130,11 @@ def _build(d: Path, digest: str, src: str) -> Path:
         return lib_path
     c_path = d / f"model_{digest}.c"
     atomic_write(c_path, lambda fh: fh.write(src), binary=False, suffix=".tmp")
+    cc = compiler()
+    assert cc is not None  # resolve_backend("compiled") found it before the model is built
 
-    def build(tmp):
-        proc = subprocess.run([compiler(), "-O2", "-shared", "-fPIC", "-o", tmp, str(c_path)],
+    def build(tmp: str) -> None:
+        proc = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", tmp, str(c_path)],
                               capture_output=True, text=True)
         if proc.returncode != 0:
             raise ParameterError(f"compiling the symbolic model failed "
@@ -140,12 +148,13 @@ class Evaluator:
     """Evaluates the named CasADi functions ``funs`` (inputs ``x (nx,)``, ``u (nu,)``,
     one dense column output each) on stacks of particles."""
 
-    def __init__(self, funs: dict, nx: int, nu: int, backend: str) -> None:
+    def __init__(self, funs: dict[str, casadi.Function], nx: int, nu: int,
+                 backend: str) -> None:
         self.funs, self.nx, self.nu = funs, nx, nu
         self.backend = resolve_backend(backend)
         self.sizes = {k: int(f.nnz_out(0)) for k, f in funs.items()}
-        self._maps: dict[tuple[str, int], object] = {}
-        self._calls: dict[str, object] = {}
+        self._maps: dict[tuple[str, int], casadi.Function] = {}
+        self._calls: dict[str, Callable[..., int]] = {}
         if self.backend == "compiled":
             lib = _compile(_source(funs, nx))
             ptr = ctypes.c_void_p
@@ -155,7 +164,7 @@ class Evaluator:
                 fn.restype = ctypes.c_int
                 self._calls[name] = fn
 
-    def __call__(self, name: str, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    def __call__(self, name: str, X: FloatArray, U: FloatArray) -> FloatArray:
         """``(N, size)``: function ``name`` at the rows of ``X (N, nx)`` and of ``U``
         (``(N, nu)``, or ``(nu,)`` shared by every particle)."""
         n = X.shape[0]

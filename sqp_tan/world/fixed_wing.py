@@ -39,9 +39,12 @@ from __future__ import annotations
 
 import threading
 import warnings
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from .._typing import FloatArray
 from .._validation import positive, positive_int
 from ..errors import SqpTanWarning
 from .symbolic import SymbolicDynamics, casadi_module
@@ -54,8 +57,8 @@ STATE_NAMES = ("x1", "x2", "x3", "V", "psi", "gamma")
 STATE_UNITS = ("m", "m", "m", "m/s", "rad", "rad")
 
 
-def fixed_wing_rhs(x, u, speed: float = 50.0, speed_time: float = 10.0,
-                   path_time: float = 5.0):
+def fixed_wing_rhs(x: Any, u: Any, speed: float = 50.0, speed_time: float = 10.0,
+                   path_time: float = 5.0) -> Any:
     """``dx/dt`` of the point-mass aircraft (CasADi expressions; see the module): trim
     airspeed ``speed`` (m/s), time constants ``speed_time`` and ``path_time`` (s) of the
     airspeed and level-flight holds."""
@@ -67,7 +70,7 @@ def fixed_wing_rhs(x, u, speed: float = 50.0, speed_time: float = 10.0,
                       u[2] / V - gam / path_time)
 
 
-def fixed_wing_noise_cov(dt: float, sigma_a: float, speed: float = 50.0) -> np.ndarray:
+def fixed_wing_noise_cov(dt: float, sigma_a: float, speed: float = 50.0) -> FloatArray:
     """A positive-definite process noise for the aircraft (6 x 6, diagonal).
 
     Independent disturbances of the size that an acceleration noise of standard
@@ -83,8 +86,8 @@ def fixed_wing_noise_cov(dt: float, sigma_a: float, speed: float = 50.0) -> np.n
     return np.diag(np.maximum(std, 1e-9) ** 2)
 
 
-def fixed_wing_prior(position_std=(300.0, 300.0, 20.0), speed_std: float = 2.0,
-                     heading_std: float = 0.05, path_angle_std: float = 0.02) -> np.ndarray:
+def fixed_wing_prior(position_std: ArrayLike = (300.0, 300.0, 20.0), speed_std: float = 2.0,
+                     heading_std: float = 0.05, path_angle_std: float = 0.02) -> FloatArray:
     """A prior covariance ``P0`` for the aircraft's state (6 x 6, diagonal).
 
     The world's default ``P0`` is written for position and velocity (its standard
@@ -123,20 +126,20 @@ class FixedWing(SymbolicDynamics):
     typical_state = ((0.0, 0.0, 1500.0, 50.0, 0.0, 0.0), (1000.0, 1000.0, 300.0, 5.0, 1.0,
                                                           0.2))
 
-    def __init__(self, dt: float, Q, speed: float = 50.0, speed_time: float = 10.0,
+    def __init__(self, dt: float, Q: ArrayLike, speed: float = 50.0, speed_time: float = 10.0,
                  path_time: float = 5.0, substeps: int = 2, backend: str = "auto") -> None:
         self.speed = positive("speed", speed)
         self.speed_time = positive("speed_time", speed_time)
         self.path_time = positive("path_time", path_time)
         self.substeps = positive_int("substeps", substeps)
 
-        def rhs(x, u):
+        def rhs(x: Any, u: Any) -> Any:
             return fixed_wing_rhs(x, u, self.speed, self.speed_time, self.path_time)
 
         super().__init__(rhs, 6, 3, dt, Q, time="continuous", integrator="rk4",
                          substeps=self.substeps, backend=backend, name="fixed-wing")
 
-    def from_position_velocity(self, state) -> np.ndarray:
+    def from_position_velocity(self, state: ArrayLike) -> FloatArray:
         """The aircraft state flying the velocity of a ``(position, velocity)`` 6-state:
         airspeed its norm, heading and flight-path angle its direction."""
         s = np.asarray(state, dtype=float)
@@ -146,7 +149,7 @@ class FixedWing(SymbolicDynamics):
         gam = float(np.arcsin(v[2] / speed)) if speed > 0 else 0.0
         return np.array([s[0], s[1], s[2], speed, psi, gam])
 
-    def lateral_control(self, state, direction) -> np.ndarray:
+    def lateral_control(self, state: ArrayLike, direction: ArrayLike) -> FloatArray:
         """The control that accelerates the aircraft at ``state`` sideways along the
         horizontal unit ``direction``: the turn command ``u2`` of its projection on
         the left normal of the heading."""
@@ -157,11 +160,13 @@ class FixedWing(SymbolicDynamics):
 
 #: a prior heading spread beyond this (rad, about 30 degrees) draws a warning
 _MAX_HEADING_STD = 0.5
-_MODELS: dict = {}
+_MODELS: dict[tuple[float, float, bytes], FixedWing] = {}
 _LOCK = threading.Lock()
 
 
-def fixed_wing_from_world(world) -> FixedWing:
+# ``world`` is a WorldModel, typed Any as in the dynamics registry's factories: the model
+# module imports the registry, which imports this one (importing it back is a cycle)
+def fixed_wing_from_world(world: Any) -> FixedWing:
     """The aircraft of a :class:`~sqp_tan.world.model.WorldModel` (the ``"fixed-wing"``
     factory of the dynamics registry).
 

@@ -37,8 +37,14 @@ CasADi is the ``symbolic`` extra (``pip install sqp_tan[symbolic]``).
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any, TypeVar
 
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._typing import FloatArray
 from .._validation import covariance, positive, positive_int
 from ..errors import ParameterError, ShapeError
 from ._symbolic_build import BACKENDS, Evaluator
@@ -51,7 +57,7 @@ INTEGRATORS = ("rk4", "euler")
 _FUNCTIONS = ("step", "jac_x", "jac_u", "jac_x_dx", "jac_x_du")
 
 
-def casadi_module():
+def casadi_module() -> ModuleType:
     """``casadi``, or a :class:`~sqp_tan.errors.ParameterError` naming the extra."""
     try:
         import casadi
@@ -61,7 +67,8 @@ def casadi_module():
     return casadi
 
 
-def _integrate(ca, rhs, x, u, dt: float, integrator: str, substeps: int):
+def _integrate(ca: ModuleType, rhs: Callable[[Any, Any], Any], x: Any, u: Any, dt: float,
+               integrator: str, substeps: int) -> Any:
     """The discrete step of ``dx/dt = rhs(x, u)`` over ``dt`` (an SX expression)."""
     h = dt / substeps
     y = x
@@ -77,7 +84,7 @@ def _integrate(ca, rhs, x, u, dt: float, integrator: str, substeps: int):
     return y
 
 
-def _as_expression(ca, value, n_x: int, what: str):
+def _as_expression(ca: ModuleType, value: Any, n_x: int, what: str) -> Any:
     """``f``'s return value as an SX column of ``n_x`` entries."""
     if isinstance(value, (list, tuple)):
         value = ca.vertcat(*value)
@@ -87,12 +94,12 @@ def _as_expression(ca, value, n_x: int, what: str):
     return ca.reshape(value, n_x, 1)
 
 
-def _row_major(ca, M):
+def _row_major(ca: ModuleType, M: Any) -> Any:
     """The entries of ``M`` in row-major order, as a column."""
     return ca.vec(M.T)
 
 
-def _tensor(ca, A, z):
+def _tensor(ca: ModuleType, A: Any, z: Any) -> Any:
     """``d A[a, b] / d z[c]`` of an ``(n, m)`` expression, row-major ``(a, b, c)``."""
     rows = [ca.jacobian(A[a, b], z) for a in range(A.shape[0]) for b in range(A.shape[1])]
     return _row_major(ca, ca.vertcat(*rows))
@@ -137,7 +144,8 @@ class SymbolicDynamics:
         The discrete step ``(x, u) -> x'`` without noise.
     """
 
-    def __init__(self, f, n_x: int, n_u: int, dt: float, Q, *, time: str = "discrete",
+    def __init__(self, f: Callable[[Any, Any], Any], n_x: int, n_u: int, dt: float,
+                 Q: ArrayLike, *, time: str = "discrete",
                  integrator: str = "rk4", substeps: int = 1, backend: str = "auto",
                  name: str = "symbolic") -> None:
         ca = casadi_module()
@@ -157,7 +165,7 @@ class SymbolicDynamics:
         x = ca.SX.sym("x", self.n_x)
         u = ca.SX.sym("u", self.n_u)
 
-        def rhs(xx, uu):
+        def rhs(xx: Any, uu: Any) -> Any:
             return _as_expression(ca, f(xx, uu), self.n_x, "f")
 
         y = rhs(x, u) if time == "discrete" else _integrate(ca, rhs, x, u, self.dt,
@@ -165,7 +173,7 @@ class SymbolicDynamics:
         self.step_function = ca.Function("step", [x, u], [y], ["x", "u"], ["x_next"])
         self._build(ca, x, u, y, backend)
 
-    def _build(self, ca, x, u, y, backend: str) -> None:
+    def _build(self, ca: ModuleType, x: Any, u: Any, y: Any, backend: str) -> None:
         A = ca.jacobian(y, x)
         Bm = ca.jacobian(y, u)
         exprs = {"step": y, "jac_x": _row_major(ca, A), "jac_u": _row_major(ca, Bm),
@@ -185,7 +193,7 @@ class SymbolicDynamics:
             self.B = self._eval("jac_u", zero_x, zero_u)[0].reshape(nx, nu)
 
     # -- the protocol
-    def _check(self, x, u):
+    def _check(self, x: ArrayLike, u: ArrayLike) -> tuple[FloatArray, FloatArray]:
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
         if x.shape[-1:] != (self.n_x,):
@@ -194,14 +202,14 @@ class SymbolicDynamics:
             raise ShapeError(f"u must have shape (..., {self.n_u}); got {u.shape}")
         return x, u
 
-    def _evaluate(self, name: str, x, u) -> np.ndarray:
+    def _evaluate(self, name: str, x: ArrayLike, u: ArrayLike) -> FloatArray:
         x, u = self._check(x, u)
         shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         X = np.broadcast_to(x, shape + (self.n_x,)).reshape(-1, self.n_x)
         U = u if u.ndim == 1 else np.broadcast_to(u, shape + (self.n_u,)).reshape(-1, self.n_u)
         return self._eval(name, X, U).reshape(shape + self._shapes[name])
 
-    def step(self, x, u, noise=None) -> np.ndarray:
+    def step(self, x: ArrayLike, u: ArrayLike, noise: ArrayLike | None = None) -> FloatArray:
         """``f(x, u) + noise``, shape ``(..., n_x)``."""
         y = self._evaluate("step", x, u)
         if noise is None:
@@ -211,31 +219,32 @@ class SymbolicDynamics:
             raise ShapeError(f"noise must have shape (..., {self.n_x}); got {noise.shape}")
         return y + noise
 
-    def jac_x(self, x, u) -> np.ndarray:
+    def jac_x(self, x: ArrayLike, u: ArrayLike) -> FloatArray:
         """``df/dx``, shape ``(..., n_x, n_x)``."""
         return self._evaluate("jac_x", x, u)
 
-    def jac_u(self, x, u) -> np.ndarray:
+    def jac_u(self, x: ArrayLike, u: ArrayLike) -> FloatArray:
         """``df/du``, shape ``(..., n_x, n_u)``."""
         return self._evaluate("jac_u", x, u)
 
-    def jac_x_dx(self, x, u) -> np.ndarray:
+    def jac_x_dx(self, x: ArrayLike, u: ArrayLike) -> FloatArray:
         """``d(df/dx)[a, b] / dx[c]``, shape ``(..., n_x, n_x, n_x)``."""
         return self._evaluate("jac_x_dx", x, u)
 
-    def jac_x_du(self, x, u) -> np.ndarray:
+    def jac_x_du(self, x: ArrayLike, u: ArrayLike) -> FloatArray:
         """``d(df/dx)[a, b] / du[c]``, shape ``(..., n_x, n_x, n_u)``."""
         return self._evaluate("jac_x_du", x, u)
 
-    def sample_noise(self, rng: np.random.Generator, size) -> np.ndarray:
+    def sample_noise(self, rng: np.random.Generator,
+                     size: int | tuple[int, ...]) -> FloatArray:
         """Process noise ``xi ~ N(0, Q)`` of shape ``size + (n_x,)`` (Q may be singular)."""
-        size = (size,) if np.isscalar(size) else tuple(size)
+        shape = (size,) if isinstance(size, (int, np.integer)) else tuple(size)
         w, V = np.linalg.eigh(self.Q)
         L = V * np.sqrt(np.clip(w, 0.0, None))
-        return rng.standard_normal(size + (self.n_x,)) @ L.T
+        return rng.standard_normal(shape + (self.n_x,)) @ L.T
 
     # -- pickling (worker processes): the step function is serialised, the rest rebuilt
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Any, ...]:
         extra = {k: v for k, v in self.__dict__.items() if k not in _BUILT}
         return (_rebuild, (type(self), self.step_function.serialize(), self.n_x, self.n_u,
                            self.dt, np.array(self.Q), self.backend, self.name, extra))
@@ -250,7 +259,11 @@ _BUILT = frozenset({"n_x", "nx", "n_u", "nu", "dt", "Q", "name", "step_function"
                     "_eval", "backend", "_shapes", "is_linear", "F", "B"})
 
 
-def _rebuild(cls, serialized: str, n_x, n_u, dt, Q, backend, name, extra):
+_Model = TypeVar("_Model", bound=SymbolicDynamics)
+
+
+def _rebuild(cls: type[_Model], serialized: str, n_x: int, n_u: int, dt: float, Q: FloatArray,
+             backend: str, name: str, extra: dict[str, Any]) -> _Model:
     """A pickled model (or one of a subclass) rebuilt from its serialised step."""
     ca = casadi_module()
     step = ca.Function.deserialize(serialized)
