@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,7 +51,7 @@ from ..planning.options import SCPOptions
 from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
 from ..world.model import WORLD_LIMITS, WorldModel, implausible_speed
 from .config import HORIZONS, Campaign
-from .toml_file import read_toml, toml_string
+from .toml_file import read_toml, toml_value
 
 if TYPE_CHECKING:
     from .._typing import PathLike
@@ -337,7 +336,7 @@ class Scenario:
                 continue
             if key == "terrain":
                 v = _terrain_for_toml(v, path)
-            lines.append(f"{key} = {_toml_value(v)}")
+            lines.append(f"{key} = {toml_value(v)}")
         text = "\n".join(lines) + "\n"
         if path is not None:
             from .._io import atomic_write
@@ -453,25 +452,6 @@ _OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
 #: keys added after campaigns were written, left out of :meth:`Scenario.to_dict` at the
 #: value every earlier campaign flew (so their scenario hash is what it was)
 _ADDED_KEYS = {"bandwidth_scale": 1.0}
-
-
-
-
-def _toml_value(v: object) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise ParameterError(f"cannot write non-finite {v} to TOML")
-        return repr(v)
-    if isinstance(v, str):
-        return toml_string(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise ParameterError(f"cannot write {type(v).__name__} to TOML")
-
 
 _FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy", "start_lonlat", "target_lonlat")
 

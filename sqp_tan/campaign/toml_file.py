@@ -3,8 +3,8 @@
 One reader for :func:`~sqp_tan.campaign.scenario.load_scenario` and
 ``sqp-tan sweep``: UTF-8 with or without a byte-order mark, every failure a
 :class:`~sqp_tan.errors.ParameterError` that names the file. The writer,
-:meth:`~sqp_tan.campaign.scenario.Scenario.to_toml`, quotes its strings with
-:func:`toml_string`.
+:meth:`~sqp_tan.campaign.scenario.Scenario.to_toml`, writes its values with
+:func:`toml_value`, which quotes strings with :func:`toml_string`.
 
 The package writes TOML itself rather than through ``tomli-w``: a scenario file
 is flat (keys, numbers, strings, arrays) and meant to be edited, and ``tomli-w``
@@ -15,10 +15,13 @@ against the reader for arbitrary text.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ..errors import ParameterError
 
@@ -27,7 +30,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["read_toml", "toml_string", "tomllib"]
+__all__ = ["read_toml", "toml_string", "toml_value", "tomllib"]
 
 
 def read_toml(path: str | os.PathLike[str], what: str = "scenario file") -> dict[str, Any]:
@@ -98,3 +101,32 @@ def toml_string(text: str) -> str:
         else:
             out.append(ch)
     return '"' + "".join(out) + '"'
+
+
+def toml_value(v: object) -> str:
+    """``v`` as a TOML value: a bool, an integer (NumPy's too), a finite float, a string
+    (:func:`toml_string`) or a list or tuple of these (an array).
+
+    Raises
+    ------
+    ParameterError
+        Any other type, or a non-finite float.
+
+    Examples
+    --------
+    >>> print(toml_value([1, 2.5, "a", True]))
+    [1, 2.5, "a", true]
+    """
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ParameterError(f"cannot write non-finite {v} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return toml_string(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise ParameterError(f"cannot write {type(v).__name__} to TOML")
