@@ -385,7 +385,7 @@ _NOT_SYM = np.eye(6) + np.triu(np.ones((6, 6)), 1)
     (("ctor", {"n_particles": 0}), ParameterError, "n_particles"),
     (("ctor", {"n_particles": -3}), ParameterError, "n_particles"),
     (("ctor", {"n_particles": 2.5}), ParameterError, "n_particles"),
-    (("ctor", {"rng": None}), ParameterError, "Generator"),
+    (("ctor", {"rng": "0"}), ParameterError, "Generator"),
     (("ctor", {"options": {"resampling": "systematic"}}), TypeError, "FilterOptions"),
     (("initialize", {"m0": np.zeros(5), "P0": P0}), ShapeError, "m0"),
     (("initialize", {"m0": M0, "P0": np.eye(5)}), ShapeError, "P0"),
