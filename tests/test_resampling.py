@@ -165,9 +165,10 @@ def test_bad_weights(name, args, exc, match):
         get_resampler(name)(w, np.random.default_rng(0), *rest)
 
 
-def test_refuses_missing_generator():
+def test_refuses_what_is_not_a_generator():
+    # None is a valid rng (a fresh generator, SPEC 7); a string is not
     with pytest.raises(ParameterError, match="Generator"):
-        get_resampler("systematic")(np.array([0.5, 0.5]), None)
+        get_resampler("systematic")(np.array([0.5, 0.5]), "0")
 
 
 def test_does_not_mutate_weights():
