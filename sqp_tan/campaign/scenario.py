@@ -54,7 +54,7 @@ from .config import HORIZONS, Campaign
 from .toml_file import read_toml
 from .toml_file import resolve_relative_paths as _resolve_relative_paths
 from .toml_file import terrain_for_toml as _terrain_for_toml
-from .toml_file import toml_value as _toml_value
+from .toml_file import toml_value
 
 if TYPE_CHECKING:
     from .._typing import PathLike
@@ -359,7 +359,7 @@ class Scenario:
                 continue
             if key == "terrain":
                 v = _terrain_for_toml(v, path)
-            lines.append(f"{key} = {_toml_value(v)}")
+            lines.append(f"{key} = {toml_value(v)}")
         text = "\n".join(lines) + "\n"
         if path is not None:
             from .._io import atomic_write

@@ -3,8 +3,8 @@
 One reader for :func:`~sqp_tan.campaign.scenario.load_scenario` and
 ``sqp-tan sweep``: UTF-8 with or without a byte-order mark, every failure a
 :class:`~sqp_tan.errors.ParameterError` that names the file. The writer,
-:meth:`~sqp_tan.campaign.scenario.Scenario.to_toml`, quotes its strings with
-:func:`toml_string`.
+:meth:`~sqp_tan.campaign.scenario.Scenario.to_toml`, writes its values with
+:func:`toml_value`, which quotes strings with :func:`toml_string`.
 
 The package writes TOML itself rather than through ``tomli-w``: a scenario file
 is flat (keys, numbers, strings, arrays) and meant to be edited, and ``tomli-w``
@@ -105,7 +105,19 @@ def toml_string(text: str) -> str:
 
 
 def toml_value(v: object) -> str:
-    """``v`` (bool, int, float, str or a list of them) as a TOML value."""
+    """``v`` as a TOML value: a bool, an integer (NumPy's too), a finite float, a string
+    (:func:`toml_string`) or a list or tuple of these (an array).
+
+    Raises
+    ------
+    ParameterError
+        Any other type, or a non-finite float.
+
+    Examples
+    --------
+    >>> print(toml_value([1, 2.5, "a", True]))
+    [1, 2.5, "a", true]
+    """
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (int, np.integer)):
