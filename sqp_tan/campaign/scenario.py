@@ -51,10 +51,9 @@ from ..planning.problem import COST_LIMITS, FISHER_COSTS, Costs
 from ..world.model import WORLD_LIMITS, WorldModel, implausible_speed
 from ..world.state_layout import state_layout
 from .config import HORIZONS, Campaign
-from .toml_file import read_toml
+from .toml_file import read_toml, toml_value
 from .toml_file import resolve_relative_paths as _resolve_relative_paths
 from .toml_file import terrain_for_toml as _terrain_for_toml
-from .toml_file import toml_value
 
 if TYPE_CHECKING:
     from .._typing import PathLike
