@@ -7,7 +7,8 @@ import pytest
 
 from sqp_tan import ParticleOCP, Scenario
 from sqp_tan.errors import ParameterError
-from sqp_tan.planning.problem import FISHER_COSTS, FisherCost, _trace, _trace_grad
+from sqp_tan.planning._fisher_costs import _trace, _trace_grad
+from sqp_tan.planning.problem import FISHER_COSTS, FisherCost
 from sqp_tan.world.dem import GridTerrain
 from sqp_tan.world.measurement import Altimeter
 

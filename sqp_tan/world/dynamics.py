@@ -33,7 +33,13 @@ from numpy.typing import ArrayLike
 from .._validation import as_array, covariance, positive
 from ..errors import ParameterError, ShapeError
 from ..registry import Registry
-from .state_layout import POSITION_VELOCITY_LAYOUT, StateLayout, state_layout, state_size
+from .state_layout import (
+    POSITION_VELOCITY_LAYOUT,
+    StateLayout,
+    check_state_control,
+    state_layout,
+    state_size,
+)
 
 __all__ = [
     "Dynamics",
@@ -155,13 +161,7 @@ class _Base:
         self.F, self.B = double_integrator_matrices(self.dt)
 
     def _check(self, x: ArrayLike, u: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
-        if x.shape[-1:] != (self.n_x,):
-            raise ShapeError(f"x must have shape (..., {self.n_x}); got {x.shape}")
-        if u.shape[-1:] != (self.n_u,):
-            raise ShapeError(f"u must have shape (..., {self.n_u}); got {u.shape}")
-        return x, u
+        return check_state_control(x, u, self.n_x, self.n_u)
 
     def _add_noise(self, y: np.ndarray, noise: ArrayLike | None) -> np.ndarray:
         if noise is None:

@@ -29,11 +29,26 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from ..errors import ParameterError
+from ..errors import ParameterError, ShapeError
 
 __all__ = ["StateLayout", "POSITION_VELOCITY_LAYOUT", "state_layout", "state_size",
-           "measured_blocks"]
+           "measured_blocks", "check_state_control"]
+
+
+def check_state_control(x: ArrayLike, u: ArrayLike, n_x: int, n_u: int
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` and ``u`` as float arrays of shapes ``(..., n_x)`` and ``(..., n_u)``: what a
+    dynamics model's ``step`` and Jacobians check (:class:`~sqp_tan.errors.ShapeError`
+    otherwise)."""
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if x.shape[-1:] != (n_x,):
+        raise ShapeError(f"x must have shape (..., {n_x}); got {x.shape}")
+    if u.shape[-1:] != (n_u,):
+        raise ShapeError(f"u must have shape (..., {n_u}); got {u.shape}")
+    return x, u
 
 
 def _names(field: str, value: object, n: int | None) -> tuple[str, ...]:

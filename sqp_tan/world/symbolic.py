@@ -48,6 +48,7 @@ from .._typing import FloatArray
 from .._validation import covariance, positive, positive_int
 from ..errors import ParameterError, ShapeError
 from ._symbolic_build import BACKENDS, Evaluator
+from .state_layout import check_state_control
 
 __all__ = ["SymbolicDynamics", "casadi_module"]
 
@@ -194,13 +195,7 @@ class SymbolicDynamics:
 
     # -- the protocol
     def _check(self, x: ArrayLike, u: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
-        if x.shape[-1:] != (self.n_x,):
-            raise ShapeError(f"x must have shape (..., {self.n_x}); got {x.shape}")
-        if u.shape[-1:] != (self.n_u,):
-            raise ShapeError(f"u must have shape (..., {self.n_u}); got {u.shape}")
-        return x, u
+        return check_state_control(x, u, self.n_x, self.n_u)
 
     def _evaluate(self, name: str, x: ArrayLike, u: ArrayLike) -> FloatArray:
         x, u = self._check(x, u)
