@@ -218,3 +218,24 @@ def test_an_implausible_speed_is_reported(extra, warned, tmp_path, capsys):
         assert warned in warnings[0]                         # recorded in the summary
     else:
         assert "warning" not in err and not warnings, err
+
+
+@pytest.mark.parametrize("bad", [
+    ["--config", "/nonexistent/scenario.toml"],
+    ["--terrain", "/nonexistent/map.npz"],
+    ["--T", "3", "--particles", "10", "--ns", "50"],          # Ns > N: refused by the scenario
+])
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_a_refusal_leaves_no_output_folder_behind(tmp_path, capsys, bad, command):
+    # issue 26: bad input used to exit 2 and leave an empty OUT/runs/ behind
+    out = tmp_path / "new" / "camp"
+    extra = ["--grid", "beta=0.01,0.02"] if command == "sweep" else []
+    code, _, err = run([command, *bad, *extra, "--out", str(out), "--no-plots"], capsys)
+    assert code == 2 and "error" in err
+    assert not out.exists()
+    # a folder that held something before keeps it, and only what the command made goes
+    keep = tmp_path / "keep"
+    keep.mkdir()
+    (keep / "notes.txt").write_text("mine")
+    code, _, _ = run([command, *bad, *extra, "--out", str(keep), "--no-plots"], capsys)
+    assert code == 2 and sorted(p.name for p in keep.iterdir()) == ["notes.txt"]

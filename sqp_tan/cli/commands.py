@@ -161,6 +161,21 @@ def _ci(lo_hi: Sequence[float] | None, spec: str = ".1f") -> str:
     return f" [{format(lo_hi[0], spec)}, {format(lo_hi[1], spec)}]"
 
 
+def _new_folders(out: Path) -> list[Path]:
+    """The folders of a campaign's ``out`` that do not exist yet (deepest first)."""
+    return [d for d in (out / "runs", out) if not d.exists()]
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove the folders this command created, if they are still empty (a refusal
+    before any run leaves nothing behind; a folder with anything in it is kept)."""
+    for d in folders:
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+
+
 def _cmd_run(args: Namespace) -> int:
     from .._io import check_output_dir
     from ..campaign.runner import describe_recomputed, run_campaign
@@ -168,10 +183,12 @@ def _cmd_run(args: Namespace) -> int:
     from ..errors import OutputDirError, ParameterError
 
     out = Path(args.out)
+    created = _new_folders(out)
     try:
         check_output_dir(out)  # before any work: a bad --out fails at once
         sc, ter = _scenario(args)
     except (SqpTanError, ValueError, OSError) as exc:
+        _remove_empty(created)
         raise _InputError(str(exc)) from exc
     policies = ("fisher", "straight") if args.policy == "both" else (args.policy,)
     t0 = time.perf_counter()
@@ -180,6 +197,7 @@ def _cmd_run(args: Namespace) -> int:
                            resume=args.resume, progress=False if args.quiet else None,
                            accept_versions=args.accept_versions)
     except (OutputDirError, ParameterError) as exc:
+        _remove_empty(created)
         raise _InputError(str(exc)) from exc
     except OSError as exc:  # e.g. the disk filled up: finished run files are kept
         raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; finished "
@@ -223,12 +241,14 @@ def _cmd_sweep(args: Namespace) -> int:
     from ..errors import OutputDirError, ParameterError
 
     out = Path(args.out)
+    created = _new_folders(out)
     try:
         sc, _ = _scenario(args)
         grid = _sweep_grid(args)
         points = check_grid(sc, grid)  # a bad grid fails before any work, and any folder
         check_output_dir(out)
     except (SqpTanError, ValueError, OSError) as exc:
+        _remove_empty(created)
         raise _InputError(str(exc)) from exc
     policies = ("fisher", "straight") if args.policy == "both" else (args.policy,)
     t0 = time.perf_counter()
@@ -237,6 +257,7 @@ def _cmd_sweep(args: Namespace) -> int:
                         resume=args.resume, progress=False if args.quiet else None,
                         accept_versions=args.accept_versions)
     except (OutputDirError, ParameterError) as exc:
+        _remove_empty(created)
         raise _InputError(str(exc)) from exc
     except OSError as exc:
         raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; finished "
