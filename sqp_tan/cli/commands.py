@@ -163,7 +163,14 @@ def _ci(lo_hi: Sequence[float] | None, spec: str = ".1f") -> str:
 
 def _new_folders(out: Path) -> list[Path]:
     """The folders of a campaign's ``out`` that do not exist yet (deepest first)."""
-    return [d for d in (out / "runs", out) if not d.exists()]
+    new = []
+    for d in (out / "runs", out):
+        try:
+            if not d.exists():
+                new.append(d)
+        except OSError:  # a path the system cannot look up (too long): check_output_dir says so
+            pass
+    return new
 
 
 def _remove_empty(folders: list[Path]) -> None:
