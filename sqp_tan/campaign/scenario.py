@@ -432,11 +432,11 @@ class Scenario:
         lay = self.layout
         zmax = (float(np.max(terrain.z)) if hasattr(terrain, "z")
                 else float(self.m0[lay.height]))
-        if lay.is_default():
+        # a model whose state is not (position, velocity) converts (e.g. fixed-wing)
+        convert = getattr(self.dynamics_model(), "from_position_velocity", None)
+        if lay.is_default() or convert is not None:
             m0 = np.array([start[0], start[1], zmax + 500.0, vel[0], vel[1], 0.0])
             target = np.array([tgt[0], tgt[1], zmax + 500.0, vel[0], vel[1], 0.0])
-            # a model whose state is not (position, velocity) converts (e.g. fixed-wing)
-            convert = getattr(self.dynamics_model(), "from_position_velocity", None)
             if convert is not None:
                 m0, target = convert(m0), convert(target)
         else:   # another layout: the position placed, the other components kept

@@ -47,6 +47,7 @@ from numpy.typing import ArrayLike
 from .._typing import FloatArray
 from .._validation import positive, positive_int
 from ..errors import SqpTanWarning
+from .state_layout import StateLayout
 from .symbolic import SymbolicDynamics, casadi_module
 
 __all__ = ["FixedWing", "fixed_wing_rhs", "fixed_wing_noise_cov", "fixed_wing_prior",
@@ -121,6 +122,11 @@ class FixedWing(SymbolicDynamics):
 
     state_names = STATE_NAMES
     state_units = STATE_UNITS
+    #: the run files', ``open_campaign``'s and the figures' names and units of the state
+    layout = StateLayout(STATE_NAMES, STATE_UNITS,
+                         long_names=("east position", "north position", "height", "airspeed",
+                                     "heading (from east, counterclockwise)",
+                                     "flight-path angle"))
     #: centre and spread of the random points of :func:`~sqp_tan.check_dynamics`
     #: (away from the singular ``V = 0``, ``cos(gamma) = 0``)
     typical_state = ((0.0, 0.0, 1500.0, 50.0, 0.0, 0.0), (1000.0, 1000.0, 300.0, 5.0, 1.0,
