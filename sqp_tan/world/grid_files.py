@@ -287,6 +287,19 @@ def _asc_check_holes(path: Path, header: dict[str, float], zf: np.ndarray, x: np
             f"y = {y[nrows - 1 - r]:.6g}; fill the holes before loading")
 
 
+def stated_placement(cellsize: float | tuple[float, float] | ArrayLike,
+                     origin: tuple[float, float] | ArrayLike | None
+                     ) -> tuple[float, float, float, float]:
+    """``(dx, dy, x0, y0)`` of a raster placed by hand: ``cellsize`` (m, one value or
+    ``(dx, dy)``, each > 0) and ``origin`` (the south-west pixel centre, default
+    ``(0, 0)``), as the GeoTIFF readers take them for a file without georeferencing."""
+    cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
+    if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
+        raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); got {cellsize!r}")
+    ox, oy = as_array("origin", (0.0, 0.0) if origin is None else origin, (2,))
+    return float(cs[0]), float(cs[-1]), float(ox), float(oy)
+
+
 #: the deprecation of the tifffile reader (:func:`load_geotiff`)
 GEOTIFF_FALLBACK_DEPRECATION = (
     "the tifffile GeoTIFF reader is deprecated and will be removed: it reads north-up "
@@ -394,11 +407,7 @@ def read_geotiff_fallback(path: PathLike, *,
                 f"{path}: no georeferencing tags (ModelPixelScale/ModelTiepoint); pass "
                 "cellsize= (m) and optionally origin=(x0, y0), the south-west pixel centre "
                 + CLI_GEOREF_HINT)
-        cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
-        if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
-            raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); got {cellsize!r}")
-        sx, sy = (float(cs[0]), float(cs[-1]))
-        ox, oy = as_array("origin", (0.0, 0.0) if origin is None else origin, (2,))
+        sx, sy, ox, oy = stated_placement(cellsize, origin)
         x = ox + sx * np.arange(ncols)
         y_rows = oy + sy * np.arange(nrows)[::-1]
     z = data.astype(np.float64)

@@ -408,17 +408,12 @@ def _placement(src: Any, path: PathLike, crs: Any, units: str | None,
                 f"{path}: no georeferencing (no CRS, no geotransform); pass cellsize= (m) "
                 "and optionally origin=(x0, y0), the south-west pixel centre "
                 + CLI_GEOREF_HINT)
-        cs = np.atleast_1d(np.asarray(cellsize, dtype=np.float64))
-        if cs.shape not in ((1,), (2,)) or not np.all(np.isfinite(cs)) or np.any(cs <= 0):
-            raise ParameterError(f"cellsize must be > 0, one value or (dx, dy); "
-                                 f"got {cellsize!r}")
-        from .._validation import as_array
-
-        ox, oy = as_array("origin", (0.0, 0.0) if origin is None else origin, (2,))
         from affine import Affine
 
-        t = Affine(cs[0], 0.0, ox - 0.5 * cs[0], 0.0, -cs[-1],
-                   oy + (src.height - 0.5) * cs[-1])
+        from .grid_files import stated_placement
+
+        dx, dy, ox, oy = stated_placement(cellsize, origin)
+        t = Affine(dx, 0.0, ox - 0.5 * dx, 0.0, -dy, oy + (src.height - 0.5) * dy)
         how = "metres, stated by cellsize="
     elif cellsize is not None or origin is not None:
         raise ParameterError(f"{path} is georeferenced; drop cellsize/origin")
