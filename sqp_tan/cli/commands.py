@@ -7,7 +7,8 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -183,33 +184,49 @@ def _remove_empty(folders: list[Path]) -> None:
             pass
 
 
+@contextmanager
+def _refused(created: list[Path], errors: tuple[type[BaseException], ...]) -> Iterator[None]:
+    """Bad input (``errors``) as a one-line :class:`_InputError`, after removing the
+    output folders the command created (:func:`_remove_empty`)."""
+    try:
+        yield
+    except errors as exc:
+        _remove_empty(created)
+        raise _InputError(str(exc)) from exc
+
+
+@contextmanager
+def _campaign_errors(out: Path, created: list[Path], kept: str) -> Iterator[None]:
+    """What a running campaign or sweep raises, as one line: a refusal (the folders the
+    command created removed) or a failed write (``kept`` says what is kept)."""
+    from ..errors import OutputDirError, ParameterError
+
+    try:
+        yield
+    except (OutputDirError, ParameterError) as exc:  # (an OutputDirError is an OSError)
+        _remove_empty(created)
+        raise _InputError(str(exc)) from exc
+    except OSError as exc:  # e.g. the disk filled up: what is finished is kept
+        raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; {kept}, "
+                          "run the same command again to resume") from exc
+
+
 def _cmd_run(args: Namespace) -> int:
     from .._io import check_output_dir
     from ..campaign.runner import describe_recomputed, run_campaign
     from ..campaign.summary import load_runs
-    from ..errors import OutputDirError, ParameterError
 
     out = Path(args.out)
     created = _new_folders(out)
-    try:
+    with _refused(created, (SqpTanError, ValueError, OSError)):
         check_output_dir(out)  # before any work: a bad --out fails at once
         sc, ter = _scenario(args)
-    except (SqpTanError, ValueError, OSError) as exc:
-        _remove_empty(created)
-        raise _InputError(str(exc)) from exc
     policies = ("fisher", "straight") if args.policy == "both" else (args.policy,)
     t0 = time.perf_counter()
-    try:
+    with _campaign_errors(out, created, "finished run files are kept"):
         res = run_campaign(sc, policies, out, jobs=args.jobs, dask_address=args.dask,
                            resume=args.resume, progress=False if args.quiet else None,
                            accept_versions=args.accept_versions)
-    except (OutputDirError, ParameterError) as exc:
-        _remove_empty(created)
-        raise _InputError(str(exc)) from exc
-    except OSError as exc:  # e.g. the disk filled up: finished run files are kept
-        raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; finished "
-                          "run files are kept, run the same command again to resume"
-                          ) from exc
     if args.plots:
         from ..campaign.plots import save_campaign_figures
 
@@ -245,31 +262,20 @@ def _sweep_grid(args: Namespace) -> dict[str, list[Any]]:
 def _cmd_sweep(args: Namespace) -> int:
     from .._io import check_output_dir
     from ..campaign.sweep import check_grid, plot_sweep, run_sweep
-    from ..errors import OutputDirError, ParameterError
 
     out = Path(args.out)
     created = _new_folders(out)
-    try:
+    with _refused(created, (SqpTanError, ValueError, OSError)):
         sc, _ = _scenario(args)
         grid = _sweep_grid(args)
         points = check_grid(sc, grid)  # a bad grid fails before any work, and any folder
         check_output_dir(out)
-    except (SqpTanError, ValueError, OSError) as exc:
-        _remove_empty(created)
-        raise _InputError(str(exc)) from exc
     policies = ("fisher", "straight") if args.policy == "both" else (args.policy,)
     t0 = time.perf_counter()
-    try:
+    with _campaign_errors(out, created, "finished points and runs are kept"):
         res = run_sweep(sc, grid, policies, out, jobs=args.jobs, dask_address=args.dask,
                         resume=args.resume, progress=False if args.quiet else None,
                         accept_versions=args.accept_versions)
-    except (OutputDirError, ParameterError) as exc:
-        _remove_empty(created)
-        raise _InputError(str(exc)) from exc
-    except OSError as exc:
-        raise _InputError(f"cannot write the results in {str(out)!r}: {exc}; finished "
-                          "points and runs are kept, run the same command again to resume"
-                          ) from exc
     if args.plots:
         plot_sweep(out, out / "sweep.png")
     if not args.quiet:
