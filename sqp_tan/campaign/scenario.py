@@ -310,14 +310,13 @@ class Scenario:
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python dict of every key (lists for arrays), as in ``summary.json``.
 
-        ``start_lonlat``/``target_lonlat`` appear only when set (so the scenario
-        hash of a metric scenario is what it was before they existed).
+        Keys added after campaigns were recorded (``start_lonlat``, ``target_lonlat``,
+        ``converged_n``, ``bandwidth_scale``) appear only when they differ from the value
+        those campaigns flew (unset, or 1.0), so their scenario hash is what it was.
         """
         out: dict[str, Any] = {}
         for key, (part, name) in KEYS.items():
             v = getattr(getattr(self, part), name)
-            if v is None and key in _OPTIONAL_KEYS:
-                continue
             if key in _ADDED_KEYS and _same(v, _ADDED_KEYS[key]):
                 continue
             if isinstance(v, np.ndarray):
@@ -481,11 +480,11 @@ def _same(a: object, b: object) -> bool:
         return False
 
 
-#: fields left out of :meth:`Scenario.to_dict` while unset
-_OPTIONAL_KEYS = ("start_lonlat", "target_lonlat", "converged_n")
-#: keys added after campaigns were written, left out of :meth:`Scenario.to_dict` at the
-#: value every earlier campaign flew (so their scenario hash is what it was)
-_ADDED_KEYS = {"bandwidth_scale": 1.0}
+#: keys added after campaigns were written -> the value every earlier campaign flew;
+#: :meth:`Scenario.to_dict` leaves a key out at that value (so those campaigns' scenario
+#: hash is what it was): ``None`` (unset) for the optional ones
+_ADDED_KEYS: dict[str, Any] = {"start_lonlat": None, "target_lonlat": None,
+                               "converged_n": None, "bandwidth_scale": 1.0}
 
 
 _FILE_GEOMETRY_KEYS = ("m0", "target", "start", "target_xy", "start_lonlat", "target_lonlat")
